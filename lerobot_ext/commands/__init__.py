@@ -1,0 +1,1 @@
+"""Subcommands of the ``dexhand`` CLI, one module each."""

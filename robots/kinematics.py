@@ -1,0 +1,144 @@
+"""Batched forward kinematics and analytic Jacobians of the hand, in numpy.
+
+Frames of one chain (all in palm coordinates, metres):
+
+* ``F0`` = palm <- DH base, then the fixed row 1: the frame whose z axis is joint q2's axis;
+* ``F_k = F_{k-1} . Rz(offset_k + sign_k q_k) . Tz(d_k) Tx(a_k) Rx(alpha_k)`` for k = 1..4;
+* ``F4``'s origin is the fingertip.
+
+Joint k rotates about ``sign_k * z(F_{k-1})`` through ``o(F_{k-1})``, so the position Jacobian
+column of a point p carried by ``F_m`` (m >= k) is ``sign_k * z_{k-1} x (p - o_{k-1})``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dexhand.robots.hand_config import ChainSpec, DHRow, HandConfig
+
+
+def rot_z(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    out = np.eye(4)
+    out[:2, :2] = [[c, -s], [s, c]]
+    return out
+
+
+def dh_constant(row: DHRow) -> np.ndarray:
+    """The joint-independent part of a DH row: ``Tz(d) Tx(a) Rx(alpha)``."""
+    c, s = np.cos(row.alpha), np.sin(row.alpha)
+    return np.array(
+        [[1.0, 0.0, 0.0, row.a], [0.0, c, -s, 0.0], [0.0, s, c, row.d], [0.0, 0.0, 0.0, 1.0]]
+    )
+
+
+class ChainKinematics:
+    """FK and Jacobians of one 4-DoF chain, vectorised over a batch of configurations."""
+
+    def __init__(self, spec: ChainSpec):
+        self.spec = spec
+        rows = spec.dh
+        # Row 1 is fixed (q1 = 0): fold it into the base.
+        self.base = spec.base @ rot_z(rows[0].offset) @ dh_constant(rows[0])
+        self.offsets = np.array([r.offset for r in rows[1:]])
+        self.signs = np.asarray(spec.signs, dtype=float)
+        self.consts = np.stack([dh_constant(r) for r in rows[1:]])  # (4, 4, 4)
+        self.lower = spec.lower
+        self.upper = spec.upper
+
+    def frames(self, q: np.ndarray) -> np.ndarray:
+        """Frames F0..F4 for joint angles ``q`` (..., 4) in radians: (..., 5, 4, 4)."""
+        q = np.asarray(q, dtype=float)
+        batch = q.shape[:-1]
+        theta = self.offsets + self.signs * q
+        c, s = np.cos(theta), np.sin(theta)
+        out = np.empty(batch + (5, 4, 4))
+        out[..., 0, :, :] = self.base
+        for k in range(4):
+            const = self.consts[k]
+            # Rz(theta) @ const, expanded: only the first two rows mix.
+            m = np.empty(batch + (4, 4))
+            ck, sk = c[..., k, None], s[..., k, None]
+            m[..., 0, :] = ck * const[0] - sk * const[1]
+            m[..., 1, :] = sk * const[0] + ck * const[1]
+            m[..., 2, :] = const[2]
+            m[..., 3, :] = const[3]
+            out[..., k + 1, :, :] = out[..., k, :, :] @ m
+        return out
+
+    def tip(self, q: np.ndarray) -> np.ndarray:
+        """Fingertip positions (..., 3) in metres."""
+        return self.frames(q)[..., 4, :3, 3]
+
+    def tip_fast(self, q: np.ndarray) -> np.ndarray:
+        """Fingertip positions for a large batch (N, 4) -> (N, 3), without storing frames.
+
+        Carries only the 3x4 affine part and applies the last link to the tip point, which
+        is what the Monte Carlo workspace needs for 10^6 samples.
+        """
+        q = np.asarray(q, dtype=float)
+        theta = self.offsets + self.signs * q
+        c, s = np.cos(theta), np.sin(theta)
+        acc = np.broadcast_to(self.base[:3, :], q.shape[:-1] + (3, 4)).copy()
+        for k in range(3):
+            const = self.consts[k]
+            ck, sk = c[..., k, None], s[..., k, None]
+            m0 = ck * const[0] - sk * const[1]
+            m1 = sk * const[0] + ck * const[1]
+            # acc @ [m0; m1; const2; const3] on 3x4 affine rows.
+            acc = (
+                acc[..., :, 0:1] * m0[..., None, :]
+                + acc[..., :, 1:2] * m1[..., None, :]
+                + acc[..., :, 2:3] * const[2]
+                + acc[..., :, 3:4] * const[3]
+            )
+        const = self.consts[3]
+        p_local = const[:3, 3]  # the tip in the frame after joint 4's rotation
+        ck, sk = c[..., 3], s[..., 3]
+        x = ck * p_local[0] - sk * p_local[1]
+        y = sk * p_local[0] + ck * p_local[1]
+        return (
+            acc[..., :, 0] * x[..., None]
+            + acc[..., :, 1] * y[..., None]
+            + acc[..., :, 2] * p_local[2]
+            + acc[..., :, 3]
+        )
+
+    def jacobian(self, q: np.ndarray, frame: int = 4) -> np.ndarray:
+        """Position Jacobian (..., 3, 4) of the origin of frame ``frame`` (1..4) w.r.t. q."""
+        f = self.frames(q)
+        return self.jacobian_from_frames(f, frame)
+
+    def jacobian_from_frames(self, f: np.ndarray, frame: int = 4) -> np.ndarray:
+        """Position Jacobian of frame ``frame``'s origin given precomputed frames (..., 5, 4, 4)."""
+        p = f[..., frame, :3, 3]
+        jac = np.zeros(f.shape[:-3] + (3, 4))
+        for k in range(frame):
+            axis = f[..., k, :3, 2] * self.signs[k]
+            jac[..., :, k] = np.cross(axis, p - f[..., k, :3, 3])
+        return jac
+
+
+class HandKinematics:
+    """FK of the whole hand; joint vectors are (..., 16) in servo-ID order, radians."""
+
+    def __init__(self, config: HandConfig):
+        self.config = config
+        self.chains = [ChainKinematics(c) for c in config.chains]
+        self.names = [c.name for c in config.chains]
+        self.lower = config.lower
+        self.upper = config.upper
+
+    def split(self, q: np.ndarray) -> list[np.ndarray]:
+        q = np.asarray(q, dtype=float)
+        if q.shape[-1] != 4 * len(self.chains):
+            raise ValueError(f"expected {4 * len(self.chains)} joint values, got {q.shape[-1]}")
+        return [q[..., 4 * i : 4 * i + 4] for i in range(len(self.chains))]
+
+    def frames(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Frames F0..F4 of every chain: name -> (..., 5, 4, 4)."""
+        return {n: c.frames(qc) for n, c, qc in zip(self.names, self.chains, self.split(q))}
+
+    def fingertips(self, q: np.ndarray) -> np.ndarray:
+        """Fingertip positions (..., n_chains, 3) in palm coordinates, metres."""
+        return np.stack([c.tip(qc) for c, qc in zip(self.chains, self.split(q))], axis=-2)

@@ -1,0 +1,47 @@
+"""The one interface every human-hand-pose source yields, and the source protocol."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+# MediaPipe's 21 hand landmarks, in its order.
+KEYPOINT_NAMES: tuple[str, ...] = (
+    "wrist",
+    "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip",
+    "index_mcp", "index_pip", "index_dip", "index_tip",
+    "middle_mcp", "middle_pip", "middle_dip", "middle_tip",
+    "ring_mcp", "ring_pip", "ring_dip", "ring_tip",
+    "pinky_mcp", "pinky_pip", "pinky_dip", "pinky_tip",
+)  # fmt: skip
+N_KEYPOINTS = len(KEYPOINT_NAMES)
+
+Handedness = Literal["right", "left"]
+
+
+@dataclass
+class HandPose:
+    """One frame of a tracked human hand.
+
+    ``keypoints`` are (21, 3) metres in MediaPipe order, in any rigid frame (the retargeter
+    builds its own palm frame from them); they are NaN when ``detected`` is False.
+    """
+
+    keypoints: np.ndarray
+    handedness: Handedness
+    confidence: float
+    timestamp: float  # seconds, monotonic within a source
+    detected: bool = True
+    timings_ms: dict[str, float] = field(default_factory=dict)  # e.g. capture, tracking
+
+
+class HandPoseSource(Protocol):
+    """A stream of :class:`HandPose`; ``read`` returns None when the stream has ended."""
+
+    def connect(self) -> None: ...
+
+    def read(self) -> HandPose | None: ...
+
+    def close(self) -> None: ...
