@@ -1,0 +1,29 @@
+"""``dexhand model export --format urdf|mjcf --out FILE``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dexhand.robots.hand_config import load_hand_config
+from dexhand.robots.model_export import build_mjcf, build_urdf
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("model", help="export the hand as URDF or MJCF")
+    actions = parser.add_subparsers(dest="action", required=True)
+    export = actions.add_parser("export", help="write the URDF or MJCF generated from the config")
+    export.add_argument("--format", choices=("urdf", "mjcf"), required=True)
+    export.add_argument("--out", type=Path, required=True)
+    export.add_argument("--config", type=Path, default=None, help="hand YAML (default: packaged)")
+    export.add_argument("--table", choices=("convention", "literal"), default=None)
+    export.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_hand_config(args.config, convention=args.table)
+    text = build_urdf(config) if args.format == "urdf" else build_mjcf(config)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    print(f"wrote {args.format.upper()} ({len(config.joint_names)} joints) to {args.out}")
+    return 0
