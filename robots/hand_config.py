@@ -60,8 +60,15 @@ class ChainSpec:
     def with_limits(self, lower: np.ndarray, upper: np.ndarray, name: str) -> ChainSpec:
         """The same chain with other joint limits (used for the C-Hand comparison finger)."""
         return ChainSpec(
-            name, self.type, self.joint_names, self.servo_ids, self.base, self.dh, self.signs,
-            np.asarray(lower, float), np.asarray(upper, float),
+            name,
+            self.type,
+            self.joint_names,
+            self.servo_ids,
+            self.base,
+            self.dh,
+            self.signs,
+            np.asarray(lower, float),
+            np.asarray(upper, float),
         )
 
 
@@ -231,8 +238,12 @@ def parse_hand_config(data: Any, source: str, convention: str | None = None) -> 
         if not isinstance(templates, list) or len(templates) != N_ACTUATED:
             raise r.fail(f"joint_names.{ctype}", f"expected {N_ACTUATED} names")
         ids = r.get(node, "servo_ids", p)
-        if not isinstance(ids, list) or len(ids) != N_ACTUATED or not all(
-            isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 252 for x in ids
+        if (
+            not isinstance(ids, list)
+            or len(ids) != N_ACTUATED
+            or not all(
+                isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 252 for x in ids
+            )
         ):
             raise r.fail(f"{p}.servo_ids", f"expected {N_ACTUATED} servo IDs in 0..252")
         chains.append(

@@ -137,8 +137,10 @@ class HandKinematics:
 
     def frames(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Frames F0..F4 of every chain: name -> (..., 5, 4, 4)."""
-        return {n: c.frames(qc) for n, c, qc in zip(self.names, self.chains, self.split(q))}
+        parts = zip(self.names, self.chains, self.split(q), strict=True)
+        return {n: c.frames(qc) for n, c, qc in parts}
 
     def fingertips(self, q: np.ndarray) -> np.ndarray:
         """Fingertip positions (..., n_chains, 3) in palm coordinates, metres."""
-        return np.stack([c.tip(qc) for c, qc in zip(self.chains, self.split(q))], axis=-2)
+        tips = [c.tip_fast(qc) for c, qc in zip(self.chains, self.split(q), strict=True)]
+        return np.stack(tips, axis=-2)

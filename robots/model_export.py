@@ -88,7 +88,7 @@ def chain_bodies(chain: ChainSpec) -> list[BodySpec]:
 
 
 def _fmt(values: np.ndarray | list[float]) -> str:
-    return " ".join(f"{float(v):.9g}" for v in values)
+    return " ".join(f"{float(v):.12g}" for v in values)
 
 
 def _quat_wxyz(rot: np.ndarray) -> np.ndarray:
@@ -128,8 +128,7 @@ def build_mjcf(config: HandConfig, options: ModelOptions | None = None) -> str:
         f'    <joint type="hinge" damping="{o.joint_damping}" armature="{o.joint_armature}"/>',
         f'    <geom density="{o.density}" contype="1" conaffinity="0" friction="1 0.01 0.001"'
         ' rgba="0.85 0.85 0.88 1"/>',
-        f'    <position kp="{o.actuator_kp}" forcerange="{-o.actuator_force} '
-        f'{o.actuator_force}"/>',
+        f'    <position kp="{o.actuator_kp}" forcerange="{-o.actuator_force} {o.actuator_force}"/>',
         '    <site size="0.003" rgba="1 0.2 0.2 1"/>',
         "  </default>",
         "  <worldbody>",
@@ -150,11 +149,11 @@ def build_mjcf(config: HandConfig, options: ModelOptions | None = None) -> str:
             if body.joint:
                 lines.append(
                     f'{inner}<joint name="{body.joint}" axis="0 0 {body.axis_sign:g}"'
-                    f' range="{body.lower:.9g} {body.upper:.9g}"/>'
+                    f' range="{body.lower:.12g} {body.upper:.12g}"/>'
                 )
                 actuators.append(
                     f'    <position name="{body.joint}" joint="{body.joint}"'
-                    f' ctrlrange="{body.lower:.9g} {body.upper:.9g}"/>'
+                    f' ctrlrange="{body.lower:.12g} {body.upper:.12g}"/>'
                 )
             end = _segment_fromto(body, o.link_radius)
             if end is not None:
@@ -195,10 +194,11 @@ def _urdf_link(name: str, end: np.ndarray | None, o: ModelOptions) -> list[str]:
         pose[:3, 3] = mid
         mass = o.density * np.pi * o.link_radius**2 * length
         inertia = mass * (3 * o.link_radius**2 + length**2) / 12.0
+        axial = mass * o.link_radius**2 / 2.0
         shape = f'<cylinder radius="{o.link_radius}" length="{length:.9g}"/>'
         lines += [
-            f"    <inertial>{_origin(pose)}<mass value=\"{mass:.6g}\"/>"
-            f'<inertia ixx="{inertia:.6g}" iyy="{inertia:.6g}" izz="{mass * o.link_radius**2 / 2:.6g}"'
+            f'    <inertial>{_origin(pose)}<mass value="{mass:.6g}"/>'
+            f'<inertia ixx="{inertia:.6g}" iyy="{inertia:.6g}" izz="{axial:.6g}"'
             ' ixy="0" ixz="0" iyz="0"/></inertial>',
             f"    <visual>{_origin(pose)}<geometry>{shape}</geometry></visual>",
             f"    <collision>{_origin(pose)}<geometry>{shape}</geometry></collision>",
@@ -232,7 +232,7 @@ def build_urdf(config: HandConfig, options: ModelOptions | None = None) -> str:
                     f'    <parent link="{body.parent}"/><child link="{body.name}"/>',
                     f"    {_origin(body.pose)}",
                     f'    <axis xyz="0 0 {body.axis_sign:g}"/>',
-                    f'    <limit lower="{body.lower:.9g}" upper="{body.upper:.9g}"'
+                    f'    <limit lower="{body.lower:.12g}" upper="{body.upper:.12g}"'
                     f' effort="{o.effort}" velocity="{o.velocity}"/>',
                     "  </joint>",
                 ]
