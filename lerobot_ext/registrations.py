@@ -7,7 +7,7 @@ import importlib
 _REGISTERING_MODULES = (
     "dexhand.robots.dexhand_robot",
     "dexhand.robots.sim_robot",
-    "dexhand.teleop.gesture_teleop",
+    "dexhand.teleop.config_gesture_teleop",
     "dexhand.env",
     "dexhand.policies.configuration_dexbc",
 )

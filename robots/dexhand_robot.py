@@ -1,0 +1,487 @@
+"""The ``dexhand`` LeRobot robot: 16 bus servos (Feetech STS/SCS or Dynamixel) as one hand.
+
+Joint angles are degrees in the hand's convention (``configs/hand``), in servo-ID order, under
+the keys ``<joint>.pos``. The bus is lerobot's own, with checked transactions
+(:mod:`dexhand.robots.servo_bus`); ticks are mapped to degrees by DexHand's calibration
+(:mod:`dexhand.robots.calibration`), not by lerobot's normalisation, whose degree mode ignores
+the drive direction and centres every joint on its range instead of its zero.
+
+Safety, in ``send_action``: commands are clamped to the joint limits and to ``max_step_deg``
+per call, non-finite values keep the previous goal, and the returned action is exactly what
+was written (after tick quantisation). Torque limits are written in ``configure``; on
+``disconnect`` the hand holds its pose or goes limp (``disconnect_behavior``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from lerobot.cameras import CameraConfig, make_cameras_from_configs
+from lerobot.motors import Motor, MotorCalibration, MotorNormMode
+from lerobot.robots import Robot, RobotConfig
+from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
+from lerobot.utils.utils import enter_pressed, move_cursor_up
+
+from dexhand.robots.calibration import (
+    CalibrationError,
+    JointMap,
+    calibration_from_poses,
+    load_calibration,
+    make_joint_maps,
+    record_ranges,
+    save_calibration,
+    validate_calibration,
+)
+from dexhand.robots.hand_config import HandConfig, load_hand_config
+from dexhand.robots.servo_bus import (
+    PROTOCOLS,
+    BusOptions,
+    CheckedDynamixelBus,
+    CheckedFeetechBus,
+    PortLostError,
+    make_bus,
+    ticks_per_degree,
+)
+
+logger = logging.getLogger(__name__)
+
+DISCONNECT_BEHAVIORS = ("torque_off", "hold")
+DXL_PWM_MAX = 885  # X-series PWM_Limit at 100 %
+
+
+@RobotConfig.register_subclass("dexhand")
+@dataclass
+class DexHandConfig(RobotConfig):
+    """``--robot.type=dexhand``: the real hand on a serial bus."""
+
+    # Serial port of the USB-to-TTL adapter (``lerobot-find-port``), or a ``dexhand emulate`` pty.
+    port: str
+    # "feetech-sts" (protocol 0, sync read), "feetech-scs" (protocol 1) or "dynamixel" (2.0).
+    protocol: str = "feetech-sts"
+    # Servo model name as lerobot knows it; default: the hand config's model for the protocol.
+    model: str | None = None
+    # Hand description YAML (default: the packaged configs/hand/dexhand.yaml).
+    hand_config: Path | None = None
+    baudrate: int = 1_000_000
+    # A calibration file to use instead of calibration_dir/<id>.json (non-interactive use).
+    calibration_file: Path | None = None
+    # How far a calibrated range may fall short of a joint limit (degrees).
+    calibration_tolerance_deg: float = 5.0
+    # Bus robustness (see dexhand.robots.servo_bus).
+    packet_timeout_ms: float = 50.0
+    retries: int = 3
+    on_servo_error: str = "raise"
+    # Safety.
+    max_step_deg: float | None = 10.0  # per send_action; None: no step limit
+    torque_limit_pct: float = 60.0  # of the servo's maximum torque (PWM for Dynamixel)
+    current_limit: int | None = None  # raw Protection_Current / Current_Limit, if set
+    disconnect_behavior: str = "torque_off"  # or "hold"
+    # Extra observation features.
+    use_velocity: bool = False  # <joint>.vel, deg/s
+    use_load: bool = False  # <joint>.load, % of maximum torque (Dynamixel: of current limit)
+    use_temperature: bool = False  # <joint>.temp, deg C
+    cameras: dict[str, CameraConfig] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"robot.protocol {self.protocol!r} is not one of {PROTOCOLS}")
+        if self.disconnect_behavior not in DISCONNECT_BEHAVIORS:
+            raise ValueError(
+                f"robot.disconnect_behavior {self.disconnect_behavior!r} is not one of "
+                f"{DISCONNECT_BEHAVIORS}"
+            )
+        if self.max_step_deg is not None and not self.max_step_deg > 0:
+            raise ValueError(f"robot.max_step_deg must be > 0 or None, got {self.max_step_deg}")
+        if not 0 < self.torque_limit_pct <= 100:
+            raise ValueError(
+                f"robot.torque_limit_pct must be in (0, 100], got {self.torque_limit_pct}"
+            )
+        if self.on_servo_error not in ("raise", "warn"):
+            raise ValueError(
+                f"robot.on_servo_error must be 'raise' or 'warn', got {self.on_servo_error!r}"
+            )
+
+
+# Registers of the observation, per family: (feature suffix, register name).
+_EXTRA_REGISTERS = {
+    "vel": "Present_Velocity",
+    "load": {"feetech": "Present_Load", "dynamixel": "Present_Current"},
+    "temp": "Present_Temperature",
+}
+
+
+class DexHand(Robot):
+    """The hand on lerobot's Feetech or Dynamixel bus (see the module docstring)."""
+
+    config_class = DexHandConfig
+    name = "dexhand"
+
+    def __init__(self, config: DexHandConfig):
+        self.config = config
+        self.hand: HandConfig = load_hand_config(config.hand_config)
+        self.protocol = config.protocol
+        family = "dynamixel" if config.protocol == "dynamixel" else "feetech"
+        self.family = family
+        self.model = config.model or self.hand.servos[config.protocol].model
+        motors = {
+            name: Motor(sid, self.model, MotorNormMode.DEGREES)
+            for name, sid in zip(self.hand.joint_names, self.hand.servo_ids, strict=True)
+        }
+        options = BusOptions(
+            packet_timeout_ms=config.packet_timeout_ms,
+            retries=config.retries,
+            on_servo_error=config.on_servo_error,
+        )
+        self.bus: CheckedFeetechBus | CheckedDynamixelBus = make_bus(
+            config.protocol, config.port, motors, options
+        )
+        self.bus.port_handler.baudrate = config.baudrate
+        self.resolution = self.bus.model_resolution_table[self.model]
+        self.ticks_per_deg = ticks_per_degree(self.model, self.resolution)
+        self.joints: list[JointMap] = []
+        self._goal_deg: dict[str, float] = {}
+        self._current_limit_raw: dict[int, int] = {}
+        self._warned_nonfinite: set[str] = set()
+        # Interactive hooks; tests and scripts replace them to calibrate without a person.
+        self.prompt = input
+        self.sweep_done = enter_pressed
+        super().__init__(config)  # loads calibration_dir/<id>.json when present
+        if config.calibration_file is not None and not self.calibration:
+            self._load_calibration()
+        self.bus.calibration = self.calibration
+        self.cameras = make_cameras_from_configs(config.cameras)
+
+    # -- features -------------------------------------------------------------------------------
+    @cached_property
+    def _extras(self) -> list[str]:
+        c = self.config
+        return [
+            s
+            for s, on in (
+                ("vel", c.use_velocity),
+                ("load", c.use_load),
+                ("temp", c.use_temperature),
+            )
+            if on
+        ]
+
+    @cached_property
+    def observation_features(self) -> dict[str, Any]:
+        feats: dict[str, Any] = {f"{j}.pos": float for j in self.hand.joint_names}
+        for suffix in self._extras:
+            feats.update({f"{j}.{suffix}": float for j in self.hand.joint_names})
+        for key, cam in self.config.cameras.items():
+            feats[key] = (cam.height, cam.width, 3)
+        return feats
+
+    @cached_property
+    def action_features(self) -> dict[str, type]:
+        return {f"{j}.pos": float for j in self.hand.joint_names}
+
+    # -- calibration ----------------------------------------------------------------------------
+    def _load_calibration(self, fpath: Path | None = None) -> None:
+        """Load and validate; errors name the file and the joint."""
+        if fpath is None:  # an explicit calibration_file wins over calibration_dir/<id>.json
+            fpath = Path(self.config.calibration_file or self.calibration_fpath)
+        cal = load_calibration(fpath)
+        self._validate(cal, str(fpath))
+        self.calibration = cal
+        self._set_joint_maps()
+
+    def _validate(self, cal: dict[str, MotorCalibration], source: str) -> None:
+        validate_calibration(
+            cal,
+            self.hand,
+            self.protocol,
+            self.resolution,
+            self.ticks_per_deg,
+            self.config.calibration_tolerance_deg,
+            source,
+        )
+
+    def _set_joint_maps(self) -> None:
+        self.joints = make_joint_maps(
+            self.calibration, self.hand, self.protocol, self.resolution, self.ticks_per_deg
+        )
+
+    @property
+    def is_calibrated(self) -> bool:
+        """A calibration is loaded and the servos hold its offsets and limits."""
+        if not self.calibration or not self.bus.is_connected:
+            return bool(self.calibration)
+        on_servos = self.bus.read_calibration()
+        for name, c in self.calibration.items():
+            s = on_servos[name]
+            if (s.range_min, s.range_max) != (c.range_min, c.range_max):
+                return False
+            if self.protocol != "feetech-scs" and s.homing_offset != c.homing_offset:
+                return False
+        return True
+
+    def _apply_calibration(self) -> None:
+        """Write the loaded calibration to the servos unless they already hold it."""
+        if self.is_calibrated:
+            return
+        self.bus.disable_torque()
+        self.bus.write_calibration(self.calibration)
+
+    def calibrate(self) -> None:
+        """Plain-terminal calibration (``lerobot-calibrate --robot.type=dexhand``).
+
+        With ``calibration_file`` set it just applies and saves that file; otherwise it asks for
+        the homing pose, a positive pose and a sweep through every joint's range.
+        """
+        if self.config.calibration_file is not None:
+            self._apply_calibration()
+            self._save_calibration()
+            print(f"Applied {self.config.calibration_file}; saved to {self.calibration_fpath}")
+            return
+        bus = self.bus
+        bus.disable_torque()
+        self._reset_servo_calibration()
+        self.prompt(
+            "Put the hand in its homing pose: every joint at 0 deg (fingers straight and "
+            "parallel, thumb in the palm plane, see the README). Press ENTER..."
+        )
+        zero = self._read_raw()
+        self.prompt(
+            "Move EVERY joint about 10-20 deg toward its positive direction (flexion toward the "
+            "palm, abduction toward the thumb, thumb roll inward). Press ENTER..."
+        )
+        plus = self._read_raw()
+        print(
+            "Move every joint slowly through its whole range, to both end stops. "
+            "Press ENTER when done..."
+        )
+        mins, maxs = record_ranges(self._read_raw, self.sweep_done, show=self._show_ranges)
+        cal = calibration_from_poses(
+            self.hand, self.protocol, self.resolution, self.ticks_per_deg, zero, plus, mins, maxs
+        )
+        self._validate(cal, "calibration just recorded")
+        self.calibration = cal
+        self._set_joint_maps()
+        bus.write_calibration(cal)
+        self._save_calibration()
+        print(f"Calibration saved to {self.calibration_fpath}")
+
+    def _save_calibration(self, fpath: Path | None = None) -> None:
+        save_calibration(self.calibration_fpath if fpath is None else Path(fpath), self.calibration)
+
+    def _reset_servo_calibration(self) -> None:
+        """Offset 0 and full limits, so the poses are read in raw ticks."""
+        for motor in self.bus.motors:
+            if self.protocol != "feetech-scs":
+                self.bus.write("Homing_Offset", motor, 0, normalize=False)
+            self.bus.write("Min_Position_Limit", motor, 0, normalize=False)
+            self.bus.write("Max_Position_Limit", motor, self.resolution - 1, normalize=False)
+
+    def _show_ranges(self, now: dict[str, int], mins: dict[str, int], maxs: dict[str, int]) -> None:
+        if not sys.stdout.isatty():
+            return
+        print(f"{'JOINT':<18} | {'MIN':>6} | {'POS':>6} | {'MAX':>6}")
+        for n in self.hand.joint_names:
+            print(f"{n:<18} | {mins[n]:>6} | {now[n]:>6} | {maxs[n]:>6}")
+        move_cursor_up(len(now) + 1)
+
+    # -- connection -----------------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        return self.bus.is_connected and all(c.is_connected for c in self.cameras.values())
+
+    @check_if_already_connected
+    def connect(self, calibrate: bool = True) -> None:
+        self.bus.connect()
+        try:
+            if self.calibration:
+                self._apply_calibration()
+            elif calibrate:
+                if not sys.stdin.isatty():
+                    raise CalibrationError(
+                        f"no calibration for robot id {self.id!r} (looked for "
+                        f"{self.calibration_fpath}) and no terminal to calibrate in: run "
+                        "`lerobot-calibrate --robot.type=dexhand ...` or pass "
+                        "--robot.calibration_file=FILE"
+                    )
+                self.calibrate()
+            if self.calibration:
+                self.configure()
+        except BaseException:
+            self.bus.disconnect(disable_torque=False)
+            raise
+        for cam in self.cameras.values():
+            cam.connect()
+        logger.info("%s connected on %s (%s)", self, self.config.port, self.protocol)
+
+    def configure(self) -> None:
+        """Servo settings, torque/current limits, then hold the present pose with torque on."""
+        bus, pct = self.bus, self.config.torque_limit_pct
+        bus.disable_torque()
+        bus.configure_motors()
+        for motor in bus.motors:
+            if self.family == "dynamixel":
+                bus.write("Operating_Mode", motor, 3, normalize=False)  # position control
+                bus.write("PWM_Limit", motor, round(DXL_PWM_MAX * pct / 100), normalize=False)
+                if self.config.current_limit is not None:
+                    bus.write("Current_Limit", motor, self.config.current_limit, normalize=False)
+                self._current_limit_raw[bus.motors[motor].id] = int(
+                    bus.read("Current_Limit", motor, normalize=False)
+                )
+            else:
+                if self.protocol == "feetech-sts":
+                    bus.write("Operating_Mode", motor, 0, normalize=False)
+                    bus.write("Torque_Limit", motor, round(10 * pct), normalize=False)
+                    if self.config.current_limit is not None:
+                        bus.write(
+                            "Protection_Current", motor, self.config.current_limit, normalize=False
+                        )
+                bus.write("Max_Torque_Limit", motor, round(10 * pct), normalize=False)
+        present = self._read_registers(["Present_Position"])["Present_Position"]
+        self._write_goal_ticks(present)
+        self._goal_deg = {j.name: j.to_deg(present[j.id]) for j in self.joints}
+        bus.enable_torque()
+
+    def setup_motors(self) -> None:
+        """``lerobot-setup-motors``: give each servo its ID and the bus baud rate, one by one."""
+        for motor in reversed(self.bus.motors):
+            self.prompt(f"Connect the controller board to the '{motor}' servo only, press ENTER.")
+            self.bus.setup_motor(motor)
+            print(f"'{motor}' servo ID set to {self.bus.motors[motor].id}")
+
+    @check_if_not_connected
+    def disconnect(self) -> None:
+        hold = self.config.disconnect_behavior == "hold"
+        try:
+            self.bus.disconnect(disable_torque=not hold)
+        except PortLostError:
+            self.bus.port_handler.closePort()
+            logger.warning("%s: port lost before disconnect; servos keep their last state", self)
+        for cam in self.cameras.values():
+            cam.disconnect()
+        logger.info("%s disconnected (%s)", self, self.config.disconnect_behavior)
+
+    # -- reading --------------------------------------------------------------------------------
+    def _register(self, name: str) -> tuple[int, int]:
+        return self.bus.model_ctrl_table[self.model][name]
+
+    def _read_registers(self, names: list[str]) -> dict[str, dict[int, int]]:
+        """Registers of every servo in one block read per servo (one sync read when possible)."""
+        spans = [self._register(n) for n in names]
+        start = min(a for a, _ in spans)
+        length = max(a + n for a, n in spans) - start
+        ids = self.bus.ids
+        if self.protocol == "feetech-scs":  # protocol 1 has no sync read
+            blocks = {i: self.bus.read_block(i, start, length) for i in ids}
+        else:
+            blocks = self.bus.sync_read_block(ids, start, length)
+        out: dict[str, dict[int, int]] = {}
+        for name, (addr, n) in zip(names, spans, strict=True):
+            raw = {
+                i: self.bus._from_bytes(b[addr - start : addr - start + n])
+                for i, b in blocks.items()
+            }
+            out[name] = self.bus._decode_sign(name, raw)
+        return out
+
+    def _read_raw(self) -> dict[str, int]:
+        ticks = self._read_registers(["Present_Position"])["Present_Position"]
+        return {self.bus._id_to_name(i): t for i, t in ticks.items()}
+
+    def _require_calibration(self) -> None:
+        if not self.joints:
+            raise CalibrationError(
+                f"{self} is not calibrated: run `lerobot-calibrate --robot.type=dexhand` or pass "
+                "--robot.calibration_file"
+            )
+
+    @check_if_not_connected
+    def get_observation(self) -> dict[str, Any]:
+        self._require_calibration()
+        names = ["Present_Position"]
+        regs = {s: self._extra_register(s) for s in self._extras}
+        values = self._read_registers(names + list(regs.values()))
+        obs: dict[str, Any] = {}
+        pos = values["Present_Position"]
+        for j in self.joints:
+            obs[f"{j.name}.pos"] = j.to_deg(pos[j.id])
+        for suffix, reg in regs.items():
+            for j in self.joints:
+                obs[f"{j.name}.{suffix}"] = self._to_unit(suffix, j, values[reg][j.id])
+        for key, cam in self.cameras.items():
+            obs[key] = cam.read_latest()
+        return obs
+
+    def _extra_register(self, suffix: str) -> str:
+        reg = _EXTRA_REGISTERS[suffix]
+        return reg[self.family] if isinstance(reg, dict) else reg
+
+    def _to_unit(self, suffix: str, j: JointMap, raw: int) -> float:
+        if suffix == "temp":
+            return float(raw)
+        if suffix == "vel":
+            if self.family == "dynamixel":  # 0.229 rpm per unit
+                return j.sign * raw * 0.229 * 6.0
+            return j.sign * raw / j.ticks_per_deg  # steps/s
+        if self.family == "dynamixel":
+            limit = self._current_limit_raw.get(j.id) or 1
+            return j.sign * 100.0 * raw / limit
+        return j.sign * raw / 10.0  # 0.1 % units
+
+    # -- writing --------------------------------------------------------------------------------
+    @check_if_not_connected
+    def send_action(self, action: dict[str, Any]) -> dict[str, float]:
+        """Clamp, step-limit, quantise and write; returns the goals exactly as written."""
+        self._require_calibration()
+        wanted = self._parse_action(action)
+        step = self.config.max_step_deg
+        ticks: dict[int, int] = {}
+        sent: dict[str, float] = {}
+        for j in self.joints:
+            prev = self._goal_deg[j.name]
+            goal = wanted.get(j.name, prev)
+            lo, hi = j.lower_deg, j.upper_deg
+            if step is not None:
+                lo, hi = max(lo, prev - step), min(hi, prev + step)
+            goal = min(max(goal, lo), hi)
+            t = j.to_ticks(goal, lo, hi)
+            ticks[j.id] = t
+            sent[j.name] = j.to_deg(t)
+        self._write_goal_ticks(ticks)
+        self._goal_deg = sent
+        return {f"{n}.pos": v for n, v in sent.items()}
+
+    def _parse_action(self, action: dict[str, Any]) -> dict[str, float]:
+        known = set(self.action_features)
+        unknown = [k for k in action if k not in known]
+        if unknown:
+            raise ValueError(
+                f"{self}: unknown action keys {unknown}; expected '<joint>.pos' keys such as "
+                f"{sorted(known)[:2]}"
+            )
+        out = {}
+        for key, value in action.items():
+            name = key.removesuffix(".pos")
+            try:
+                v = float(value)
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"{self}: action '{key}' is not a number: {value!r}") from err
+            if not math.isfinite(v):
+                if name not in self._warned_nonfinite:
+                    logger.warning("%s: action '%s' is %s; holding the previous goal", self, key, v)
+                    self._warned_nonfinite.add(name)
+                continue
+            out[name] = v
+        return out
+
+    def _write_goal_ticks(self, ticks: dict[int, int]) -> None:
+        addr, length = self._register("Goal_Position")
+        encoded = self.bus._encode_sign("Goal_Position", dict(ticks))
+        self.bus.sync_write_block(
+            addr, length, {i: self.bus._to_bytes(v, length) for i, v in encoded.items()}
+        )

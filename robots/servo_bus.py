@@ -1,0 +1,645 @@
+"""lerobot's Feetech and Dynamixel buses, made to never return stale or mismatched data.
+
+Measured (SPEC §5): when a reply arrives after the packet timeout, its bytes stay in the input
+buffer and lerobot's bus hands them to the *next* request as if they were its answer. The
+subclasses here keep lerobot's classes (calibration helpers, setup-motors, tables) and replace
+only the five transaction methods (``ping``, ``_read``, ``_write``, ``_sync_read``,
+``_sync_write``) with checked ones:
+
+* before each transaction the input buffer is flushed, and after a failed one the line is
+  drained until it has been quiet for one packet timeout ("dirty" state);
+* each reply must pass the SDK's checksum/CRC, come from the motor asked, carry exactly the
+  number of bytes asked for, and (in the dirty state) not be followed by further bytes;
+* a failed attempt is retried with a bounded exponential backoff; then an error names the
+  motor, the register and what happened;
+* status error bits are decoded by name (Feetech error byte, Dynamixel Hardware_Error_Status);
+* the Feetech SDK's module-global byte order is re-asserted before every transaction, so buses
+  of different protocols can live in one process;
+* bytes are encoded and decoded here with an explicit byte order.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+import serial
+from lerobot.motors import Motor, MotorCalibration
+from lerobot.motors.dynamixel import DynamixelMotorsBus
+from lerobot.motors.feetech import FeetechMotorsBus
+
+logger = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+PROTOCOLS = ("feetech-sts", "feetech-scs", "dynamixel")
+FEETECH_PROTOCOL = {"feetech-sts": 0, "feetech-scs": 1}
+
+# Feetech status error byte (STS/SCS manuals; scservo_sdk ERRBIT_*).
+FEETECH_ERROR_BITS = {
+    1: "voltage",
+    2: "angle_sensor",
+    4: "overheat",
+    8: "overcurrent",
+    32: "overload",
+}
+# Dynamixel 2.0 Hardware_Error_Status register bits.
+DYNAMIXEL_HW_ERROR_BITS = {
+    1: "voltage",
+    4: "overheat",
+    8: "encoder",
+    16: "electrical_shock",
+    32: "overload",
+}
+# Dynamixel 2.0 status packet error numbers (bits 0..6); bit 7 is the hardware alert.
+DYNAMIXEL_ERRORS = {
+    1: "result fail",
+    2: "instruction error",
+    3: "crc error",
+    4: "data range error",
+    5: "data length error",
+    6: "data limit error",
+    7: "access error (EEPROM is locked while torque is on)",
+}
+DXL_ALERT = 0x80
+
+INST_PING, INST_READ, INST_WRITE = 1, 2, 3
+
+
+# Encoder span of one full count range, where it is not a whole turn (SCS0009: 1024 over 300 deg).
+_SPAN_DEG = {"scs0009": 300.0, "scs_series": 300.0}
+
+
+def ticks_per_degree(model: str, resolution: int) -> float:
+    """Encoder ticks per degree of a servo model."""
+    return resolution / _SPAN_DEG.get(model, 360.0)
+
+
+class BusError(ConnectionError):
+    """A transaction that failed after all retries; the message names motor and register."""
+
+
+class NoReplyError(BusError):
+    """A motor never answered (dropped, late beyond the timeout, or absent)."""
+
+
+class BadReplyError(BusError):
+    """Replies kept arriving corrupted, truncated, from the wrong motor or out of step."""
+
+
+class PortLostError(BusError):
+    """The serial port itself failed (cable pulled, adapter reset)."""
+
+
+class MissingMotorsError(BusError):
+    """Some configured motors did not answer at connect."""
+
+    def __init__(self, message: str, missing: list[int]):
+        super().__init__(message)
+        self.missing = missing
+
+
+class ServoStatusError(RuntimeError):
+    """A servo answered but flags a fault (overload, overheat, voltage, ...)."""
+
+    def __init__(self, message: str, motor_id: int, flags: list[str]):
+        super().__init__(message)
+        self.motor_id = motor_id
+        self.flags = flags
+
+
+class _AttemptFailed(Exception):
+    """One failed attempt (internal): ``kind`` is 'timeout' or 'bad'."""
+
+    def __init__(self, kind: str, reason: str):
+        super().__init__(reason)
+        self.kind = kind
+        self.reason = reason
+
+
+@dataclass
+class BusOptions:
+    """How hard the driver tries before it gives up (see the module docstring)."""
+
+    packet_timeout_ms: float = 50.0  # per transaction, plus the wire time of the reply
+    retries: int = 3  # extra attempts after a failure
+    backoff_ms: float = 1.0  # first backoff; doubles each retry
+    resync_ms: float | None = None  # quiet time that ends a drain (default: the packet timeout)
+    guard_ms: float = 2.0  # quiet time required after a reply while the line is dirty
+    on_servo_error: str = "raise"  # "raise" | "warn"
+
+    def __post_init__(self) -> None:
+        if self.packet_timeout_ms <= 0:
+            raise ValueError(f"packet_timeout_ms must be > 0, got {self.packet_timeout_ms}")
+        if self.retries < 0:
+            raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if self.on_servo_error not in ("raise", "warn"):
+            raise ValueError(
+                f"on_servo_error must be 'raise' or 'warn', got {self.on_servo_error!r}"
+            )
+
+
+@dataclass
+class BusStats:
+    """Counters: what the checks caught (for tests, benchmarks and logs)."""
+
+    transactions: int = 0
+    retries: int = 0
+    timeouts: int = 0
+    bad_replies: int = 0
+    stale_bytes: int = 0
+    failures: int = 0
+    servo_errors: dict[int, list[str]] = field(default_factory=dict)
+
+
+class CheckedBusMixin:
+    """Checked transactions for a lerobot ``SerialMotorsBus`` (see the module docstring)."""
+
+    options: BusOptions
+    stats: BusStats
+
+    def _init_checks(self, options: BusOptions | None) -> None:
+        self.options = options or BusOptions()
+        self.stats = BusStats()
+        self._dirty = False
+        timeout = self.options.packet_timeout_ms
+        handler = self.port_handler
+
+        def set_packet_timeout(packet_length: int) -> None:  # replaces the SDK's fixed margins
+            handler.packet_start_time = handler.getCurrentTime()
+            handler.packet_timeout = handler.tx_time_per_byte * (packet_length + 3) + timeout
+
+        handler.setPacketTimeout = set_packet_timeout
+
+    # -- protocol specifics (overridden per family) ----------------------------------------------
+    _big_endian = False
+
+    def _assert_byte_order(self) -> None:
+        pass
+
+    def _rx_packet(self) -> tuple[list[int], int]:
+        raise NotImplementedError
+
+    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
+        """(id, error byte, params) of a status packet."""
+        raise NotImplementedError
+
+    def _tx_instruction(self, motor_id: int, inst: int, params: list[int]) -> int:
+        raise NotImplementedError
+
+    def _status_flags(self, motor_id: int, error: int) -> list[str]:
+        raise NotImplementedError
+
+    def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
+        raise NotImplementedError
+
+    # -- bytes --------------------------------------------------------------------------------
+    def _to_bytes(self, value: int, length: int) -> list[int]:
+        if value < 0 or value >= 1 << (8 * length):
+            raise ValueError(f"value {value} does not fit in {length} unsigned bytes")
+        return list(int(value).to_bytes(length, "big" if self._big_endian else "little"))
+
+    def _from_bytes(self, data: bytes) -> int:
+        return int.from_bytes(data, "big" if self._big_endian else "little")
+
+    def _motor_label(self, motor_id: int) -> str:
+        name = self._id_to_name_dict.get(motor_id)
+        return f"motor {motor_id} ({name})" if name else f"motor {motor_id}"
+
+    # -- the transaction loop -------------------------------------------------------------------
+    def _prepare(self) -> None:
+        self._assert_byte_order()
+        ser = self.port_handler.ser
+        if self._dirty:
+            self._drain(ser)
+        else:
+            ser.reset_input_buffer()
+        self.port_handler.is_using = False
+
+    def _drain(self, ser: serial.Serial) -> None:
+        """Discard input until the line has been quiet for one packet timeout (bounded)."""
+        resync = self.options.resync_ms
+        quiet_s = (self.options.packet_timeout_ms if resync is None else resync) / 1000.0
+        deadline = time.monotonic() + 4 * quiet_s
+        last_byte = time.monotonic()
+        while time.monotonic() < deadline:
+            n = ser.in_waiting
+            if n:
+                ser.read(n)
+                self.stats.stale_bytes += n
+                last_byte = time.monotonic()
+            elif time.monotonic() - last_byte >= quiet_s:
+                break
+            else:
+                time.sleep(0.0005)
+        ser.reset_input_buffer()
+
+    def _check_trailing(self, ser: serial.Serial) -> None:
+        """Bytes after the expected replies mean the replies may belong to another request."""
+        if self._dirty and self.options.guard_ms > 0:
+            time.sleep(self.options.guard_ms / 1000.0)
+        if ser.in_waiting:
+            raise _AttemptFailed("bad", f"{ser.in_waiting} unexpected bytes after the reply")
+
+    def _transact(self, attempt: Callable[[], T], what: str, motor_ids: list[int]) -> T:
+        opts = self.options
+        last: _AttemptFailed | None = None
+        self.stats.transactions += 1
+        for n_try in range(1 + opts.retries):
+            if n_try:
+                self.stats.retries += 1
+                time.sleep(opts.backoff_ms * (2 ** (n_try - 1)) / 1000.0)
+            try:
+                self._prepare()
+                result = attempt()
+                self._check_trailing(self.port_handler.ser)
+            except _AttemptFailed as err:
+                self._dirty = True
+                last = err
+                if err.kind == "timeout":
+                    self.stats.timeouts += 1
+                else:
+                    self.stats.bad_replies += 1
+                logger.debug("%s attempt %d failed: %s", what, n_try + 1, err.reason)
+                continue
+            except (OSError, serial.SerialException) as err:
+                self.stats.failures += 1
+                raise PortLostError(f"{what}: serial port '{self.port}' failed: {err}") from err
+            finally:
+                self.port_handler.is_using = False
+            self._dirty = False
+            return result
+        self.stats.failures += 1
+        assert last is not None
+        cls = NoReplyError if last.kind == "timeout" else BadReplyError
+        raise cls(
+            f"{what}: {last.reason} (after {1 + opts.retries} attempts, packet timeout "
+            f"{opts.packet_timeout_ms:g} ms, port '{self.port}')"
+        )
+
+    def _receive(
+        self, motor_id: int, n_params: int, later: tuple[int, ...] = ()
+    ) -> tuple[int, bytes]:
+        """One status packet from ``motor_id`` with exactly ``n_params`` bytes of data.
+
+        ``later`` are the motors expected to answer after this one in a sync read: a reply from
+        one of them means this motor stayed silent.
+        """
+        rx, comm = self._rx_packet()
+        label = self._motor_label(motor_id)
+        if comm != self._comm_success:
+            if not rx:
+                raise _AttemptFailed("timeout", f"no reply from {label}")
+            raise _AttemptFailed("bad", f"corrupted or truncated reply from {label}")
+        rid, error, params = self._parse(rx)
+        if rid != motor_id:
+            if rid in later:
+                raise _AttemptFailed("timeout", f"no reply from {label} (motor {rid} answered)")
+            raise _AttemptFailed("bad", f"reply from motor {rid} where {label} was expected")
+        if len(params) != n_params:
+            raise _AttemptFailed(
+                "bad", f"reply from {label} has {len(params)} data bytes, expected {n_params}"
+            )
+        return error, params
+
+    def _handle_status(self, motor_id: int, error: int, what: str) -> None:
+        if not error:
+            self.stats.servo_errors.pop(motor_id, None)
+            return
+        flags = self._status_flags(motor_id, error)
+        self.stats.servo_errors[motor_id] = flags
+        message = f"{what}: {self._motor_label(motor_id)} reports {', '.join(flags)}"
+        if self.options.on_servo_error == "raise":
+            raise ServoStatusError(message, motor_id, flags)
+        logger.warning(message)
+
+    # -- raw block transactions (used by the robot) ---------------------------------------------
+    def read_block(self, motor_id: int, addr: int, length: int, what: str = "") -> bytes:
+        """Read ``length`` bytes at ``addr`` from one motor, checked."""
+        what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
+
+        def attempt() -> tuple[int, bytes]:
+            self._send(self._tx_instruction(motor_id, INST_READ, self._addr_params(addr, length)))
+            self.port_handler.setPacketTimeout(length + 11)
+            return self._receive(motor_id, length)
+
+        error, params = self._transact(attempt, what, [motor_id])
+        self._handle_status(motor_id, error, what)
+        return params
+
+    def sync_read_block(
+        self, motor_ids: list[int], addr: int, length: int, what: str = ""
+    ) -> dict[int, bytes]:
+        """One sync read of ``length`` bytes at ``addr`` from every motor, checked."""
+        what = what or f"sync read @{addr}+{length} from motors {motor_ids}"
+
+        def attempt() -> dict[int, tuple[int, bytes]]:
+            self._setup_sync_reader(motor_ids, addr, length)
+            self._send(self.sync_reader.txPacket())
+            ids = tuple(motor_ids)
+            return {id_: self._receive(id_, length, ids[k + 1 :]) for k, id_ in enumerate(ids)}
+
+        replies = self._transact(attempt, what, motor_ids)
+        for id_, (error, _) in replies.items():
+            self._handle_status(id_, error, what)
+        return {id_: params for id_, (_, params) in replies.items()}
+
+    def write_block(self, motor_id: int, addr: int, data: list[int], what: str = "") -> None:
+        """Write bytes to one motor and check its status reply."""
+        what = what or f"write @{addr} to {self._motor_label(motor_id)}"
+
+        def attempt() -> int:
+            self._send(self._tx_instruction(motor_id, INST_WRITE, self._addr_params(addr) + data))
+            self.port_handler.setPacketTimeout(11)
+            return self._receive(motor_id, 0)[0]
+
+        error = self._transact(attempt, what, [motor_id])
+        self._handle_status(motor_id, error, what)
+
+    def sync_write_block(self, addr: int, length: int, ids_data: dict[int, list[int]]) -> None:
+        """Broadcast sync write (no reply exists to check; the input is flushed first)."""
+        param: list[int] = []
+        for id_, data in ids_data.items():
+            if len(data) != length:
+                raise ValueError(f"motor {id_}: {len(data)} bytes for a {length}-byte register")
+            param += [id_, *data]
+        self.stats.transactions += 1
+        try:
+            self._prepare()
+            self._dirty = False  # the line was drained; a write-only loop must not keep paying
+            comm = self.packet_handler.syncWriteTxOnly(
+                self.port_handler, addr, length, param, len(param)
+            )
+        except (OSError, serial.SerialException) as err:
+            raise PortLostError(
+                f"sync write @{addr}: serial port '{self.port}' failed: {err}"
+            ) from err
+        finally:
+            self.port_handler.is_using = False
+        if comm != self._comm_success:
+            raise BusError(
+                f"sync write @{addr} to motors {list(ids_data)}: "
+                f"{self.packet_handler.getTxRxResult(comm)}"
+            )
+
+    def _send(self, comm: int) -> None:
+        if comm != self._comm_success:
+            raise _AttemptFailed(
+                "bad", f"could not send: {self.packet_handler.getTxRxResult(comm)}"
+            )
+
+    # -- lerobot's transaction methods, rerouted ------------------------------------------------
+    def _read(
+        self,
+        address: int,
+        length: int,
+        motor_id: int,
+        *,
+        num_retry: int = 0,
+        raise_on_error: bool = True,
+        err_msg: str = "",
+    ) -> tuple[int, int, int]:
+        try:
+            data = self.read_block(motor_id, address, length, err_msg)
+        except (BusError, ServoStatusError):
+            if raise_on_error:
+                raise
+            return 0, -1, 0
+        return self._from_bytes(data), self._comm_success, 0
+
+    def _write(
+        self,
+        addr: int,
+        length: int,
+        motor_id: int,
+        value: int,
+        *,
+        num_retry: int = 0,
+        raise_on_error: bool = True,
+        err_msg: str = "",
+    ) -> tuple[int, int]:
+        try:
+            self.write_block(motor_id, addr, self._to_bytes(value, length), err_msg)
+        except (BusError, ServoStatusError):
+            if raise_on_error:
+                raise
+            return -1, 0
+        return self._comm_success, 0
+
+    def _sync_read(
+        self,
+        addr: int,
+        length: int,
+        motor_ids: list[int],
+        *,
+        num_retry: int = 0,
+        raise_on_error: bool = True,
+        err_msg: str = "",
+    ) -> tuple[dict[int, int], int]:
+        blocks = self.sync_read_block(motor_ids, addr, length, err_msg)
+        return {id_: self._from_bytes(b) for id_, b in blocks.items()}, self._comm_success
+
+    def _sync_write(
+        self,
+        addr: int,
+        length: int,
+        ids_values: dict[int, int],
+        num_retry: int = 0,
+        raise_on_error: bool = True,
+        err_msg: str = "",
+    ) -> int:
+        self.sync_write_block(
+            addr, length, {i: self._to_bytes(v, length) for i, v in ids_values.items()}
+        )
+        return self._comm_success
+
+    def _connect(self, handshake: bool = True) -> None:
+        """Open the port (errors name it), then the handshake, whose errors stay unwrapped."""
+        try:
+            if not self.port_handler.openPort():
+                raise OSError("the SDK could not open it")
+        except (OSError, serial.SerialException) as err:
+            raise ConnectionError(
+                f"could not open serial port '{self.port}': {err} (is it the right port? "
+                "`lerobot-find-port` lists them; `dexhand emulate` prints an emulated one)"
+            ) from err
+        if handshake:
+            self._handshake()
+
+    def ping(self, motor, num_retry: int = 0, raise_on_error: bool = False) -> int | None:
+        """Model number of one motor, or None when it does not answer."""
+        id_ = self._get_motor_id(motor)
+        try:
+            return self._ping_model(id_)
+        except (BusError, ServoStatusError):
+            if raise_on_error:
+                raise
+            return None
+
+    def _ping_model(self, motor_id: int) -> int:
+        raise NotImplementedError
+
+    def _assert_motors_exist(self) -> None:
+        """Ping every configured motor; one error lists all missing or wrong ones."""
+        expected = {m.id: self.model_number_table[m.model] for m in self.motors.values()}
+        found = {}
+        for id_ in self.ids:
+            model_nb = self.ping(id_)
+            if model_nb is not None:
+                found[id_] = model_nb
+        missing = [id_ for id_ in self.ids if id_ not in found]
+        wrong = {i: (expected[i], n) for i, n in found.items() if expected[i] != n}
+        if not missing and not wrong:
+            return
+        lines = [f"motor check failed on port '{self.port}':"]
+        if missing:
+            labels = ", ".join(self._motor_label(i) for i in missing)
+            lines.append(f"missing motor IDs {missing}: {labels} did not answer a ping")
+        for i, (exp, got) in wrong.items():
+            lines.append(f"{self._motor_label(i)}: model number {got}, expected {exp}")
+        raise MissingMotorsError("\n".join(lines), missing)
+
+
+class CheckedFeetechBus(CheckedBusMixin, FeetechMotorsBus):
+    """FeetechMotorsBus (STS: protocol 0, SCS: protocol 1) with checked transactions."""
+
+    def __init__(
+        self,
+        port: str,
+        motors: dict[str, Motor],
+        calibration: dict[str, MotorCalibration] | None = None,
+        protocol_version: int = 0,
+        options: BusOptions | None = None,
+    ):
+        super().__init__(port, motors, calibration, protocol_version)
+        self._big_endian = protocol_version == 1
+        self._init_checks(options)
+
+    def _assert_byte_order(self) -> None:
+        import scservo_sdk as scs
+
+        scs.SCS_SETEND(self.protocol_version)
+
+    def _rx_packet(self) -> tuple[list[int], int]:
+        return self.packet_handler.rxPacket(self.port_handler)
+
+    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
+        return rx[2], rx[4], bytes(rx[5 : 5 + rx[3] - 2])
+
+    def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
+        return [addr] if length is None else [addr, length]
+
+    def _tx_instruction(self, motor_id: int, inst: int, params: list[int]) -> int:
+        packet = [0, 0, motor_id, len(params) + 2, inst, *params, 0]
+        return self.packet_handler.txPacket(self.port_handler, packet)
+
+    def _status_flags(self, motor_id: int, error: int) -> list[str]:
+        flags = [name for bit, name in FEETECH_ERROR_BITS.items() if error & bit]
+        return flags or [f"error byte 0x{error:02x}"]
+
+    def _ping_model(self, motor_id: int) -> int:
+        what = f"ping {self._motor_label(motor_id)}"
+
+        def attempt() -> int:
+            self._send(self._tx_instruction(motor_id, INST_PING, []))
+            self.port_handler.setPacketTimeout(6)
+            return self._receive(motor_id, 0)[0]
+
+        self._handle_status(motor_id, self._transact(attempt, what, [motor_id]), what)
+        return self._from_bytes(self.read_block(motor_id, 3, 2, f"read model number of {what[5:]}"))
+
+    def read_calibration(self) -> dict[str, MotorCalibration]:
+        if self.protocol_version == 0:
+            return super().read_calibration()
+        cal = {}  # SCS: no Homing_Offset register, the offset lives in software
+        for motor, m in self.motors.items():
+            lo = self.read("Min_Position_Limit", motor, normalize=False)
+            hi = self.read("Max_Position_Limit", motor, normalize=False)
+            cal[motor] = MotorCalibration(m.id, 0, 0, int(lo), int(hi))
+        return cal
+
+
+class CheckedDynamixelBus(CheckedBusMixin, DynamixelMotorsBus):
+    """DynamixelMotorsBus (protocol 2.0) with checked transactions."""
+
+    def __init__(
+        self,
+        port: str,
+        motors: dict[str, Motor],
+        calibration: dict[str, MotorCalibration] | None = None,
+        options: BusOptions | None = None,
+    ):
+        super().__init__(port, motors, calibration)
+        self._init_checks(options)
+
+    def _rx_packet(self) -> tuple[list[int], int]:
+        return self.packet_handler.rxPacket(self.port_handler, False)
+
+    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
+        n = (rx[5] | rx[6] << 8) - 4
+        return rx[4], rx[8], bytes(rx[9 : 9 + n])
+
+    def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
+        out = [addr & 0xFF, addr >> 8]
+        return out if length is None else out + [length & 0xFF, length >> 8]
+
+    def _tx_instruction(self, motor_id: int, inst: int, params: list[int]) -> int:
+        n = len(params) + 3
+        packet = [0, 0, 0, 0, motor_id, n & 0xFF, n >> 8, inst, *params, 0, 0]
+        return self.packet_handler.txPacket(self.port_handler, packet)
+
+    def _status_flags(self, motor_id: int, error: int) -> list[str]:
+        flags = []
+        number = error & 0x7F
+        if number:
+            flags.append(DYNAMIXEL_ERRORS.get(number, f"error {number}"))
+        if error & DXL_ALERT:
+            addr, _ = self.model_ctrl_table[self._id_to_model(motor_id)]["Hardware_Error_Status"]
+            try:
+                hw = self._transact(
+                    lambda: self._read_hw_status(motor_id, addr),
+                    f"read Hardware_Error_Status of {self._motor_label(motor_id)}",
+                    [motor_id],
+                )
+            except BusError:
+                hw = 0
+            flags += [name for bit, name in DYNAMIXEL_HW_ERROR_BITS.items() if hw & bit]
+            if not hw:
+                flags.append("hardware alert")
+        return flags
+
+    def _read_hw_status(self, motor_id: int, addr: int) -> int:
+        self._send(self._tx_instruction(motor_id, INST_READ, self._addr_params(addr, 1)))
+        self.port_handler.setPacketTimeout(12)
+        return self._receive(motor_id, 1)[1][0]
+
+    def _ping_model(self, motor_id: int) -> int:
+        what = f"ping {self._motor_label(motor_id)}"
+
+        def attempt() -> tuple[int, bytes]:
+            self._send(self._tx_instruction(motor_id, INST_PING, []))
+            self.port_handler.setPacketTimeout(14)
+            return self._receive(motor_id, 3)
+
+        error, params = self._transact(attempt, what, [motor_id])
+        self._handle_status(motor_id, error, what)
+        return params[0] | params[1] << 8
+
+
+def make_bus(
+    protocol: str,
+    port: str,
+    motors: dict[str, Motor],
+    options: BusOptions | None = None,
+) -> CheckedFeetechBus | CheckedDynamixelBus:
+    """The checked bus for ``protocol`` ('feetech-sts', 'feetech-scs' or 'dynamixel')."""
+    if protocol in FEETECH_PROTOCOL:
+        return CheckedFeetechBus(
+            port, motors, protocol_version=FEETECH_PROTOCOL[protocol], options=options
+        )
+    if protocol == "dynamixel":
+        return CheckedDynamixelBus(port, motors, options=options)
+    raise ValueError(f"unknown bus protocol {protocol!r}; choose from {', '.join(PROTOCOLS)}")

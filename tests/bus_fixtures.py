@@ -1,0 +1,75 @@
+"""Fixtures for the bus, robot and emulator tests: emulators, checked buses and robots."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dexhand.robots.servo_emulator import PROTOCOLS, ServoEmulator
+
+FAST_TIMEOUT_MS = 20.0  # short packet timeout keeps fault tests quick (loaded CI: not less)
+
+
+@pytest.fixture
+def emulator_factory() -> Iterator[Callable[..., ServoEmulator]]:
+    """``make(protocol, **kwargs)`` -> a started emulator, stopped after the test."""
+    started: list[ServoEmulator] = []
+
+    def make(protocol: str = "feetech-sts", **kwargs) -> ServoEmulator:
+        emu = ServoEmulator(protocol, **kwargs).start()
+        started.append(emu)
+        return emu
+
+    yield make
+    for emu in started:
+        emu.stop()
+
+
+@pytest.fixture(params=PROTOCOLS)
+def protocol(request) -> str:
+    return request.param
+
+
+def write_true_calibration(emu: ServoEmulator, directory: Path, robot_id: str) -> Path:
+    import json
+
+    path = directory / f"{robot_id}.json"
+    path.write_text(json.dumps(emu.true_calibration(), indent=4))
+    return path
+
+
+@pytest.fixture
+def robot_factory(tmp_path: Path):
+    """``make(emu, **config)`` -> a DexHand on the emulator, with its true calibration."""
+    from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
+
+    robots = []
+
+    def make(emu: ServoEmulator, calibrated: bool = True, **config) -> DexHand:
+        robot_id = config.pop("id", "test")
+        if calibrated:
+            write_true_calibration(emu, tmp_path, robot_id)
+        cfg = DexHandConfig(
+            port=emu.port, protocol=emu.protocol, id=robot_id, calibration_dir=tmp_path, **config
+        )
+        robot = DexHand(cfg)
+        robots.append(robot)
+        return robot
+
+    yield make
+    for robot in robots:
+        if robot.is_connected:
+            robot.disconnect()
+
+
+def tick_deg(emu: ServoEmulator) -> float:
+    """One encoder tick in degrees (the resolution of every comparison with the truth)."""
+    return 1.0 / emu.layout.ticks_per_deg
+
+
+def random_pose(hand, rng: np.random.Generator) -> np.ndarray:
+    """Joint angles (deg) drawn inside the joint limits."""
+    return rng.uniform(np.degrees(hand.lower), np.degrees(hand.upper))
