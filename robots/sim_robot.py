@@ -1,0 +1,439 @@
+"""``dexhand_sim``: the MuJoCo twin of the hand as a LeRobot robot.
+
+Same observation and action keys as the servo-bus robot (``<joint>.pos`` in degrees, 16 joints
+in servo-ID order) and the same safety rules (joint-limit clamp, per-tick maximum step, NaN/inf
+rejected before anything reaches the actuators). The physics model is the MJCF of
+:func:`dexhand.robots.model_export.build_mjcf`, turned into a scene here (lights, a camera, the
+hand's orientation, damping) so that the generator stays the single source of the hand.
+
+One ``send_action`` is one control tick: the position targets are set and the physics advances
+by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (``realtime``).
+:class:`HandSim` and :func:`safe_command` are shared with the simulated task suite
+(:mod:`dexhand.env`) so that recording on ``dexhand_sim`` and evaluating in the env see the
+same dynamics.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+if not os.environ.get("DISPLAY"):
+    # MuJoCo picks its GL backend when it is first imported: headless rendering needs EGL.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from lerobot.robots import Robot, RobotConfig  # noqa: E402
+from lerobot.utils.decorators import (  # noqa: E402
+    check_if_already_connected,
+    check_if_not_connected,
+)
+
+from dexhand.robots.hand_config import HandConfig, load_hand_config  # noqa: E402
+from dexhand.robots.model_export import build_mjcf  # noqa: E402
+
+# Physics step. The control period is split into an integer number of steps no longer than this.
+MAX_TIMESTEP = 0.002
+# Gravity in palm coordinates. "palm_up": the palm normal (+x) points up, so an object can rest
+# on the palm; "fingers_up": the MJCF's own frame (world z = palm z).
+GRAVITY = {"palm_up": (-9.81, 0.0, 0.0), "fingers_up": (0.0, 0.0, -9.81), "zero": (0.0, 0.0, 0.0)}
+DEFAULT_CAMERA = "front"
+CAMERAS = (DEFAULT_CAMERA, "side")
+# Position-loop gain (N m / rad) and joint damping (N m s / rad) used in the scene. Measured on
+# a 40 degree step of all joints at 30 Hz: the generator's kp = 3 with damping 0.05 overshoots
+# by 15.7 degrees; kp = 10 with 0.35 overshoots by 0.04 degrees and is within 1 degree after 5
+# ticks. The force limit (1.5 N m, an STS3215's stall torque) is reached at 8.6 degrees of
+# error, so large steps slew at a bounded speed like a bus servo.
+SCENE_KP = 10.0
+SCENE_JOINT_DAMPING = 0.35
+# Stated tracking tolerance: a pose reached by a contact-free move and held for TRACKING_SETTLE_S
+# is followed to within this on every joint (measured 0.07-0.19 degrees, gravity palm up).
+TRACKING_TOL_DEG = 0.5
+TRACKING_SETTLE_S = 0.5
+
+
+# ----------------------------------------------------------------------------------- safety
+
+
+def check_finite(values: np.ndarray, names: Sequence[str]) -> None:
+    """Raise ``ValueError`` naming every joint whose command is NaN or infinite."""
+    bad = [n for n, v in zip(names, values, strict=True) if not math.isfinite(float(v))]
+    if bad:
+        raise ValueError(f"non-finite joint command (NaN or inf) for {bad}; nothing was sent")
+
+
+def safe_command(
+    target: np.ndarray,
+    present: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_step: float | None,
+) -> np.ndarray:
+    """Clamp a target to the joint limits and to ``present +- max_step`` (same units throughout).
+
+    The step limit is applied first and the limit clamp last, so the result is always inside
+    the joint limits even when ``present`` is not (for example after a collision).
+    """
+    out = np.asarray(target, dtype=float).copy()
+    if max_step is not None:
+        out = np.clip(out, present - max_step, present + max_step)
+    return np.clip(out, lower, upper)
+
+
+# ------------------------------------------------------------------------------------ scene
+
+
+def build_scene_spec(
+    config: HandConfig,
+    *,
+    gravity: str = "palm_up",
+    joint_damping: float | None = SCENE_JOINT_DAMPING,
+    kp: float | None = SCENE_KP,
+    customize: Callable[[mujoco.MjSpec], None] | None = None,
+) -> mujoco.MjSpec:
+    """The hand MJCF with lights, a front camera and the chosen gravity, as an editable spec.
+
+    ``customize`` may add bodies (objects, markers) before compiling.
+    """
+    if gravity not in GRAVITY:
+        raise ValueError(f"gravity {gravity!r} is not one of {sorted(GRAVITY)}")
+    spec = mujoco.MjSpec.from_string(build_mjcf(config))
+    spec.option.gravity = GRAVITY[gravity]
+    if joint_damping is not None:
+        for joint in spec.joints:
+            joint.damping = [joint_damping, 0.0, 0.0]  # MuJoCo 3.4: damping polynomial
+    if kp is not None:
+        for actuator in spec.actuators:  # a position actuator: force = kp (ctrl - q)
+            actuator.gainprm[0] = kp
+            actuator.biasprm[1] = -kp
+    spec.visual.global_.offwidth = 640
+    spec.visual.global_.offheight = 480
+    # Without a GPU, EGL renders in software: shadows and multisampling made a 128x96 frame
+    # take 250 ms here; without them it takes 11-15 ms.
+    spec.visual.quality.offsamples = 0
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.55, 0.65, 0.8],
+        rgb2=[0.1, 0.12, 0.18],
+        width=256,
+        height=1536,
+    )
+    world = spec.worldbody
+    # Both cameras frame the open hand (about 0.3 m tall, thumb out to +y) with some margin.
+    # "front" looks at the palm side (from +x), image right = thumb side (+y), image up = +z.
+    world.add_camera(
+        name=DEFAULT_CAMERA, pos=[0.45, 0.05, 0.14], fovy=45.0, xyaxes=[0, 1, 0, 0, 0, 1]
+    )
+    world.add_camera(name="side", pos=[0.03, -0.42, 0.14], fovy=45.0, xyaxes=[1, 0, 0, 0, 0, 1])
+    directional = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    world.add_light(name="key", pos=[0.6, 0.2, 0.5], dir=[-0.7, -0.2, -0.5], type=directional)
+    world.add_light(
+        name="fill",
+        pos=[0.3, -0.4, 0.3],
+        dir=[-0.4, 0.7, -0.3],
+        type=directional,
+        diffuse=[0.4, 0.4, 0.4],
+    )
+    for light in spec.lights:
+        light.castshadow = False
+    if customize is not None:
+        customize(spec)
+    return spec
+
+
+class HandSim:
+    """The hand in MuJoCo: joint state and position targets in config order, in radians."""
+
+    def __init__(
+        self,
+        config: HandConfig,
+        *,
+        control_hz: float = 30.0,
+        spec: mujoco.MjSpec | None = None,
+        gravity: str = "palm_up",
+    ):
+        if not (control_hz > 0 and math.isfinite(control_hz)):
+            raise ValueError(f"control_hz must be a positive number, got {control_hz!r}")
+        self.config = config
+        self.names = config.joint_names
+        spec = spec if spec is not None else build_scene_spec(config, gravity=gravity)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.control_hz = float(control_hz)
+        self.n_substeps = max(1, math.ceil(1.0 / (control_hz * MAX_TIMESTEP) - 1e-9))
+        self.model.opt.timestep = 1.0 / (control_hz * self.n_substeps)
+        m = self.model
+        self.qadr = np.array([m.joint(n).qposadr[0] for n in self.names])
+        self.dofadr = np.array([m.joint(n).dofadr[0] for n in self.names])
+        self.act = np.array([m.actuator(n).id for n in self.names])
+        self.tip_names = [f"{c.name}_tip" for c in config.chains]
+        self.tip_sites = np.array([m.site(n).id for n in self.tip_names])
+        self.lower = config.lower.copy()
+        self.upper = config.upper.copy()
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self.reset()
+
+    @property
+    def dt(self) -> float:
+        """Seconds of simulated time per control tick."""
+        return self.n_substeps * self.model.opt.timestep
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, q: np.ndarray | None = None) -> None:
+        """Rest at ``q`` (radians, clamped to the limits; default the open hand, all zeros)."""
+        mujoco.mj_resetData(self.model, self.data)
+        q = np.zeros(len(self.names)) if q is None else np.asarray(q, dtype=float)
+        q = np.clip(q, self.lower, self.upper)
+        self.data.qpos[self.qadr] = q
+        self.data.ctrl[self.act] = q
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self.qadr].copy()
+
+    @property
+    def qdot(self) -> np.ndarray:
+        return self.data.qvel[self.dofadr].copy()
+
+    @property
+    def target(self) -> np.ndarray:
+        return self.data.ctrl[self.act].copy()
+
+    def set_target(self, q: np.ndarray) -> None:
+        """Position targets in radians; the caller has already made them safe."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (len(self.names),) or not np.all(np.isfinite(q)):
+            raise ValueError(f"expected {len(self.names)} finite targets, got {q!r}")
+        self.data.ctrl[self.act] = q
+
+    def tick(self) -> None:
+        """Advance the physics by one control period."""
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+
+    def tips(self) -> np.ndarray:
+        """Fingertip site positions (4, 3) in metres, chain order (index, middle, ring, thumb)."""
+        return self.data.site_xpos[self.tip_sites].copy()
+
+    def render(self, width: int, height: int, camera: str = DEFAULT_CAMERA) -> np.ndarray:
+        """An RGB image (height, width, 3) uint8 (needs MUJOCO_GL=egl or osmesa when headless)."""
+        key = (width, height)
+        if key not in self._renderers:
+            self._renderers[key] = mujoco.Renderer(self.model, height, width)
+        renderer = self._renderers[key]
+        renderer.update_scene(self.data, camera=camera)
+        return renderer.render().copy()
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+
+# ------------------------------------------------------------------------------------ robot
+
+
+@RobotConfig.register_subclass("dexhand_sim")
+@dataclass(kw_only=True)
+class DexHandSimConfig(RobotConfig):
+    """Configuration of the simulated hand (``--robot.type=dexhand_sim``)."""
+
+    # Hand description (default: the packaged configs/hand/dexhand.yaml) and sign convention.
+    hand_config: str | None = None
+    convention: str | None = None
+    # Control ticks per second of simulated time; one send_action is one tick. Use the
+    # recording's --dataset.fps so that a recorded episode has the simulated time it claims.
+    control_hz: float = 30.0
+    # True: pace ticks to the wall clock; False: as fast as possible.
+    realtime: bool = False
+    # Largest change of a joint target per tick, degrees, relative to the present position.
+    max_relative_target: float | None = 20.0
+    # Name of a scene camera to render into the observation ("front", "side"), or None.
+    camera: str | None = None
+    camera_width: int = 128
+    camera_height: int = 96
+    gravity: str = "palm_up"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.max_relative_target is not None and not self.max_relative_target > 0:
+            raise ValueError(f"max_relative_target must be > 0, got {self.max_relative_target}")
+        if not (self.control_hz > 0 and math.isfinite(self.control_hz)):
+            raise ValueError(f"control_hz must be a positive number, got {self.control_hz}")
+        if self.camera is not None and self.camera not in CAMERAS:
+            raise ValueError(f"camera {self.camera!r} is not one of {list(CAMERAS)}")
+        if self.camera_width < 1 or self.camera_height < 1:
+            raise ValueError(
+                f"camera size must be positive, got {self.camera_width}x{self.camera_height}"
+            )
+        if self.gravity not in GRAVITY:
+            raise ValueError(f"gravity {self.gravity!r} is not one of {sorted(GRAVITY)}")
+
+
+class SimCamera:
+    """A rendered scene camera, shaped like a LeRobot camera (``read``, width, height, fps).
+
+    It renders the simulation's current state, so it is connected exactly when the robot is.
+    """
+
+    def __init__(
+        self,
+        sim_getter: Callable[[], HandSim | None],
+        name: str,
+        width: int,
+        height: int,
+        fps: float,
+    ):
+        self._sim = sim_getter
+        self.name, self.width, self.height, self.fps = name, width, height, fps
+
+    @property
+    def is_connected(self) -> bool:
+        return self._sim() is not None
+
+    def read(self) -> np.ndarray:
+        """An RGB frame (height, width, 3) uint8 of the scene as it is now."""
+        sim = self._sim()
+        if sim is None:
+            raise RuntimeError(f"camera {self.name!r}: the simulated hand is not connected")
+        return sim.render(self.width, self.height, self.name)
+
+    def async_read(self, timeout_ms: float = 0.0) -> np.ndarray:
+        """Same as :meth:`read`: rendering is synchronous and never stale."""
+        return self.read()
+
+
+class DexHandSim(Robot):
+    """The simulated hand; observation and action are ``<joint>.pos`` in degrees."""
+
+    config_class = DexHandSimConfig
+    name = "dexhand_sim"
+
+    def __init__(self, config: DexHandSimConfig):
+        super().__init__(config)
+        self.config = config
+        self.hand = load_hand_config(config.hand_config, config.convention)
+        self.joint_names = self.hand.joint_names
+        self.lower_deg = np.degrees(self.hand.lower)
+        self.upper_deg = np.degrees(self.hand.upper)
+        self.sim: HandSim | None = None
+        self._wall_start = 0.0
+        self._sim_start = 0.0
+        self.cameras: dict[str, SimCamera] = {}
+        if config.camera is not None:
+            self.cameras[config.camera] = SimCamera(
+                lambda: self.sim,
+                config.camera,
+                config.camera_width,
+                config.camera_height,
+                config.control_hz,
+            )
+
+    @cached_property
+    def _motors_ft(self) -> dict[str, type]:
+        return {f"{n}.pos": float for n in self.joint_names}
+
+    @property
+    def observation_features(self) -> dict[str, Any]:
+        cams = {k: (c.height, c.width, 3) for k, c in self.cameras.items()}
+        return {**self._motors_ft, **cams}
+
+    @property
+    def action_features(self) -> dict[str, type]:
+        return self._motors_ft
+
+    @property
+    def is_connected(self) -> bool:
+        return self.sim is not None
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True  # the model's joint angles are the hand's joint angles
+
+    def calibrate(self) -> None:
+        """Nothing to calibrate in simulation."""
+
+    def configure(self) -> None:
+        """Gains and force limits live in the model; nothing to write."""
+
+    @check_if_already_connected
+    def connect(self, calibrate: bool = True) -> None:
+        self.sim = HandSim(
+            self.hand, control_hz=self.config.control_hz, gravity=self.config.gravity
+        )
+        self._sync_clock()
+        self.configure()
+
+    def _sync_clock(self) -> None:
+        self._wall_start = time.perf_counter()
+        self._sim_start = self.sim.time if self.sim is not None else 0.0
+
+    @check_if_not_connected
+    def get_observation(self) -> dict[str, Any]:
+        q = np.degrees(self.sim.q)
+        names = self.joint_names
+        obs: dict[str, Any] = {f"{n}.pos": float(v) for n, v in zip(names, q, strict=True)}
+        for key, cam in self.cameras.items():
+            obs[key] = cam.read()
+        return obs
+
+    def _parse_action(self, action: dict[str, Any]) -> np.ndarray:
+        """Targets in degrees; joints missing from ``action`` keep their current target."""
+        unknown = sorted(set(action) - set(self._motors_ft))
+        if unknown:
+            raise ValueError(f"unknown action keys {unknown}; expected '<joint>.pos' keys")
+        target = np.degrees(self.sim.target)
+        for i, n in enumerate(self.joint_names):
+            key = f"{n}.pos"
+            if key in action:
+                try:
+                    target[i] = float(action[key])
+                except (TypeError, ValueError) as err:
+                    raise ValueError(f"action {key!r} is not a number: {action[key]!r}") from err
+        check_finite(target, self.joint_names)
+        return target
+
+    @check_if_not_connected
+    def send_action(self, action: dict[str, Any]) -> dict[str, float]:
+        """Clamp, step-limit and apply the targets, advance one tick; return what was sent."""
+        target = self._parse_action(action)
+        present = np.degrees(self.sim.q)
+        sent = safe_command(
+            target, present, self.lower_deg, self.upper_deg, self.config.max_relative_target
+        )
+        self.sim.set_target(np.radians(sent))
+        self.sim.tick()
+        if self.config.realtime:
+            self._pace()
+        return {f"{n}.pos": float(v) for n, v in zip(self.joint_names, sent, strict=True)}
+
+    def _pace(self) -> None:
+        """Sleep until wall time catches up with simulated time; resync after a long stall."""
+        ahead = (self.sim.time - self._sim_start) - (time.perf_counter() - self._wall_start)
+        if ahead > 0:
+            time.sleep(ahead)
+        elif ahead < -0.25:  # the caller stalled: do not burst to catch up
+            self._sync_clock()
+
+    def reset(self, q_deg: Sequence[float] | None = None) -> None:
+        """Put the hand at rest at ``q_deg`` (default: open hand)."""
+        if self.sim is None:
+            raise RuntimeError("dexhand_sim is not connected")
+        self.sim.reset(None if q_deg is None else np.radians(np.asarray(q_deg, float)))
+        self._sync_clock()
+
+    @check_if_not_connected
+    def disconnect(self) -> None:
+        self.sim.close()
+        self.sim = None
