@@ -1,0 +1,31 @@
+# Retargeting preset (teleop/retargeter.py, RetargetConfig). Lengths in mm of the robot hand,
+# angles in radians. Objective per frame (paper eq. (1)):
+#   sum_i w_i || alpha f_i^H - f_i^R(q) ||^2 + beta || q - q_prev ||^2,  q within the limits.
+retargeter:
+  alpha: null            # human -> robot scale; null: robot hand size / human hand size
+  human_size: null       # m; null: median of the first size_frames frames' hand sizes
+  size_frames: 30
+  beta: 100.0            # mm^2 per rad^2 of step from the previous frame's solution
+  palm_weight: 1.0       # fingertip-to-palm (wrist) TSVs
+  phalanx: [dip]         # fingertip-to-phalanx TSVs: any of mcp, pip, dip
+  phalanx_weight: 0.05
+  thumb_weight: 1.0
+  pinch: true            # thumb-to-fingertip pinch terms (teleop/pinch.py)
+  pinch_weight: 30.0
+  pinch_min: 0.001
+  pinch_thresholds:      # fractions of the human hand size / finger length
+    close: 0.20          # thumb-tip-to-fingertip distance: full pinch below
+    open: 0.27           # ... no pinch above
+    nearest_full: 0.8    # that distance over the thumb's distance to the next-nearest tip
+    nearest_zero: 1.0
+    tuck_zero: 0.57      # fingertip-to-wrist over finger length: a fist below (no pinch)
+    tuck_full: 0.63
+  seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
+  seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
+  seed_every: 5          # after a seed that did not help, solves to wait before another
+  seed_steps: 6          # grid points per joint of the seed tables
+  max_evals: 30          # objective evaluations per group solve
+  max_time_ms: 20.0      # per frame, all groups (a safety net: a 30 fps loop has 33 ms)
+  xtol: 0.05             # on the scaled variables (about sqrt(mm^2) of objective)
+  ftol_abs: 0.05         # mm^2
+  ftol_rel: 0.0001

@@ -1,0 +1,131 @@
+"""``dexhand retarget --input KP.npy --output Q.npy [--config YAML]``: keypoints to joint angles.
+
+Input: (T, 21, 3) human keypoints in metres, MediaPipe order, any rigid frame (NaN rows: hand
+not detected; the previous solution is held). Output: ``Q.npy`` (T, 16) joint angles in
+degrees in the SPEC's joint order (servo IDs 1..16), and ``Q.npy.json`` with ``joints``,
+``ms_per_frame`` (each frame's solve time), ``evaluations`` (objective evaluations per frame),
+``pinch`` (the pinching finger per frame or null), ``alpha`` and the settings used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "retarget",
+        help="retarget human keypoints to robot joint angles",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--input", required=True, type=Path, help="keypoints .npy, (T, 21, 3) metres")
+    p.add_argument("--output", required=True, type=Path, help="joint angles .npy, (T, 16) deg")
+    p.add_argument("--config", type=Path, default=None, help="retarget YAML (default: packaged)")
+    p.add_argument("--hand-config", type=Path, default=None, help="hand YAML (default: packaged)")
+    p.add_argument("--hand", choices=("right", "left"), default="right")
+    p.add_argument("--alpha", type=float, default=None, help="override the hand-size scale")
+    p.add_argument(
+        "--filter",
+        default="none",
+        help="filter on the human keypoints first: none, lowpass[:alpha=..], one_euro[:...]",
+    )
+    p.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="fix the human hand size from the whole file (default: the first frames)",
+    )
+    p.set_defaults(func=run)
+
+
+def load_keypoints(path: Path) -> np.ndarray:
+    """(T, 21, 3) float keypoints from ``path`` with a clear error for anything else."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: keypoints file not found")
+    try:
+        kp = np.load(path, allow_pickle=False)
+    except ValueError as err:
+        raise ValueError(f"{path}: not a numeric .npy array ({err})") from err
+    if kp.ndim != 3 or kp.shape[1:] != (21, 3):
+        raise ValueError(f"{path}: expected keypoints of shape (T, 21, 3), got {kp.shape}")
+    if not np.issubdtype(kp.dtype, np.number):
+        raise ValueError(f"{path}: expected numbers, got dtype {kp.dtype}")
+    return kp.astype(float)
+
+
+def retarget_sequence(
+    kp: np.ndarray,
+    retargeter,
+    hand: str = "right",
+    filt=None,
+) -> tuple[np.ndarray, dict]:
+    """Retarget every frame; returns (T, 16) degrees and per-frame statistics."""
+    q = np.zeros((len(kp), len(retargeter.joint_names)))
+    stats: dict[str, list] = {"ms_per_frame": [], "evaluations": [], "pinch": [], "detected": []}
+    for t, frame in enumerate(kp):
+        if filt is not None:
+            frame = filt(frame)
+        q[t] = retargeter.retarget_deg(frame, hand)
+        info = retargeter.info
+        stats["ms_per_frame"].append(round(info.ms, 4))
+        stats["evaluations"].append(info.evaluations)
+        stats["pinch"].append(info.pinch)
+        stats["detected"].append(info.detected)
+    return q, stats
+
+
+def run(args: argparse.Namespace) -> int:
+    from dexhand.robots.hand_config import load_hand_config
+    from dexhand.teleop.retargeter import Retargeter, load_retarget_config
+
+    try:
+        kp = load_keypoints(args.input)
+        cfg = load_retarget_config(args.config)
+        if args.alpha is not None:
+            cfg.alpha = args.alpha
+            cfg.validate("--alpha")
+        hand_cfg = load_hand_config(args.hand_config) if args.hand_config else None
+        filt = None
+        if args.filter and args.filter != "none":
+            from dexhand.teleop.filters import make_filter
+
+            filt = make_filter(args.filter)
+    except (OSError, ValueError) as err:
+        print(f"dexhand retarget: {err}", file=sys.stderr)
+        return 2
+    rt = Retargeter(cfg, hand_cfg)
+    if args.calibrate:
+        try:
+            rt.calibrate(kp)
+        except ValueError as err:
+            print(f"dexhand retarget: {args.input}: {err}", file=sys.stderr)
+            return 2
+    q, stats = retarget_sequence(kp, rt, args.hand, filt)
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    np.save(args.output, q)
+    meta = {
+        "joints": rt.joint_names,
+        "units": "deg",
+        "input": str(args.input),
+        "hand": args.hand,
+        "filter": args.filter,
+        "alpha": rt.info.alpha,
+        "human_size_m": rt.human_size(),
+        "failures": rt.info.failures,
+        "timeouts": rt.info.timeouts,
+        **stats,
+        "config": cfg.to_dict(),
+    }
+    Path(f"{args.output}.json").write_text(json.dumps(meta, indent=1))
+    ms = np.asarray(stats["ms_per_frame"])
+    print(
+        f"retargeted {len(q)} frames to {args.output}: median {np.median(ms):.3f} ms/frame, "
+        f"{np.mean(stats['evaluations']):.1f} evaluations/frame, alpha {rt.info.alpha:.3f}"
+        if len(q)
+        else f"no frames in {args.input}; wrote an empty {args.output}"
+    )
+    return 0

@@ -1,0 +1,290 @@
+"""The retargeter (paper eq. (1)): kinematics, gradient, limits, invariance, pinches, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from dexhand.robots.kinematics import ChainKinematics
+from dexhand.teleop.pinch import PinchThresholds, pinch_activations
+from dexhand.teleop.retargeter import (
+    GroupProblem,
+    LeanChain,
+    RetargetConfig,
+    Retargeter,
+    load_retarget_config,
+    palm_keypoints,
+    thumb_gaps_mm,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+KEYPOINTS = REPO / "outputs" / "keypoints" / "human_hand_video.npy"
+LABELS = REPO / "configs" / "retarget" / "human_hand_video_labels.yaml"
+
+
+def _config(**overrides) -> RetargetConfig:
+    """The packaged preset with a time cap that never binds on a loaded test machine."""
+    cfg = load_retarget_config()
+    cfg.max_time_ms = 1e4
+    for key, value in overrides.items():
+        setattr(cfg, key, value)
+    cfg.validate()
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def real_keypoints() -> np.ndarray:
+    if not KEYPOINTS.is_file():
+        pytest.skip(
+            f"{KEYPOINTS} missing: run `dexhand track --video {{video}} --output {KEYPOINTS}`"
+        )
+    return np.load(KEYPOINTS).astype(float)
+
+
+@pytest.fixture(scope="module")
+def real_solution(real_keypoints, hand_config):
+    """The whole video retargeted once (about 1 s), shared by the real-data tests."""
+    rt = Retargeter(_config(), hand_config)
+    rt.calibrate(real_keypoints)
+    q = np.array([rt.retarget(k) for k in real_keypoints])
+    return rt, q
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    from dexhand.teleop.synthetic_hand import SyntheticHand
+
+    hand = SyntheticHand(seed=3)
+    order = ["open", "pinch_index", "open", "pinch_middle", "fist", "pinch_ring", "fist", "open"]
+    return hand.sequence(order, hold_s=0.8, transition_s=0.4, camera="random", noise_m=0.0005)
+
+
+def _ranges(pairs) -> list[int]:
+    return [t for a, b in pairs for t in range(a, b + 1)]
+
+
+def test_lean_chain_matches_project_kinematics(hand_config):
+    rng = np.random.default_rng(0)
+    for spec in hand_config.chains:
+        ck = ChainKinematics(spec)
+        lean = LeanChain(ck)
+        for q in rng.uniform(spec.lower, spec.upper, size=(5, 4)):
+            frames = ck.frames(q)
+            origins, axes = lean.fk(q.tolist())
+            np.testing.assert_allclose(np.array(origins), 1000 * frames[:, :3, 3], atol=1e-9)
+            np.testing.assert_allclose(
+                np.array(axes), ck.signs[:, None] * frames[:4, :3, 2], atol=1e-12
+            )
+
+
+def _fd_check(prob: GroupProblem, x: np.ndarray, h: float = 1e-6) -> None:
+    f, g = prob.value_and_grad(x.tolist())
+    fd = np.zeros_like(x)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = h
+        fd[i] = (
+            prob.value_and_grad((x + e).tolist())[0] - prob.value_and_grad((x - e).tolist())[0]
+        ) / (2 * h)
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-4 * max(1.0, abs(f)) ** 0.5)
+    f2, g2, _ = prob.gauss_newton(x.tolist())
+    assert f2 == pytest.approx(f, rel=1e-12)
+    np.testing.assert_allclose(g2, g, rtol=1e-10, atol=1e-9)
+
+
+def test_objective_gradient_matches_finite_differences(hand_config, synthetic):
+    rt = Retargeter(_config(), hand_config)
+    kp = palm_keypoints(synthetic.keypoints[40])
+    kp_mm = (rt.alpha(kp) * 1000 * kp).tolist()
+    rng = np.random.default_rng(1)
+    groups = [(("index",), []), (("thumb",), []), (("thumb", "middle"), ["middle"])]
+    for group, pinched in groups:
+        prob = rt._problem(group)
+        prob.terms = rt.group_terms(group, pinched, kp_mm, {"middle": 0.6})
+        lo, hi = prob.lower, prob.upper
+        prob.q_prev = rng.uniform(lo, hi).tolist()
+        for _ in range(3):
+            _fd_check(prob, rng.uniform(lo, hi))
+    # The full 16-DoF objective: sum of the groups, with the smoothness term in value and grad.
+    q, q_prev = rng.uniform(rt.lower, rt.upper), rng.uniform(rt.lower, rt.upper)
+    f, g = rt.objective(kp, q, q_prev)
+    for i in (0, 5, 10, 15):
+        e = np.zeros(16)
+        e[i] = 1e-6
+        fd = (rt.objective(kp, q + e, q_prev)[0] - rt.objective(kp, q - e, q_prev)[0]) / 2e-6
+        assert g[i] == pytest.approx(fd, rel=1e-5, abs=1e-3)
+    f_far = rt.objective(kp, q, q_prev + 0.1)[0]
+    assert f_far != pytest.approx(f)  # the value includes beta * ||q - q_prev||^2
+
+
+def test_outputs_stay_in_limits_and_finite(hand_config):
+    rt = Retargeter(_config(), hand_config)
+    rng = np.random.default_rng(2)
+    for _ in range(40):  # arbitrary, unphysical keypoints
+        q = rt.retarget(rng.normal(0, 0.1, size=(21, 3)))
+        assert np.all(np.isfinite(q))
+        assert np.all(q >= rt.lower - 1e-12) and np.all(q <= rt.upper + 1e-12)
+
+
+def test_real_outputs_in_limits(real_solution):
+    rt, q = real_solution
+    assert np.all(np.isfinite(q))
+    assert np.all(q >= rt.lower - 1e-12) and np.all(q <= rt.upper + 1e-12)
+    assert rt.info.failures == 0
+
+
+def test_lost_tracking_holds_previous_solution(hand_config, synthetic):
+    rt = Retargeter(_config(), hand_config)
+    q1 = rt.retarget(synthetic.keypoints[30])
+    q2 = rt.retarget(np.full((21, 3), np.nan))
+    assert not rt.info.detected
+    np.testing.assert_array_equal(q1, q2)
+
+
+@pytest.mark.parametrize("mode", ["nan", "raise"])
+def test_solver_failure_falls_back_to_previous(hand_config, synthetic, monkeypatch, mode):
+    rt = Retargeter(_config(), hand_config)
+    q1 = rt.retarget(synthetic.keypoints[30])
+
+    def broken(self, y, grad):
+        if mode == "raise":
+            raise RuntimeError("solver blew up")
+        if grad.size:
+            grad[:] = np.nan
+        return float("nan")
+
+    monkeypatch.setattr(GroupProblem, "_nlopt_objective", broken)
+    for prob in rt._problems.values():  # rebind the callbacks of the cached problems
+        prob.opt.set_min_objective(prob._nlopt_objective)
+    q2 = rt.retarget(synthetic.keypoints[70])
+    assert np.all(np.isfinite(q2))
+    assert rt.info.failures == 4 and not rt.info.ok  # every group failed and fell back
+    np.testing.assert_allclose(q2, q1)
+
+
+def test_time_cap_keeps_output_valid(hand_config, synthetic):
+    rt = Retargeter(_config(max_time_ms=1e-3), hand_config)
+    for kp in synthetic.keypoints[:10]:
+        q = rt.retarget(kp)
+        assert np.all(np.isfinite(q)) and np.all(q >= rt.lower) and np.all(q <= rt.upper)
+    assert rt.info.timeouts > 0
+
+
+def test_rigid_motion_and_mirror_invariance(hand_config, synthetic):
+    from scipy.spatial.transform import Rotation
+
+    kp = synthetic.keypoints[:60]
+    rot = Rotation.from_euler("xyz", [40, -75, 130], degrees=True).as_matrix()
+    moved = kp @ rot.T + np.array([0.3, -0.2, 1.1])
+    mirrored = kp * np.array([-1.0, 1.0, 1.0])  # the same gesture made by a left hand
+    runs = []
+    for seq, hand in ((kp, "right"), (moved, "right"), (mirrored, "left")):
+        rt = Retargeter(_config(), hand_config)
+        runs.append(np.array([rt.retarget(k, hand) for k in seq]))
+    # Equal up to round-off amplified by the solver tolerances (1e-4 rad = 0.006 deg).
+    np.testing.assert_allclose(runs[1], runs[0], atol=1e-4)
+    np.testing.assert_allclose(runs[2], runs[0], atol=1e-4)
+    assert np.ptp(runs[0], axis=0).max() > 0.5  # the gestures really move the hand
+
+
+def test_synthetic_pinches_close_and_open_hands_stay_open(hand_config, synthetic):
+    rt = Retargeter(_config(), hand_config)
+    q = np.array([rt.retarget(k) for k in synthetic.keypoints])
+    gaps = thumb_gaps_mm(q, rt)
+    labels = np.array(synthetic.labels)
+    for finger in ("index", "middle", "ring"):
+        held = np.where(labels == f"pinch_{finger}")[0][3:]  # after the transition settles
+        assert np.mean(gaps[finger][held] < 15.0) >= 0.9, finger
+    open_frames = np.where(labels == "open")[0][3:]
+    assert min(gaps[f][open_frames].min() for f in gaps) > 30.0
+    fist = np.where(labels == "fist")[0][3:]  # a fist right after a pinch releases it
+    assert min(gaps[f][fist].min() for f in gaps) > 15.0
+
+
+def test_fist_is_not_a_pinch(synthetic):
+    from dexhand.teleop.synthetic_hand import SyntheticHand
+
+    th = PinchThresholds()
+    for seed in range(4):
+        hand = SyntheticHand(seed=seed)
+        assert max(pinch_activations(hand.keypoints("fist"), th).values()) == 0.0
+        assert max(pinch_activations(hand.keypoints("open"), th).values()) == 0.0
+        for finger in ("index", "middle", "ring"):
+            act = pinch_activations(hand.keypoints(f"pinch_{finger}"), th)
+            assert act[finger] == 1.0 and sum(act.values()) == 1.0
+
+
+def test_real_video_pinches_close(real_solution):
+    rt, q = real_solution
+    labels = yaml.safe_load(LABELS.read_text())
+    gaps = thumb_gaps_mm(q, rt)
+    for finger, (a, b) in labels["pinches"].items():
+        assert np.mean(gaps[finger][a : b + 1] < 15.0) >= 0.9, finger
+    open_frames = _ranges(labels["open"])
+    assert min(gaps[f][open_frames].min() for f in gaps) > 30.0
+    fist = _ranges(labels["fist"])
+    assert min(gaps[f][fist].min() for f in gaps) > 15.0
+
+
+def test_alpha_defaults_to_hand_size_ratio_and_can_be_overridden(hand_config, synthetic):
+    rt = Retargeter(_config(), hand_config)
+    size = rt.calibrate(synthetic.keypoints)
+    assert rt.alpha() == pytest.approx(rt.robot_size_mm / (1000 * size))
+    assert 1.3 < rt.alpha() < 1.9  # the robot is about 1.6x a human hand
+    fixed = Retargeter(_config(alpha=1.2), hand_config)
+    fixed.retarget(synthetic.keypoints[0])
+    assert fixed.info.alpha == 1.2
+
+
+def test_config_errors_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="unknown settings.*'betta'"):
+        RetargetConfig.from_dict({"betta": 1.0})
+    with pytest.raises(ValueError, match="phalanx.*'knuckle'"):
+        RetargetConfig.from_dict({"phalanx": ["knuckle"]})
+    with pytest.raises(ValueError, match="alpha must be a positive number"):
+        RetargetConfig.from_dict({"alpha": -1.0})
+    with pytest.raises(ValueError, match="pinch_thresholds"):
+        RetargetConfig.from_dict({"pinch_thresholds": {"close": 0.5, "open": 0.2}})
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("retargeter: [1, 2]\n")
+    with pytest.raises(ValueError, match="expected a mapping"):
+        RetargetConfig.from_yaml(bad)
+    with pytest.raises(FileNotFoundError, match="not found"):
+        RetargetConfig.from_yaml(tmp_path / "missing.yaml")
+    assert load_retarget_config().to_dict()["phalanx"] == ["dip"]
+
+
+def test_retarget_command_writes_angles_and_stats(tmp_path, synthetic, capsys):
+    from dexhand.cli import main
+
+    kp = synthetic.keypoints[:20].copy()
+    kp[5] = np.nan  # a lost frame
+    src, out = tmp_path / "kp.npy", tmp_path / "q" / "Q.npy"
+    np.save(src, kp)
+    assert main(["retarget", "--input", str(src), "--output", str(out)]) == 0
+    q = np.load(out)
+    meta = json.loads(Path(f"{out}.json").read_text())
+    assert q.shape == (20, 16)
+    rt = Retargeter(_config())
+    assert meta["joints"] == rt.joint_names and meta["joints"][0] == "index_mcp_flex"
+    assert len(meta["ms_per_frame"]) == 20 and len(meta["evaluations"]) == 20
+    assert meta["evaluations"][5] == 0 and not meta["detected"][5]
+    np.testing.assert_array_equal(q[5], q[4])
+    assert np.all(q >= np.degrees(rt.lower) - 1e-9) and np.all(q <= np.degrees(rt.upper) + 1e-9)
+    np.save(src, np.zeros((4, 16)))
+    assert main(["retarget", "--input", str(src), "--output", str(out)]) == 2
+    assert "expected keypoints of shape (T, 21, 3)" in capsys.readouterr().err
+    assert not math.isnan(meta["alpha"])
+
+
+def test_lean_palm_frame_matches_shared_palm_frame(synthetic):
+    from dexhand.teleop.palm_frame import to_palm
+
+    for kp in synthetic.keypoints[::17]:
+        for hand in ("right", "left"):
+            np.testing.assert_allclose(palm_keypoints(kp, hand), to_palm(kp, hand), atol=1e-12)
