@@ -1,0 +1,115 @@
+"""``dexhand track --video FILE --output KP.npy [--hand right|left]``: MediaPipe keypoints.
+
+Writes ``KP.npy``, (T, 21, 3) float metres in MediaPipe order (MediaPipe's metric world
+frame; NaN rows where no hand was detected), and ``KP.npy.json`` with ``fps``, ``hand``,
+``model_complexity``, ``detected`` (per frame), ``confidence``, ``labels`` (MediaPipe's
+handedness corrected for mirroring), ``ms_per_frame`` (tracking time), ``capture_ms``,
+``timestamps`` and ``detection_rate``. On Ctrl-C the frames processed so far are written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("track", help="MediaPipe hand keypoints from a video file",
+                              description=__doc__.splitlines()[0])  # fmt: skip
+    p.add_argument("--video", required=True, type=Path, help="input video file")
+    p.add_argument("--output", required=True, type=Path, help="output keypoints .npy")
+    p.add_argument("--hand", choices=("right", "left"), default="right")
+    p.add_argument("--model-complexity", type=int, choices=(0, 1), default=1)
+    p.add_argument("--mirrored", action="store_true",
+                   help="the video is horizontally mirrored (a selfie preview)")  # fmt: skip
+    p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def track_video(
+    video: Path,
+    hand: str = "right",
+    model_complexity: int = 1,
+    mirrored: bool = False,
+    max_frames: int | None = None,
+    progress: bool = True,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Run MediaPipe over a video; returns keypoints (T, 21, 3) and the metadata dict."""
+    from tqdm import tqdm
+
+    from dexhand.teleop.sources import MediaPipeSource, VideoFileFrames
+
+    frames = VideoFileFrames(video)
+    source = MediaPipeSource(frames, hand=hand, model_complexity=model_complexity,
+                             mirrored=mirrored)  # fmt: skip
+    kps: list[np.ndarray] = []
+    meta: dict[str, Any] = {
+        "video": str(video), "hand": hand, "model_complexity": model_complexity,
+        "mirrored": mirrored, "units": "m", "order": "mediapipe",
+        "detected": [], "confidence": [], "labels": [], "ms_per_frame": [], "capture_ms": [],
+        "timestamps": [],
+    }  # fmt: skip
+    source.connect()
+    total = frames.frame_count if max_frames is None else min(max_frames, frames.frame_count)
+    bar = tqdm(total=total or None, unit="frame", disable=not progress, desc="track")
+    try:
+        while max_frames is None or len(kps) < max_frames:
+            pose = source.read()
+            if pose is None:
+                break
+            kps.append(pose.keypoints)
+            meta["detected"].append(bool(pose.detected))
+            meta["confidence"].append(round(float(pose.confidence), 4))
+            meta["labels"].append(source.last_label)
+            meta["ms_per_frame"].append(round(pose.timings_ms["tracking"], 3))
+            meta["capture_ms"].append(round(pose.timings_ms["capture"], 3))
+            meta["timestamps"].append(round(pose.timestamp, 6))
+            bar.update(1)
+    except KeyboardInterrupt:
+        meta["interrupted"] = True
+    finally:
+        bar.close()
+        source.close()
+    meta["fps"] = frames.fps
+    meta["frames"] = len(kps)
+    meta["detection_rate"] = float(np.mean(meta["detected"])) if kps else 0.0
+    meta["median_ms_per_frame"] = float(np.median(meta["ms_per_frame"])) if kps else None
+    arr = np.array(kps, dtype=np.float32).reshape(-1, 21, 3)
+    return arr, meta
+
+
+def write_keypoints(output: Path, keypoints: np.ndarray, meta: dict[str, Any]) -> Path:
+    """Write ``output`` (.npy) and its ``.npy.json`` sidecar atomically; returns the sidecar."""
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.with_name(output.name + ".tmp.npy")
+    np.save(tmp, keypoints)
+    os.replace(tmp, output)
+    side = output.with_name(output.name + ".json")
+    side.write_text(json.dumps(meta, indent=1))
+    return side
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.video.is_file():
+        print(f"dexhand track: video file not found: {args.video}", file=sys.stderr)
+        return 2
+    if args.output.suffix != ".npy":
+        print(f"dexhand track: --output must end in .npy, got {args.output}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    kp, meta = track_video(args.video, args.hand, args.model_complexity, args.mirrored,
+                           args.max_frames, progress=not args.quiet)  # fmt: skip
+    side = write_keypoints(args.output, kp, meta)
+    wall = time.perf_counter() - start
+    print(f"{meta['frames']} frames, hand detected in {100 * meta['detection_rate']:.1f} %, "
+          f"MediaPipe {meta['median_ms_per_frame'] or 0:.1f} ms/frame (median), {wall:.1f} s; "
+          f"wrote {args.output} and {side}")  # fmt: skip
+    return 130 if meta.get("interrupted") else 0

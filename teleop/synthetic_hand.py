@@ -1,0 +1,426 @@
+"""A parametric human hand that performs the paper's gestures, as 21 MediaPipe keypoints.
+
+Public API (stable; the retargeter, teleoperator, demo and tests rely on it):
+
+- ``GESTURES``: ``("open", "fist", "pinch_index", "pinch_middle", "pinch_ring")``;
+  ``PINCH_FINGER`` maps each pinch gesture to the finger the thumb touches; ``TRANSITION`` is the
+  label of frames between two held gestures.
+- ``SyntheticHand(seed=0, hand="right", scale=None, pinch_gap=0.004)``: one human hand with
+  seeded, human-like size and pose variation.
+  ``.keypoints(gesture) -> (21, 3)`` metres in the hand's own palm frame (origin at the wrist,
+  +z toward the middle MCP, +y toward the thumb for a right hand, +x out of the palm; a left
+  hand is the mirror image), ``.sequence(...) -> SyntheticSequence`` (keypoints in a camera
+  frame, per-frame ground-truth labels, timestamps and the rigid transform used).
+- ``SyntheticSource``: a :class:`~dexhand.teleop.hand_pose.HandPoseSource` that streams an
+  endless, seeded gesture sequence (the demo's default source); ``.label`` is the ground-truth
+  gesture of the last frame read.
+
+Geometry is real: in a pinch the thumb tip is ``pinch_gap`` (default 4 mm) from the target
+fingertip, found by a small inverse-kinematics solve of the thumb and the target finger's curl;
+in the open hand every thumb-to-fingertip distance is > 5 cm (checked at construction).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from dexhand.teleop.hand_pose import HandPose
+
+GESTURES: tuple[str, ...] = ("open", "fist", "pinch_index", "pinch_middle", "pinch_ring")
+PINCH_FINGER: dict[str, str] = {
+    "pinch_index": "index",
+    "pinch_middle": "middle",
+    "pinch_ring": "ring",
+}
+TRANSITION = "transition"
+FINGERS: tuple[str, ...] = ("index", "middle", "ring", "pinky")
+# MediaPipe indices of the thumb chain and of each finger's (mcp, pip, dip, tip).
+THUMB_IDX = (1, 2, 3, 4)
+FINGER_IDX = {"index": (5, 6, 7, 8), "middle": (9, 10, 11, 12), "ring": (13, 14, 15, 16),
+              "pinky": (17, 18, 19, 20)}  # fmt: skip
+
+# Mean adult hand (metres, right hand, palm frame). Wrist-to-middle-tip about 18.5 cm.
+_MCP = {"index": (0.004, 0.022, 0.090), "middle": (0.004, 0.0, 0.094),
+        "ring": (0.002, -0.019, 0.088), "pinky": (0.0, -0.036, 0.078)}  # fmt: skip
+_PHALANX = {"index": (0.040, 0.024, 0.020), "middle": (0.044, 0.028, 0.021),
+            "ring": (0.041, 0.027, 0.021), "pinky": (0.033, 0.019, 0.019)}  # fmt: skip
+_SPLAY = {"index": 0.10, "middle": 0.0, "ring": -0.10, "pinky": -0.20}  # rad, about +x
+_THUMB_CMC = (0.012, 0.022, 0.024)
+_THUMB_LEN = (0.042, 0.032, 0.026)  # metacarpal, proximal, distal
+# Thumb joints (cmc_abd, cmc_flex, mcp, ip), radians: bounds and the relaxed pose.
+_THUMB_LO = np.radians([-45.0, -25.0, -15.0, -15.0])
+_THUMB_HI = np.radians([85.0, 95.0, 80.0, 90.0])
+_THUMB_NATURAL = np.radians([20.0, 30.0, 20.0, 15.0])
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+
+
+def _thumb_base() -> np.ndarray:
+    """Rest frame of the thumb metacarpal: z along it, x toward the thumb's palmar side."""
+    z = np.array([0.15, 0.70, 0.60])
+    z /= np.linalg.norm(z)
+    x = np.array([0.6, -0.8, 0.0])
+    x -= x.dot(z) * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+_THUMB_R0 = _thumb_base()
+
+
+@dataclass(frozen=True)
+class HandShape:
+    """Segment geometry of one human hand (metres)."""
+
+    mcp: dict[str, np.ndarray]
+    phalanx: dict[str, np.ndarray]
+    thumb_cmc: np.ndarray
+    thumb_len: np.ndarray
+    scale: float
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, scale: float | None = None) -> HandShape:
+        """Overall scale ~ N(1, 0.07) clipped to [0.85, 1.15], each segment +-4 % on top."""
+        if scale is None:
+            scale = float(np.clip(rng.normal(1.0, 0.07), 0.85, 1.15))
+
+        def jitter(v: tuple[float, ...]) -> np.ndarray:
+            return scale * np.asarray(v) * rng.uniform(0.96, 1.04, size=len(v))
+
+        return cls(
+            mcp={f: jitter(_MCP[f]) for f in FINGERS},
+            phalanx={f: jitter(_PHALANX[f]) for f in FINGERS},
+            thumb_cmc=jitter(_THUMB_CMC),
+            thumb_len=jitter(_THUMB_LEN),
+            scale=scale,
+        )
+
+    @property
+    def length(self) -> float:
+        """Wrist to middle fingertip with the hand flat (m)."""
+        return float(np.linalg.norm(self.mcp["middle"]) + self.phalanx["middle"].sum())
+
+
+@dataclass
+class HandAngles:
+    """Joint angles of one pose (radians). Fingers: (mcp_flex, mcp_abd, pip, dip)."""
+
+    fingers: dict[str, np.ndarray]
+    thumb: np.ndarray  # (cmc_abd, cmc_flex, mcp, ip)
+
+    def lerp(self, other: HandAngles, s: float) -> HandAngles:
+        return HandAngles(
+            {f: (1 - s) * self.fingers[f] + s * other.fingers[f] for f in self.fingers},
+            (1 - s) * self.thumb + s * other.thumb,
+        )
+
+
+def finger_points(shape: HandShape, finger: str, a: np.ndarray) -> np.ndarray:
+    """(4, 3) mcp, pip, dip, tip of one finger for angles (mcp_flex, mcp_abd, pip, dip)."""
+    rot = _rx(-(_SPLAY[finger] + a[1])) @ _ry(a[0])  # positive splay/abd: toward the thumb
+    pts = [shape.mcp[finger]]
+    for length, bend in zip(shape.phalanx[finger], (0.0, a[2], a[3]), strict=True):
+        rot = rot @ _ry(bend)
+        pts.append(pts[-1] + rot[:, 2] * length)
+    return np.array(pts)
+
+
+def thumb_points(shape: HandShape, a: np.ndarray) -> np.ndarray:
+    """(4, 3) cmc, mcp, ip, tip of the thumb for angles (cmc_abd, cmc_flex, mcp, ip)."""
+    rot = _THUMB_R0 @ _rx(-a[0]) @ _ry(a[1])
+    pts = [shape.thumb_cmc]
+    for length, bend in zip(shape.thumb_len, (0.0, a[2], a[3]), strict=True):
+        rot = rot @ _ry(bend)
+        pts.append(pts[-1] + rot[:, 2] * length)
+    return np.array(pts)
+
+
+def hand_points(shape: HandShape, angles: HandAngles) -> np.ndarray:
+    """(21, 3) keypoints in MediaPipe order, right hand, palm frame."""
+    kp = np.zeros((21, 3))
+    kp[list(THUMB_IDX)] = thumb_points(shape, angles.thumb)
+    for f in FINGERS:
+        kp[list(FINGER_IDX[f])] = finger_points(shape, f, angles.fingers[f])
+    return kp
+
+
+def _curl(mcp: float, pip: float, dip: float, abd: float = 0.0) -> np.ndarray:
+    return np.radians([mcp, abd, pip, dip])
+
+
+# Base finger poses per gesture (degrees: mcp, pip, dip), before per-hand variation.
+_OPEN = _curl(5, 5, 3)
+_RELAXED = _curl(15, 15, 8)
+_FIST = _curl(85, 100, 60)
+_PINCH_CURL = {"index": _curl(40, 40, 25, 3), "middle": _curl(50, 45, 25, 4),
+               "ring": _curl(55, 50, 28, 8)}  # fmt: skip
+
+
+@dataclass
+class SyntheticSequence:
+    """A rendered gesture sequence. ``keypoints`` (T, 21, 3) metres in the camera frame."""
+
+    keypoints: np.ndarray
+    labels: list[str]
+    timestamps: np.ndarray
+    camera_from_palm: np.ndarray  # (T, 4, 4); for a left hand the palm frame is mirrored
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+
+class SyntheticHand:
+    """A seeded human hand performing :data:`GESTURES`; see the module docstring."""
+
+    def __init__(
+        self,
+        seed: int = 0,
+        hand: str = "right",
+        scale: float | None = None,
+        pinch_gap: float = 0.004,
+    ) -> None:
+        if hand not in ("right", "left"):
+            raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
+        self.seed = seed
+        self.hand = hand
+        self.pinch_gap = pinch_gap
+        self.rng = np.random.default_rng(seed)
+        self.shape = HandShape.sample(self.rng, scale)
+        self._angles = {g: self._solve_gesture(g) for g in GESTURES}
+        self._check()
+
+    # -- poses ------------------------------------------------------------------------------
+    def _vary(self, base: np.ndarray, deg: float = 4.0) -> np.ndarray:
+        return base + np.radians(self.rng.normal(0.0, deg, size=4)) * np.array([1, 0.3, 1, 1])
+
+    def _solve_gesture(self, gesture: str) -> HandAngles:
+        if gesture == "open":
+            fingers = {f: self._vary(_OPEN, 2.0) for f in FINGERS}
+            fingers = {f: np.maximum(a, np.radians([0, -10, 0, 0])) for f, a in fingers.items()}
+            thumb = np.radians([-10.0, -5.0, 5.0, 5.0]) + np.radians(self.rng.normal(0, 2, 4))
+            return HandAngles(fingers, thumb)
+        if gesture == "fist":
+            fingers = {f: self._vary(_FIST) for f in FINGERS}
+            pts = finger_points(self.shape, "middle", fingers["middle"])
+            # The thumb rests across the front of the middle finger's middle phalanx.
+            target = 0.5 * (pts[1] + pts[2]) + np.array([0.014, 0.006, 0.0]) * self.shape.scale
+            thumb, _ = self._thumb_ik(target, None, fingers)
+            return HandAngles(fingers, thumb)
+        if gesture not in PINCH_FINGER:
+            raise ValueError(f"unknown gesture {gesture!r}; expected one of {GESTURES}")
+        finger = PINCH_FINGER[gesture]
+        fingers = {f: self._vary(_RELAXED) for f in FINGERS}
+        if finger == "ring":
+            fingers["pinky"] = self._vary(_curl(40, 40, 20))  # the pinky follows the ring
+        fingers[finger] = self._vary(_PINCH_CURL[finger], 3.0)
+        thumb, curl = self._thumb_ik(None, finger, fingers)
+        fingers[finger] = fingers[finger] * np.array([curl, 1.0, curl, curl])
+        return HandAngles(fingers, thumb)
+
+    def _thumb_ik(
+        self, target: np.ndarray | None, finger: str | None, fingers: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, float]:
+        """Thumb angles (and the target finger's curl factor) putting the thumb tip on target.
+
+        With ``finger`` the target is that fingertip, approached to ``pinch_gap`` along the
+        direction toward the thumb's IP; the finger's curl is free (scaled 0.6-1.6) too.
+        """
+        base = fingers[finger] if finger else None
+
+        def tip_target(x: np.ndarray) -> np.ndarray:
+            if finger is None:
+                return target
+            pts = finger_points(self.shape, finger, base * np.array([x[4], 1.0, x[4], x[4]]))
+            ip = thumb_points(self.shape, x[:4])[2]
+            away = ip - pts[3]
+            return pts[3] + self.pinch_gap * away / max(np.linalg.norm(away), 1e-9)
+
+        def residual(x: np.ndarray) -> np.ndarray:
+            tip = thumb_points(self.shape, x[:4])[3]
+            reg = 0.01 * np.r_[x[:4] - _THUMB_NATURAL, 2.0 * (x[4] - 1.0)]
+            return np.r_[(tip - tip_target(x)) / self.shape.scale, reg]
+
+        x0 = np.r_[_THUMB_NATURAL, 1.0]
+        lo, hi = np.r_[_THUMB_LO, 0.6], np.r_[_THUMB_HI, 1.6]
+        sol = least_squares(residual, x0, bounds=(lo, hi), xtol=1e-10, ftol=1e-10)
+        return sol.x[:4], float(sol.x[4]) if finger else 1.0
+
+    def _check(self) -> None:
+        """Fail loudly if a sampled hand cannot make the gestures geometrically."""
+        for gesture, finger in PINCH_FINGER.items():
+            d = tip_distances(self.keypoints(gesture))[finger]
+            if d > 0.01:
+                raise RuntimeError(f"seed {self.seed}: {gesture} leaves a {d * 1000:.1f} mm gap")
+        open_d = min(tip_distances(self.keypoints("open")).values())
+        if open_d < 0.05:
+            raise RuntimeError(f"seed {self.seed}: open hand thumb within {open_d * 1000:.0f} mm")
+
+    def angles(self, gesture: str) -> HandAngles:
+        if gesture not in self._angles:
+            raise ValueError(f"unknown gesture {gesture!r}; expected one of {GESTURES}")
+        return self._angles[gesture]
+
+    def keypoints(self, gesture: str | HandAngles) -> np.ndarray:
+        """(21, 3) keypoints (m) in this hand's palm frame (mirrored in y for a left hand)."""
+        angles = self.angles(gesture) if isinstance(gesture, str) else gesture
+        kp = hand_points(self.shape, angles)
+        if self.hand == "left":
+            kp[:, 1] *= -1.0
+        return kp
+
+    # -- sequences --------------------------------------------------------------------------
+    def schedule(self, gestures: list[str] | None = None, cycles: int = 1) -> list[str]:
+        """A gesture order: the given list, or ``cycles`` seeded shuffles of all gestures."""
+        if gestures is not None:
+            for g in gestures:
+                self.angles(g)
+            return list(gestures)
+        order: list[str] = []
+        for _ in range(cycles):
+            perm = [GESTURES[i] for i in self.rng.permutation(len(GESTURES))]
+            if order and perm[0] == order[-1]:
+                perm.reverse()
+            order += perm
+        return order
+
+    def sequence(
+        self,
+        gestures: list[str] | None = None,
+        cycles: int = 1,
+        fps: float = 30.0,
+        hold_s: float = 1.0,
+        transition_s: float = 0.5,
+        camera: str = "random",
+        motion: float = 0.0,
+        noise_m: float = 0.0,
+    ) -> SyntheticSequence:
+        """Hold each gesture ``hold_s``, move smoothly to the next over ``transition_s``.
+
+        ``camera``: ``"random"`` (a seeded random rigid camera pose) or ``"identity"`` (the
+        palm frame). ``motion`` scales a slow rigid wobble of the whole hand (1.0: about
+        15 deg and 4 cm), ``noise_m`` adds Gaussian keypoint noise (m).
+        """
+        order = self.schedule(gestures, cycles)
+        n_hold, n_move = max(1, round(hold_s * fps)), max(0, round(transition_s * fps))
+        frames: list[HandAngles] = []
+        labels: list[str] = []
+        for i, g in enumerate(order):
+            if i > 0:
+                prev = self.angles(order[i - 1])
+                for k in range(1, n_move + 1):
+                    s = k / (n_move + 1)
+                    frames.append(prev.lerp(self.angles(g), s * s * (3 - 2 * s)))
+                    labels.append(TRANSITION)
+            frames += [self.angles(g)] * n_hold
+            labels += [g] * n_hold
+        local = np.array([self.keypoints(a) for a in frames])
+        t = np.arange(len(frames)) / fps
+        poses = self._camera_poses(t, camera, motion)
+        kp = np.einsum("tij,tkj->tki", poses[:, :3, :3], local) + poses[:, None, :3, 3]
+        if noise_m > 0:
+            kp = kp + self.rng.normal(0.0, noise_m, kp.shape)
+        if self.hand == "left":
+            poses = poses @ np.diag([1.0, -1.0, 1.0, 1.0])
+        return SyntheticSequence(kp, labels, t, poses)
+
+    def _camera_poses(self, t: np.ndarray, camera: str, motion: float) -> np.ndarray:
+        base = np.eye(4)
+        if camera == "random":
+            base[:3, :3] = Rotation.random(random_state=self.rng.integers(2**31)).as_matrix()
+            base[:3, 3] = np.array([0.0, 0.0, 0.45]) + self.rng.normal(0, 0.05, 3)
+        elif camera != "identity":
+            raise ValueError(f"camera must be 'random' or 'identity', got {camera!r}")
+        poses = np.repeat(base[None], len(t), axis=0)
+        if motion > 0:
+            phase = self.rng.uniform(0, 2 * np.pi, 6)
+            w = 2 * np.pi * np.array([0.13, 0.21, 0.17, 0.11, 0.19, 0.23])
+            wave = np.sin(w * t[:, None] + phase)
+            rot = Rotation.from_rotvec(motion * np.radians(15.0) * wave[:, :3]).as_matrix()
+            poses[:, :3, :3] = base[:3, :3] @ rot
+            poses[:, :3, 3] += motion * 0.04 * wave[:, 3:]
+        return poses
+
+
+def tip_distances(keypoints: np.ndarray) -> dict[str, np.ndarray]:
+    """Thumb-tip-to-fingertip distances (m) for index, middle, ring, pinky; (..., 21, 3) in."""
+    kp = np.asarray(keypoints)
+    return {
+        f: np.linalg.norm(kp[..., 4, :] - kp[..., FINGER_IDX[f][3], :], axis=-1) for f in FINGERS
+    }
+
+
+class SyntheticSource:
+    """Endless seeded gesture stream as a HandPoseSource (keypoints in a camera frame).
+
+    ``dropout`` is the probability that a frame is reported as not detected (NaN keypoints),
+    to exercise lost-tracking handling; ``realtime`` paces ``read`` at ``fps``.
+    """
+
+    def __init__(
+        self,
+        seed: int = 0,
+        hand: str = "right",
+        fps: float = 30.0,
+        hold_s: float = 1.0,
+        transition_s: float = 0.5,
+        camera: str = "random",
+        motion: float = 0.3,
+        noise_m: float = 0.001,
+        dropout: float = 0.0,
+        realtime: bool = False,
+        gestures: list[str] | None = None,
+    ) -> None:
+        self.hand_model = SyntheticHand(seed=seed, hand=hand)
+        self.hand = hand
+        self.fps = fps
+        self._kw = dict(fps=fps, hold_s=hold_s, transition_s=transition_s, camera=camera,
+                        motion=motion, noise_m=noise_m)  # fmt: skip
+        self.dropout = dropout
+        self.realtime = realtime
+        self.gestures = gestures
+        self.label: str | None = None
+        self._seq: SyntheticSequence | None = None
+        self._i = 0
+        self._frame = 0
+        self._t0 = 0.0
+
+    def connect(self) -> None:
+        order = self.hand_model.schedule(self.gestures, cycles=4)
+        order.append(order[0])  # ends where it starts, so looping is seamless
+        self._seq = self.hand_model.sequence(order, **self._kw)
+        self._i = self._frame = 0
+        self._t0 = time.monotonic()
+
+    def read(self) -> HandPose | None:
+        if self._seq is None:
+            self.connect()
+        assert self._seq is not None
+        if self._i >= len(self._seq):  # loop the rendered cycles: deterministic
+            self._i = 0
+        if self.realtime:
+            wait = self._t0 + self._frame / self.fps - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+        kp, self.label = self._seq.keypoints[self._i].copy(), self._seq.labels[self._i]
+        stamp = self._frame / self.fps
+        self._i += 1
+        self._frame += 1
+        if self.dropout > 0 and self.hand_model.rng.random() < self.dropout:
+            return HandPose(np.full((21, 3), np.nan), self.hand, 0.0, stamp, detected=False)
+        return HandPose(kp, self.hand, 1.0, stamp, timings_ms={"tracking": 0.0})
+
+    def close(self) -> None:
+        self._seq = None
