@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -64,8 +65,8 @@ def test_connect_read_write_per_protocol(emulator_factory, robot_factory, protoc
         assert sent[f"{j.name}.pos"] == j.to_deg(emu.register(j.id, "Goal_Position"))
     sent_arr = np.array(list(sent.values()))
     assert np.abs(sent_arr - target).max() <= tol
-    emu_deadline = 50
-    for _ in range(emu_deadline):  # first-order servos settle on the goal
+    deadline = time.monotonic() + 5.0  # first-order servos settle on the goal (in real time)
+    while time.monotonic() < deadline:
         if np.abs(emu.joint_angles_deg() - sent_arr).max() <= tol:
             break
         robot.get_observation()
