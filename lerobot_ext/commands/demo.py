@@ -35,8 +35,8 @@ from dexhand.robots.workspace_report import write_reports
 PINCH_TASKS = ("pinch_index", "pinch_middle", "pinch_ring")
 FPS = 30
 # The synthetic human: a short open hand, then the pinch, held to the end of the episode.
-OPEN_S, TRANSITION_S, PINCH_HOLDS = 0.1, 0.7, 5
-EPISODE_S = 4.0
+OPEN_S, TRANSITION_S, PINCH_HOLDS = 0.1, 0.7, 4  # 99 frames: longer than an episode
+EPISODE_S = 3.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--dataset", default="demo_pinch", help="dataset name under datasets/")
     parser.add_argument("--samples", type=int, default=1_000_000, help="analysis samples")
     parser.add_argument("--episodes", type=int, default=10, help="recorded episodes per task")
-    parser.add_argument("--steps", type=int, default=1500, help="dexbc training steps")
+    parser.add_argument("--steps", type=int, default=500, help="dexbc training steps")
     parser.add_argument("--eval-episodes", type=int, default=20, help="eval episodes per task")
     parser.add_argument("--skip-analysis", action="store_true")
     parser.add_argument(
@@ -141,8 +141,9 @@ def record_demos(root: Path, episodes: int, out: Path) -> dict[str, Any]:
                 source=f"keypoints:{kp_file}",
                 extra=["--dataset.video=false"],
             )
+            frames = _episode_frames(root, before)
         side.mkdir(exist_ok=True)
-        np.save(side / f"episode_{before:06d}.npy", kp[: _episode_frames(root, before)])
+        np.save(side / f"episode_{before:06d}.npy", kp[:frames])
     return {"episodes": _episode_count(root), "seconds": time.perf_counter() - start}
 
 
@@ -161,8 +162,14 @@ def evaluate_policy(policy: Path, out: Path, episodes: int) -> dict[str, Any]:
         result = evaluate(
             policy, PINCH_TASKS, episodes=episodes, batch_size=10, videos=0, output=out / "eval"
         )
-        video = evaluate(
-            policy, ("pinch_index",), episodes=1, batch_size=1, videos=1, output=out / "video"
+        video = evaluate(  # 3 s that show the pinch being made and held
+            policy,
+            ("pinch_index",),
+            episodes=1,
+            batch_size=1,
+            videos=1,
+            output=out / "video",
+            extra=["--env.terminate_on_success=false", "--env.episode_length=90"],
         )
     clips = [p for paths in video["videos"].values() for p in paths]
     if clips:
@@ -280,7 +287,8 @@ def run(args: argparse.Namespace) -> int:
     say(format_report(rep))
 
     say("[6/6] plots and summary")
-    plots = plot_results(root, result["tasks"], out)
+    with logged(out / "logs" / "plots.log"):
+        plots = plot_results(root, result["tasks"], out)
     timings["total_s"] = time.perf_counter() - start
     summary = {
         "tasks": result["tasks"],

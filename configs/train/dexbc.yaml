@@ -1,0 +1,16 @@
+# `dexhand train --preset dexbc`: the project's state-based BC policy (CPU, minutes).
+# Keys are lerobot-train options (without the leading --); anything given after `--` on the
+# dexhand command line overrides them. Native equivalent:
+#   lerobot-train --policy.type=dexbc --policy.push_to_hub=false --dataset.repo_id=local/NAME \
+#     --dataset.root=datasets/NAME --steps=3000 --batch_size=64 --num_workers=2 \
+#     --wandb.enable=false --output_dir=outputs/train/NAME_dexbc
+policy.type: dexbc
+policy.device: cpu
+policy.push_to_hub: false
+steps: 3000
+batch_size: 64
+num_workers: 2
+log_freq: 250
+save_freq: 3000
+env_eval_freq: 0
+wandb.enable: false

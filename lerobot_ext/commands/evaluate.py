@@ -1,0 +1,163 @@
+"""``dexhand eval``: lerobot-eval of a trained policy in the simulated task suite (``dexhand``).
+
+Runs lerobot's evaluation unchanged (``--env.type=dexhand``, one suite per task, vectorised
+envs in this process) and prints the per-task success table from its ``eval_info.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from dexhand.commands.pipeline_common import (
+    OUTPUTS_ROOT,
+    add_passthrough,
+    lerobot_args,
+    passthrough,
+    run_lerobot,
+)
+
+PINCH_TASKS = ("pinch_index", "pinch_middle", "pinch_ring")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "eval",
+        help="evaluate a policy in the simulated task suite",
+        description=__doc__.splitlines()[0],
+    )
+    parser.add_argument(
+        "--policy", required=True, type=Path, help="trained policy folder (pretrained_model)"
+    )
+    parser.add_argument(
+        "--tasks", default=",".join(PINCH_TASKS), help="comma-separated dexhand env tasks"
+    )
+    parser.add_argument("--episodes", type=int, default=20, help="episodes per task")
+    parser.add_argument("--batch-size", type=int, default=10, help="envs stepped together")
+    parser.add_argument("--videos", type=int, default=1, help="rollout videos kept per task")
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--output", type=Path, default=None, help="default outputs/eval/<name>")
+    add_passthrough(parser, "eval")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    result = evaluate(
+        args.policy,
+        tasks=[t.strip() for t in args.tasks.split(",") if t.strip()],
+        episodes=args.episodes,
+        batch_size=args.batch_size,
+        videos=args.videos,
+        seed=args.seed,
+        output=args.output,
+        extra=passthrough(args),
+    )
+    print(format_table(result["tasks"]))
+    print(f"details: {result['eval_info']}")
+    return 0
+
+
+def eval_args(
+    policy: Path,
+    tasks: list[str],
+    episodes: int,
+    batch_size: int,
+    output: Path,
+    seed: int = 1000,
+    extra: list[str] | None = None,
+) -> list[str]:
+    if episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {episodes}")
+    if not tasks:
+        raise SystemExit("--tasks is empty")
+    if not (Path(policy) / "config.json").is_file():
+        raise SystemExit(f"{policy} is not a trained policy folder (no config.json)")
+    options: dict[str, Any] = {
+        "policy.path": policy,
+        "policy.device": "cpu",
+        "env.type": "dexhand",
+        "env.task": ",".join(tasks),
+        "eval.n_episodes": episodes,
+        "eval.batch_size": max(1, min(batch_size, episodes)),
+        "eval.use_async_envs": False,
+        "output_dir": output,
+        "seed": seed,
+    }
+    return lerobot_args(options, extra)
+
+
+def evaluate(
+    policy: Path,
+    tasks: list[str] | tuple[str, ...] = PINCH_TASKS,
+    episodes: int = 20,
+    batch_size: int = 10,
+    videos: int = 1,
+    seed: int = 1000,
+    output: Path | None = None,
+    extra: list[str] | None = None,
+) -> dict[str, Any]:
+    """Run lerobot-eval; returns ``{"tasks": {task: {success_rate, episodes}}, ...}``."""
+    policy = Path(policy)
+    output = Path(output) if output else OUTPUTS_ROOT / "eval" / policy.parent.parent.parent.name
+    args = eval_args(policy, list(tasks), episodes, batch_size, output, seed, extra)
+    import torch
+
+    saved = torch.get_num_threads()
+    if json.loads((policy / "config.json").read_text()).get("type") == "dexbc":
+        torch.set_num_threads(1)  # a tiny MLP: one thread avoids oversubscribing the cores
+    try:
+        with _rendered_episodes(videos):
+            run_lerobot("eval", args)
+    finally:
+        torch.set_num_threads(saved)
+    info_path = output / "eval_info.json"
+    info = json.loads(info_path.read_text())
+    table = success_table(info)
+    return {"tasks": table, "eval_info": str(info_path), "videos": _videos(info)}
+
+
+def success_table(info: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per task: success rate (0..1) and episode count, from lerobot's ``eval_info.json``."""
+    table: dict[str, dict[str, Any]] = {}
+    for task, group in info.get("per_group", {}).items():
+        table[task] = {
+            "success_rate": float(group["pc_success"]) / 100.0,
+            "episodes": int(group["n_episodes"]),
+        }
+    return table
+
+
+def _videos(info: dict[str, Any]) -> dict[str, list[str]]:
+    return {t: list(g.get("video_paths", [])) for t, g in info.get("per_group", {}).items()}
+
+
+def format_table(table: dict[str, dict[str, Any]]) -> str:
+    lines = ["| task | success | episodes |", "|---|---|---|"]
+    for task, row in table.items():
+        lines.append(f"| {task} | {100 * row['success_rate']:.0f} % | {row['episodes']} |")
+    return "\n".join(lines)
+
+
+class _rendered_episodes:
+    """lerobot-eval renders 10 episodes per task; keep ``n`` (rendering costs CPU time)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = max(0, int(n))
+
+    def __enter__(self) -> None:
+        import lerobot.scripts.lerobot_eval as script
+
+        self._script, self._orig = script, script.eval_policy_all
+        n = self.n
+
+        def eval_policy_all(*args: Any, **kwargs: Any) -> Any:
+            if kwargs.get("max_episodes_rendered"):
+                kwargs["max_episodes_rendered"] = n
+            return self._orig(*args, **kwargs)
+
+        script.eval_policy_all = eval_policy_all
+
+    def __exit__(self, *exc: Any) -> None:
+        self._script.eval_policy_all = self._orig

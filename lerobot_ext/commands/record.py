@@ -1,0 +1,125 @@
+"""``dexhand record``: lerobot-record of teleoperated episodes into ``datasets/<name>``.
+
+Defaults (``configs/record/sim.yaml`` or ``real.yaml``): the gesture teleoperator
+(``dexhand_gesture``) drives ``dexhand_sim`` or the real ``dexhand``; nothing is pushed to a hub;
+a dataset that already exists is resumed (new episodes are appended), so a recording session
+can be split over several runs. Ctrl-C stops the recording: lerobot finalises the dataset with
+every episode saved so far (the episode in progress is dropped).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from dexhand.commands.pipeline_common import (
+    add_passthrough,
+    dataset_exists,
+    lerobot_args,
+    load_preset,
+    passthrough,
+    resolve_dataset,
+    run_lerobot,
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "record",
+        help="record teleoperated episodes into a LeRobot dataset",
+        description=__doc__.splitlines()[0],
+    )
+    parser.add_argument("--dataset", required=True, help="dataset name under datasets/ or a path")
+    parser.add_argument(
+        "--task",
+        required=True,
+        help="task name (pinch_index, pinch_middle, pinch_ring, hold_cube) or free text",
+    )
+    parser.add_argument("--preset", default="sim", help="configs/record/<preset>.yaml: sim, real")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes to record now")
+    parser.add_argument("--episode-s", type=float, default=None, help="seconds per episode")
+    parser.add_argument("--reset-s", type=float, default=None, help="seconds between episodes")
+    parser.add_argument("--fps", type=int, default=None)
+    parser.add_argument("--source", default=None, help="teleop.source, e.g. webcam:0, synthetic:3")
+    parser.add_argument("--port", default=None, help="serial port of the real hand")
+    parser.add_argument(
+        "--no-resume", action="store_true", help="fail instead of appending to an existing dataset"
+    )
+    add_passthrough(parser, "record")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    root = record(
+        args.dataset,
+        args.task,
+        preset=args.preset,
+        episodes=args.episodes,
+        episode_s=args.episode_s,
+        reset_s=args.reset_s,
+        fps=args.fps,
+        source=args.source,
+        port=args.port,
+        resume=None if not args.no_resume else False,
+        extra=passthrough(args),
+    )
+    print(f"dataset: {root}")
+    return 0
+
+
+def task_text(task: str) -> str:
+    """The env's description of a known task name (so eval and data agree); else ``task``."""
+    try:
+        from dexhand.env import TASK_DESCRIPTIONS
+    except ImportError:  # the env is optional for recording on the real hand
+        return task
+    return TASK_DESCRIPTIONS.get(task, task)
+
+
+def record_args(
+    dataset: str | Path,
+    task: str,
+    preset: str | Path = "sim",
+    episodes: int | None = None,
+    episode_s: float | None = None,
+    reset_s: float | None = None,
+    fps: int | None = None,
+    source: str | None = None,
+    port: str | None = None,
+    resume: bool | None = None,
+    extra: list[str] | None = None,
+) -> tuple[list[str], Path]:
+    """The lerobot-record arguments and the dataset root (``resume=None``: if it exists)."""
+    repo_id, root = resolve_dataset(dataset)
+    if not str(task).strip():
+        raise SystemExit("--task must not be empty")
+    options: dict[str, Any] = dict(load_preset("record", preset))
+    options.update(
+        {
+            "dataset.repo_id": repo_id,
+            "dataset.root": root,
+            "dataset.single_task": task_text(task),
+            "resume": dataset_exists(root) if resume is None else resume,
+        }
+    )
+    optional = {
+        "dataset.num_episodes": episodes,
+        "dataset.episode_time_s": episode_s,
+        "dataset.reset_time_s": reset_s,
+        "dataset.fps": fps,
+        "teleop.source": source,
+        "robot.port": port,
+    }
+    options.update({k: v for k, v in optional.items() if v is not None})
+    if str(options.get("robot.type")) == "dexhand_sim" and "dataset.fps" in options:
+        options.setdefault("robot.control_hz", options["dataset.fps"])  # one tick per frame
+    return lerobot_args(options, extra), root
+
+
+def record(dataset: str | Path, task: str, **kwargs: Any) -> Path:
+    """Run lerobot-record (see :func:`record_args`); returns the dataset root."""
+    args, root = record_args(dataset, task, **kwargs)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    run_lerobot("record", args)
+    return root

@@ -1,0 +1,133 @@
+"""``dexhand train``: lerobot-train with the project's presets and local, offline defaults."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+from typing import Any
+
+from dexhand.commands.pipeline_common import (
+    OUTPUTS_ROOT,
+    add_passthrough,
+    dataset_exists,
+    lerobot_args,
+    load_preset,
+    passthrough,
+    resolve_dataset,
+    run_lerobot,
+)
+
+PRETRAINED = Path("checkpoints") / "last" / "pretrained_model"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "train",
+        help="train a policy with lerobot-train and the project's presets",
+        description="Train a policy on a local dataset with lerobot-train (nothing is pushed).",
+    )
+    parser.add_argument("--dataset", required=True, help="dataset name under datasets/ or a path")
+    parser.add_argument(
+        "--preset",
+        default="dexbc",
+        help="configs/train/<preset>.yaml (dexbc, act, diffusion) or a YAML file",
+    )
+    parser.add_argument("--steps", type=int, default=None, help="training steps (preset's)")
+    parser.add_argument("--batch-size", type=int, default=None)
+    parser.add_argument(
+        "--output", type=Path, default=None, help="run folder (outputs/train/<dataset>_<policy>)"
+    )
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch CPU threads (default: 1 for dexbc, whose tiny MLP is fastest on one)",
+    )
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--resume", action="store_true", help="continue the run in --output")
+    group.add_argument("--overwrite", action="store_true", help="delete --output first")
+    add_passthrough(parser, "train")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    policy = train(
+        args.dataset,
+        preset=args.preset,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        output=args.output,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        threads=args.threads,
+        extra=passthrough(args),
+    )
+    print(f"policy: {policy}")
+    return 0
+
+
+def default_output(dataset_root: Path, policy_type: str) -> Path:
+    return OUTPUTS_ROOT / "train" / f"{dataset_root.name}_{policy_type}"
+
+
+def train_args(
+    dataset: str | Path,
+    preset: str | Path = "dexbc",
+    steps: int | None = None,
+    batch_size: int | None = None,
+    output: Path | None = None,
+    resume: bool = False,
+    extra: list[str] | None = None,
+) -> tuple[list[str], Path]:
+    """The lerobot-train arguments for a run, and its output folder."""
+    repo_id, root = resolve_dataset(dataset)
+    if not dataset_exists(root):
+        raise SystemExit(f"no LeRobot dataset at {root} (record one with `dexhand record`)")
+    options: dict[str, Any] = dict(load_preset("train", preset))
+    policy_type = str(options.get("policy.type", "dexbc"))
+    output = Path(output) if output is not None else default_output(root, policy_type)
+    options.update({"dataset.repo_id": repo_id, "dataset.root": root, "output_dir": output})
+    if steps is not None:
+        options["steps"] = steps
+    if batch_size is not None:
+        options["batch_size"] = batch_size
+    if resume:
+        config = output / PRETRAINED / "train_config.json"
+        if not config.is_file():
+            raise SystemExit(f"--resume: no checkpoint at {config}")
+        options = {"config_path": config, "resume": True, **{
+            k: v for k, v in options.items() if k in ("steps", "output_dir")
+        }}  # fmt: skip
+    return lerobot_args(options, extra), output
+
+
+def train(
+    dataset: str | Path,
+    preset: str | Path = "dexbc",
+    steps: int | None = None,
+    batch_size: int | None = None,
+    output: Path | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    threads: int | None = None,
+    extra: list[str] | None = None,
+) -> Path:
+    """Run lerobot-train; returns the trained policy folder (``.../pretrained_model``)."""
+    import torch
+
+    args, output = train_args(dataset, preset, steps, batch_size, output, resume, extra)
+    if output.exists() and not resume:
+        if not overwrite:
+            raise SystemExit(f"{output} exists: pass --resume to continue or --overwrite")
+        shutil.rmtree(output)
+    if threads is None and "--policy.type=dexbc" in args:
+        threads = 1  # tiny MLP: 222 vs 193 updates/s idle, 106 vs 3 with the cores shared
+    saved = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        run_lerobot("train", args)
+    finally:
+        torch.set_num_threads(saved)
+    return output / PRETRAINED

@@ -1,0 +1,136 @@
+"""Configuration of ``dexbc``: a small behaviour-cloning policy that trains in minutes on a CPU.
+
+Registered as ``--policy.type=dexbc`` for ``lerobot-train`` / ``lerobot-eval`` (LeRobot resolves
+``DexBCPolicy`` in the sibling ``modeling_dexbc`` module and ``make_dexbc_pre_post_processors`` in
+``processor_dexbc`` by naming convention).
+
+Inputs: ``observation.state`` (the 16 joint positions), ``observation.environment_state`` when
+the dataset has it, and the episode's task text (one-hot over the tasks seen in training, so one
+policy serves several tasks). Output: a chunk of ``chunk_size`` future actions, executed with
+temporal ensembling (one inference per step, deterministic) or as open-loop chunks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
+from lerobot.utils.constants import OBS_STATE
+
+# The scheduler is fitted to the run's length: lerobot rescales warmup and decay when the run is
+# shorter than ``num_decay_steps``, so a huge value means "decay over the whole run".
+_DECAY_OVER_RUN = 1_000_000
+
+
+@PreTrainedConfig.register_subclass("dexbc")
+@dataclass
+class DexBCConfig(PreTrainedConfig):
+    """Hyper-parameters of the DexHand behaviour-cloning MLP.
+
+    Args:
+        chunk_size: number of future actions predicted per inference.
+        n_action_steps: actions executed per inference when temporal ensembling is off.
+        temporal_ensemble_coeff: recency weight k of the ensemble (weights exp(-k * age)); None
+            executes ``n_action_steps`` of each chunk open loop instead.
+        hidden_dim / n_layers: width and depth of the MLP trunk.
+        task_embedding: condition on the task text (one-hot over ``tasks``).
+        tasks: the task vocabulary, filled from the training dataset; saved with the checkpoint.
+        input_noise_std: Gaussian noise added to the normalised state in training (makes the
+            policy recover from small drifts, the usual failure of behaviour cloning).
+        input_clip: normalised inputs are clamped to +-input_clip, so an out-of-distribution
+            joint cannot blow the network up.
+        std_floor_ratio: each feature's std is floored at this fraction of its largest std, so a
+            joint that never moved in the demonstrations is not divided by ~0.
+    """
+
+    n_obs_steps: int = 1
+    chunk_size: int = 10
+    n_action_steps: int = 1
+    temporal_ensemble_coeff: float | None = 0.2
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    hidden_dim: int = 256
+    n_layers: int = 3
+    dropout: float = 0.0
+    task_embedding: bool = True
+    tasks: list[str] = field(default_factory=list)
+    input_noise_std: float = 0.05
+    input_clip: float = 10.0
+    std_floor_ratio: float = 0.05
+    loss: str = "l1"
+
+    optimizer_lr: float = 1e-3
+    optimizer_weight_decay: float = 1e-4
+    optimizer_grad_clip_norm: float = 10.0
+    scheduler_warmup_fraction: float = 0.02
+    scheduler_final_lr_fraction: float = 0.05
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
+        if not 1 <= self.n_action_steps <= self.chunk_size:
+            raise ValueError(
+                f"n_action_steps must be in [1, chunk_size={self.chunk_size}], "
+                f"got {self.n_action_steps}"
+            )
+        if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
+            raise ValueError(
+                "temporal ensembling queries the policy every step: set n_action_steps=1 or "
+                "temporal_ensemble_coeff=null"
+            )
+        if self.n_obs_steps != 1:
+            raise ValueError(
+                f"dexbc uses the current observation only; got n_obs_steps={self.n_obs_steps}"
+            )
+        if self.loss not in ("l1", "mse"):
+            raise ValueError(f"loss must be 'l1' or 'mse', got {self.loss!r}")
+        if self.n_layers < 1 or self.hidden_dim < 1:
+            raise ValueError("n_layers and hidden_dim must be positive")
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=int(self.scheduler_warmup_fraction * _DECAY_OVER_RUN),
+            num_decay_steps=_DECAY_OVER_RUN,
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.optimizer_lr * self.scheduler_final_lr_fraction,
+        )
+
+    def validate_features(self) -> None:
+        if OBS_STATE not in (self.input_features or {}):
+            raise ValueError(f"dexbc needs '{OBS_STATE}' among the input features")
+        if self.action_feature is None:
+            raise ValueError("dexbc needs an 'action' output feature")
+        if self.image_features:
+            raise ValueError(
+                "dexbc is a state-based policy; train ACT or diffusion on image datasets "
+                "(configs/train/act.yaml, configs/train/diffusion.yaml)"
+            )
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return list(range(self.chunk_size))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
