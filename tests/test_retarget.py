@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from tracking_fixtures import tracked_video
 
 from dexhand.robots.kinematics import ChainKinematics
 from dexhand.teleop.pinch import PinchThresholds, pinch_activations
@@ -38,12 +39,13 @@ def _config(**overrides) -> RetargetConfig:
 
 
 @pytest.fixture(scope="module")
-def real_keypoints() -> np.ndarray:
-    if not KEYPOINTS.is_file():
-        pytest.skip(
-            f"{KEYPOINTS} missing: run `dexhand track --video {{video}} --output {KEYPOINTS}`"
-        )
-    return np.load(KEYPOINTS).astype(float)
+def real_keypoints(hand_video) -> np.ndarray:
+    """MediaPipe keypoints of the shared video: ``dexhand track``'s output if it exists here,
+    else tracked now (once per session, shared with the tracking tests)."""
+    if KEYPOINTS.is_file():
+        return np.load(KEYPOINTS).astype(float)
+    kp, _ = tracked_video(hand_video)
+    return np.asarray(kp, dtype=float)
 
 
 @pytest.fixture(scope="module")

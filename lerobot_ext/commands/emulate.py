@@ -78,12 +78,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     emu.start()
-    print(emu.port, flush=True)
-    if args.calibration_dir is not None:
+    if args.calibration_dir is not None:  # before the port line: a client may connect at once
         path = args.calibration_dir / f"{args.id}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(emu.true_calibration(), indent=4))
         print(f"calibration written to {path}", file=sys.stderr)
+    print(emu.port, flush=True)
     summary = ", ".join(f.kind for f in faults) or "none"
     print(f"emulating {args.protocol} ({emu.model}, 16 servos), faults: {summary}", file=sys.stderr)
     stop = threading.Event()
