@@ -8,7 +8,8 @@ Synthetic keypoints: :class:`dexhand.teleop.synthetic_hand.SyntheticHand` sequen
 Timing: the process is pinned to one core; ``ms`` is wall time per frame, ``cpu_ms`` this
 thread's CPU time (less sensitive to other processes on a shared machine). Each sequence is
 timed ``PASSES`` times with fresh retargeters and the pass with the lowest median is kept;
-``calibration_ms`` (a fixed pure-Python loop) shows how loaded the machine was.
+``calibration_ms`` (a fixed pure-Python loop, about 10 ms on an idle core of this machine)
+and ``loadavg`` show how loaded the machine was: compare timings only within one run.
 
 Fingertip error: mean over frames and the four chains of || alpha v_H - v_R || for the
 fingertip-to-palm vectors, in mm of the robot hand. "Filtered": the human keypoints pass a
@@ -106,6 +107,17 @@ def speed_stats(run: dict) -> dict:
         "evaluations_per_frame_median": float(np.median(run["evals"])),
         "solver_failures": run["rt"].info.failures,
         "time_cap_hits": run["rt"].info.timeouts,
+        **solve_counts(run["rt"]),
+    }
+
+
+def solve_counts(rt) -> dict:
+    """How the group solves ended: skipped (warm start already a solution), stopped by the
+    Gauss-Newton predicted-decrease test, seeded from the grid, repeated with all limits."""
+    probs = rt._problems.values()
+    return {
+        f"solves_{k}": sum(getattr(p, k, 0) for p in probs)
+        for k in ("skipped", "stopped", "seeded", "refits")
     }
 
 
@@ -212,6 +224,7 @@ def run() -> dict:
                                 "open_min_gap_mm": OPEN_MM}}  # fmt: skip
     with one_core() as cpu:
         result["cpu"] = cpu
+        result["loadavg_before"] = [round(v, 2) for v in os.getloadavg()]
         result["calibration_ms_before"] = calibration_ms()
         kp = real_keypoints()
         if kp is None:
@@ -220,6 +233,7 @@ def run() -> dict:
             result["real"] = real_benchmark(kp, cfg)
         result["synthetic"] = synthetic_benchmark(cfg)
         result["calibration_ms_after"] = calibration_ms()
+        result["loadavg_after"] = [round(v, 2) for v in os.getloadavg()]
     return result
 
 

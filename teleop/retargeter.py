@@ -22,15 +22,27 @@ restart when the warm start is poor. The FK and Jacobians are
 :class:`dexhand.robots.kinematics.ChainKinematics`'s, evaluated for one configuration in plain
 floats by :class:`LeanChain` (numpy's per-call overhead dominates at 4 joints). The value
 NLopt minimises is exactly the one whose gradient it is given (the smoothness term included).
+
+Speed (about 0.4 ms per frame on an idle core; see benchmarks/bench_retarget.py): most solves
+take two evaluations, the Gauss-Newton one at the warm start and SLSQP's first step. A solve
+ends as soon as the Gauss-Newton model predicts less than ``stop_decrease`` still to gain, and
+a warm start predicted to gain less than ``skip_decrease`` is kept without calling NLopt. Only
+the joint limits near the start or the first step are given to NLopt as constraints (a solve
+that ends beyond a left-out one is repeated with all of them); a finger solve near the last
+one's start reuses its Hessian; the FK of the last solution is reused as the next warm start's;
+and the one-chain problems (:class:`FingerProblem`) are unrolled.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
+from math import sumprod
+from operator import sub
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -58,6 +70,14 @@ TIP = 4
 WRIST = 0
 CHAINS = ("index", "middle", "ring", "thumb")
 MM = 1000.0
+BOUND_TOL = 1e-8  # radians: a joint this close to a limit counts as on it
+# Radians: a solve gives NLopt only the limits this close to its start or to the Gauss-Newton
+# step from it (the others cannot bind: each constraint costs SLSQP time). A solve that ends
+# beyond a left-out limit is repeated with all of them.
+LIMIT_MARGIN = 0.05
+# Radians: a finger solve whose start is this close to where the last one computed its
+# Gauss-Newton Hessian reuses that Hessian (and its preconditioner) instead of a new one.
+REUSE_STEP = 0.05
 
 
 def default_config_path() -> Path:
@@ -87,6 +107,8 @@ class RetargetConfig:
     xtol: float = 0.05  # SLSQP stops when a step is below this in the scaled variables
     ftol_abs: float = 0.05  # mm^2: ... or the objective changes less than this
     ftol_rel: float = 1e-4  # ... or less than this fraction
+    stop_decrease: float = 0.5  # mm^2: done when the Gauss-Newton model predicts less (0: off)
+    skip_decrease: float = 1.0  # mm^2: keep the warm start when it predicts less than this
     size_frames: int = 30  # valid frames averaged (median) for the hand-size estimate
     human_size: float | None = None  # m; fixes the estimate (e.g. from ``calibrate``)
 
@@ -152,6 +174,9 @@ class RetargetConfig:
         need(_finite(self.max_time_ms) and self.max_time_ms > 0, "max_time_ms must be > 0")
         need(self.xtol > 0 and self.ftol_abs > 0, "xtol and ftol_abs must be > 0")
         need(self.ftol_rel >= 0, "ftol_rel must be >= 0")
+        for name in ("stop_decrease", "skip_decrease"):
+            v = getattr(self, name)
+            need(_finite(v) and v >= 0, f"{name} must be a number >= 0, got {v!r}")
         need(self.size_frames >= 1, "size_frames must be >= 1")
         need(self.seed_every >= 0 and self.seed_steps >= 2, "need seed_every >= 0, seed_steps >= 2")
         bad = [c for c in self.seed_chains if c not in CHAINS]
@@ -168,10 +193,11 @@ def load_retarget_config(path: str | Path | None = None) -> RetargetConfig:
     return RetargetConfig.from_yaml(default_config_path() if path is None else path)
 
 
-def palm_keypoints(kp: np.ndarray, hand: str = "right") -> np.ndarray:
+def palm_keypoints(kp: np.ndarray, hand: str = "right", scale: float = 1.0) -> np.ndarray:
     """Keypoints (21, 3) in the human palm frame; same frame as ``palm_frame.to_palm``.
 
-    A lean single-frame version (the shared one is batched; this is on the per-frame path).
+    A lean single-frame version (the shared one is batched; this is on the per-frame path);
+    ``scale`` multiplies the result (folded into the rotation).
     """
     (w0, w1, w2), (i0, i1, i2), (m0, m1, m2), (p0, p1, p2) = kp[[0, 5, 9, 17]].tolist()
     z0, z1, z2 = m0 - w0, m1 - w1, m2 - w2
@@ -185,6 +211,8 @@ def palm_keypoints(kp: np.ndarray, hand: str = "right") -> np.ndarray:
     sx = -1.0 if hand == "left" else 1.0
     x0, x1, x2 = sx * (y1 * z2 - y2 * z1), sx * (y2 * z0 - y0 * z2), sx * (y0 * z1 - y1 * z0)
     rot = np.array([[x0, y0, z0], [x1, y1, z1], [x2, y2, z2]])
+    if scale != 1.0:
+        rot *= scale
     return (kp - kp[0]) @ rot
 
 
@@ -195,7 +223,8 @@ class LeanChain:
     columns ``c0, c1, c2`` of a frame's rotation, one DH row ``Rz(th) Tz(d) Tx(a) Rx(alpha)``
     gives ``u0 = c c0 + s c1``, ``u1 = c c1 - s c0`` and the next frame
     ``(u0, ca u1 + sa c2, ca c2 - sa u1)`` at ``o + a u0 + d c2``; rows with alpha = 0 or
-    +-90 deg (all of this hand's) skip the multiplications by 0 and 1.
+    +-90 deg (all of this hand's) skip the multiplications by 0 and 1, and the last row only
+    moves the tip.
     """
 
     def __init__(self, chain: ChainKinematics):
@@ -219,16 +248,15 @@ class LeanChain:
         origins = [(ox, oy, oz)]
         axes = []
         cos, sin = math.cos, math.sin
-        for (off, sg, kind, ca, sa, a, d), qk in zip(self.joints, q, strict=True):
-            axes.append((sg * z0, sg * z1, sg * z2))
-            th = off + sg * qk
+        joints = self.joints
+        for k in range(3):
+            off, sg, kind, ca, sa, a, d = joints[k]
+            th = off + sg * q[k]
             c, s = cos(th), sin(th)
+            axes.append((z0, z1, z2) if sg > 0 else (-z0, -z1, -z2))
             u0, u1, u2 = c * x0 + s * y0, c * x1 + s * y1, c * x2 + s * y2
             v0, v1, v2 = c * y0 - s * x0, c * y1 - s * x1, c * y2 - s * x2
-            if a:
-                ox, oy, oz = ox + a * u0, oy + a * u1, oz + a * u2
-            if d:
-                ox, oy, oz = ox + d * z0, oy + d * z1, oz + d * z2
+            ox, oy, oz = ox + a * u0 + d * z0, oy + a * u1 + d * z1, oz + a * u2 + d * z2
             origins.append((ox, oy, oz))
             x0, x1, x2 = u0, u1, u2
             if kind == 0:
@@ -244,6 +272,17 @@ class LeanChain:
                     ca * z1 - sa * v1,
                     ca * z2 - sa * v2,
                 )
+        off, sg, _, _, _, a, d = joints[3]  # the last joint: only the tip's origin is needed
+        th = off + sg * q[3]
+        c, s = cos(th), sin(th)
+        axes.append((z0, z1, z2) if sg > 0 else (-z0, -z1, -z2))
+        origins.append(
+            (
+                ox + a * (c * x0 + s * y0) + d * z0,
+                oy + a * (c * x1 + s * y1) + d * z1,
+                oz + a * (c * x2 + s * y2) + d * z2,
+            )
+        )
         return origins, axes
 
 
@@ -301,6 +340,59 @@ def _accumulate(term: Term, kin: list, grad: list[float]) -> float:
     return w * (rx * rx + ry * ry + rz * rz)
 
 
+def _chain_eval(
+    kin: tuple[list, list], terms: list[Term], hessian: bool
+) -> tuple[float, list[float], tuple[float, ...]]:
+    """The TSV terms of a one-chain group, unrolled: value, gradient and (if ``hessian``)
+    the upper triangle ``(h00, h01, h02, h03, h11, h12, h13, h22, h23, h33)`` of the
+    Gauss-Newton Hessian ``2 sum_i w_i J_i^T J_i``.
+
+    The same numbers as :func:`_accumulate` / :func:`_term_columns` (which serve the
+    multi-chain groups); the fingertip is frame F4, terms end at the palm or a frame F_fb of
+    the same chain. Joint k's column of ``d(tip - F_fb)/dq`` is ``axis_k x (tip - o)`` with
+    ``o = F_fb`` for ``k < fb`` (both points turn) and ``o = F_k`` otherwise.
+    """
+    origins, axes = kin
+    px, py, pz = origins[4]
+    tip_cols = []
+    for (ox, oy, oz), (ax, ay, az) in zip(origins, axes, strict=False):
+        dx, dy, dz = px - ox, py - oy, pz - oz
+        tip_cols.append((ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx))
+    f = g0 = g1 = g2 = g3 = 0.0
+    h00 = h01 = h02 = h03 = h11 = h12 = h13 = h22 = h23 = h33 = 0.0
+    for w, tx, ty, tz, _, _, sb, fb in terms:
+        if sb < 0:
+            rx, ry, rz = tx - px, ty - py, tz - pz
+            cols = tip_cols
+        else:
+            bx, by, bz = origins[fb]
+            dx, dy, dz = px - bx, py - by, pz - bz
+            rx, ry, rz = tx - dx, ty - dy, tz - dz
+            cols = [
+                (ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx)
+                for ax, ay, az in axes[:fb]
+            ] + tip_cols[fb:]
+        f += w * (rx * rx + ry * ry + rz * rz)
+        (c0x, c0y, c0z), (c1x, c1y, c1z), (c2x, c2y, c2z), (c3x, c3y, c3z) = cols
+        w2 = 2.0 * w
+        g0 -= w2 * (c0x * rx + c0y * ry + c0z * rz)
+        g1 -= w2 * (c1x * rx + c1y * ry + c1z * rz)
+        g2 -= w2 * (c2x * rx + c2y * ry + c2z * rz)
+        g3 -= w2 * (c3x * rx + c3y * ry + c3z * rz)
+        if hessian:
+            h00 += w2 * (c0x * c0x + c0y * c0y + c0z * c0z)
+            h01 += w2 * (c0x * c1x + c0y * c1y + c0z * c1z)
+            h02 += w2 * (c0x * c2x + c0y * c2y + c0z * c2z)
+            h03 += w2 * (c0x * c3x + c0y * c3y + c0z * c3z)
+            h11 += w2 * (c1x * c1x + c1y * c1y + c1z * c1z)
+            h12 += w2 * (c1x * c2x + c1y * c2y + c1z * c2z)
+            h13 += w2 * (c1x * c3x + c1y * c3y + c1z * c3z)
+            h22 += w2 * (c2x * c2x + c2y * c2y + c2z * c2z)
+            h23 += w2 * (c2x * c3x + c2y * c3y + c2z * c3z)
+            h33 += w2 * (c3x * c3x + c3y * c3y + c3z * c3z)
+    return f, [g0, g1, g2, g3], (h00, h01, h02, h03, h11, h12, h13, h22, h23, h33)
+
+
 class GroupProblem:
     """One ``LD_SLSQP`` problem over the joints of a group of chains (4 variables each).
 
@@ -310,6 +402,16 @@ class GroupProblem:
     ``x_0`` (``H = L L^T``): the objective's Hessian in ``y`` is then close to the identity, so
     SLSQP's first step is the Gauss-Newton step, under its own line search. The joint bounds
     become the linear constraints ``lower <= x_0 + M y <= upper``.
+
+    In ``y`` the Gauss-Newton model predicts the decrease still available from a point as
+    ``|M^T g|^2 / 2`` (``g`` the gradient with the components that push into an active bound
+    removed, which can only overestimate it). When that is below ``cfg.stop_decrease`` the
+    point is a solution to the solver's tolerance: at the warm start the NLopt call is skipped,
+    and during the solve NLopt is stopped there (``force_stop``) instead of spending one more
+    evaluation to see the objective stop changing.
+
+    The callbacks work on Python floats: at 4 to 12 variables numpy's per-call overhead costs
+    more than the arithmetic. :class:`FingerProblem` is the unrolled one-chain case.
     """
 
     def __init__(
@@ -319,6 +421,10 @@ class GroupProblem:
         self.n = n = 4 * len(chains)
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.lower_list, self.upper_list = self.lower.tolist(), self.upper.tolist()
+        self.lower_on = [a + BOUND_TOL for a in self.lower_list]  # "on the limit" below these
+        self.upper_on = [b - BOUND_TOL for b in self.upper_list]
+        self.lower_near = [a + LIMIT_MARGIN for a in self.lower_list]  # see _limits_near
+        self.upper_near = [b - LIMIT_MARGIN for b in self.upper_list]
         self.cfg = cfg
         self.opt = opt = nlopt.opt(nlopt.LD_SLSQP, n)
         opt.set_exceptions_enabled(False)  # a failure is read from the result code
@@ -327,34 +433,59 @@ class GroupProblem:
         opt.set_ftol_rel(cfg.ftol_rel)
         opt.set_xtol_abs(cfg.xtol)
         opt.set_min_objective(self._nlopt_objective)
-        opt.add_inequality_mconstraint(self._nlopt_bounds, [1e-9] * (2 * n))
+        self._limits: tuple[tuple[int, bool], ...] = ()  # (joint, upper?) given to NLopt
+        self._stack_ready = False  # whether m_stack holds the current M for them
         self.y0 = np.zeros(n)
+        self._y0_list = [0.0] * n
         self.terms: list[Term] = []
         self.beta = cfg.beta
+        self.stop_decrease = cfg.stop_decrease
+        self.skip_decrease = cfg.skip_decrease
         self.q_prev: list[float] = [0.0] * n
         self.deadline: float | None = None
-        self.center = np.zeros(n)
-        self.m = np.eye(n)  # x = center + m @ y
-        self.m_stack = np.zeros((2 * n, n))
-        self.bound_offset = np.zeros(2 * n)
+        self.center: list[float] = [0.0] * n
+        self.hess: list[list[float]] = [[float(i == j) for j in range(n)] for i in range(n)]
+        self.reuse_hessian = False  # whether a solve may reuse the last one's H (see solve)
+        self._m_at: list[float] | None = None  # where H and M were last computed
+        self.m_rows: list[list[float]] = [[float(i == j) for j in range(n)] for i in range(n)]
+        self.m_cols: list[list[float]] = self.m_rows  # x = center + M y; rows and columns of M
+        self.m_stack = np.zeros((0, n))  # the limit constraints' Jacobian (rows of +-M)
+        self._stack_flat = memoryview(self.m_stack.reshape(-1))  # for cheap refills
         self._cache: tuple[float, list[float]] | None = None
+        self._last: tuple[list[float], list[float]] = ([], [])  # (y, x) of the last objective
         self.evals = 0
         self.best_f = math.inf
         self.best_x: list[float] = [0.0] * n
         self.seeded = 0  # seed attempts (statistics)
+        self.skipped = 0  # solves whose warm start was already converged (statistics)
+        self.stopped = 0  # solves stopped by the predicted-decrease test (statistics)
+        self.refits = 0  # solves repeated with all limits (one left out bound; statistics)
         self.seed_wait = 0  # solves left before a seed may be tried again
+        self._fk_cache: tuple[list[float] | None, list] = (None, [])  # the last point's FK
+        self._fk_best = self._fk_cache  # ... and the best point's of the last solve
 
+    # -- objective ------------------------------------------------------------------------------
     def _kin(self, x: Sequence[float]) -> list:
-        if self.n == 4:
-            return [self.chains[0].fk(x)]
-        return [c.fk(x[4 * i : 4 * i + 4]) for i, c in enumerate(self.chains)]
+        """FK of every chain of the group; reuses the last (or best) point's FK for that point.
+
+        A warm start is the previous frame's solution, whose FK the previous solve computed.
+        """
+        if not isinstance(x, list):
+            x = list(x)
+        for cached_x, kin in (self._fk_cache, self._fk_best):
+            if x == cached_x:
+                return kin
+        kin = [c.fk(x[4 * i : 4 * i + 4]) for i, c in enumerate(self.chains)]
+        self._fk_cache = (list(x), kin)
+        return kin
 
     def value_and_grad(self, x: Sequence[float]) -> tuple[float, list[float]]:
         """The objective (mm^2) and its exact gradient at ``x`` (radians)."""
         kin = self._kin(x)
-        beta, q_prev = self.beta, self.q_prev
-        grad = [2.0 * beta * (xi - pi) for xi, pi in zip(x, q_prev, strict=True)]
-        f = beta * sum((xi - pi) * (xi - pi) for xi, pi in zip(x, q_prev, strict=True))
+        d = list(map(sub, x, self.q_prev))
+        b2 = 2.0 * self.beta
+        f = self.beta * sumprod(d, d)
+        grad = [b2 * v for v in d]
         for term in self.terms:
             f += _accumulate(term, kin, grad)
         return f, grad
@@ -363,12 +494,13 @@ class GroupProblem:
         """Objective, gradient and Gauss-Newton Hessian ``2 J^T W J + 2 beta I`` at ``x``."""
         n = self.n
         kin = self._kin(x)
-        beta, q_prev = self.beta, self.q_prev
-        grad = [2.0 * beta * (xi - pi) for xi, pi in zip(x, q_prev, strict=True)]
-        f = beta * sum((xi - pi) * (xi - pi) for xi, pi in zip(x, q_prev, strict=True))
+        d = list(map(sub, x, self.q_prev))
+        b2 = 2.0 * self.beta
+        f = self.beta * sumprod(d, d)
+        grad = [b2 * v for v in d]
         hess = [[0.0] * n for _ in range(n)]
         for i in range(n):
-            hess[i][i] = 2.0 * beta
+            hess[i][i] = b2
         for term in self.terms:
             (rx, ry, rz), cols = _term_columns(term, kin)
             w = term.weight
@@ -384,30 +516,147 @@ class GroupProblem:
                 hess[i][j] = hess[j][i] = hess[i][j] + hess[j][i]
         return f, grad, hess
 
+    # -- change of variables ----------------------------------------------------------------------
+    def _x_of(self, y: list[float]) -> list[float]:
+        """``x = x_0 + M y``."""
+        return [c + sumprod(row, y) for c, row in zip(self.center, self.m_rows, strict=True)]
+
+    def _gy(self, g: list[float]) -> list[float]:
+        """``M^T g``: the gradient in ``y``."""
+        return [sumprod(col, g) for col in self.m_cols]
+
+    def _set_preconditioner(self, h: list[list[float]]) -> None:
+        """``M = L^-T`` for the Cholesky factor ``L`` of ``h`` (diagonal if ``h`` is not SPD)."""
+        n = self.n
+        low = _cholesky(h)
+        if low is not None:
+            inv = _lower_inverse(low)
+        else:  # only possible with beta = 0
+            inv = [[0.0] * n for _ in range(n)]
+            for i in range(n):
+                inv[i][i] = 1.0 / math.sqrt(max(h[i][i], 1e-6))
+        self.m_cols = inv  # column j of M = L^-T is row j of L^-1
+        self.m_rows = [list(col) for col in zip(*inv, strict=True)]
+        self._stack_ready = False
+
+    def _m_flat(self) -> list[float]:
+        """``M`` flattened by rows."""
+        return [v for row in self.m_rows for v in row]
+
+    def _bind_limits(self, limits: tuple[tuple[int, bool], ...]) -> None:
+        """Give NLopt the constraints of these limits (joint, upper?) and fill their Jacobian.
+
+        ``x_i <= upper_i`` is ``(M y)_i <= upper_i - x0_i``: row i of M; a lower limit is
+        minus that row.
+        """
+        n = self.n
+        if limits != self._limits:
+            self.opt.remove_inequality_constraints()
+            if limits:
+                self.opt.add_inequality_mconstraint(self._nlopt_bounds, [1e-9] * len(limits))
+            self.m_stack = np.zeros((len(limits), n))
+            self._stack_flat = memoryview(self.m_stack.reshape(-1))
+            self._limits = limits
+            self._stack_ready = False
+        if not self._stack_ready and limits:
+            flat = self._m_flat()
+            rows = []
+            for i, upper in limits:
+                row = flat[n * i : n * i + n]
+                rows += row if upper else [-v for v in row]
+            self._stack_flat[:] = array("d", rows)
+        self._stack_ready = True
+
+    def _limits_near(self, x: list[float], gy: list[float]) -> tuple[tuple[int, bool], ...]:
+        """The limits that can bind in this solve: those within ``LIMIT_MARGIN`` of the start
+        or of the Gauss-Newton step from it (SLSQP's first step; the solve stays near it)."""
+        step = self._x_of([-v for v in gy])
+        lo, hi = self.lower_near, self.upper_near
+        if self._inside(x, lo, hi) and self._inside(step, lo, hi):
+            return ()
+        out = []
+        for i, (v, s, a, b) in enumerate(zip(x, step, lo, hi, strict=True)):
+            if v < a or s < a:
+                out.append((i, False))
+            if v > b or s > b:
+                out.append((i, True))
+        return tuple(out)
+
+    def _all_limits(self) -> tuple[tuple[int, bool], ...]:
+        return tuple((i, upper) for i in range(self.n) for upper in (False, True))
+
+    # -- NLopt callbacks --------------------------------------------------------------------------
+    def _converged(
+        self, x: list[float], g: list[float], gy: list[float], limit: float | None = None
+    ) -> bool:
+        """Whether the Gauss-Newton model predicts a decrease below ``limit`` at x
+        (default ``stop_decrease``).
+
+        ``gy = M^T g``; ``|gy|^2 / 2 = g^T H^-1 g / 2`` is the model's decrease. Joints at a
+        bound whose gradient pushes outward are held there: the decrease is then that of the
+        free joints alone, ``g_F^T (H_FF)^-1 g_F / 2``.
+        """
+        tol = 2.0 * (self.stop_decrease if limit is None else limit)
+        if sumprod(gy, gy) < tol:
+            return True
+        if self._inside(x, self.lower_on, self.upper_on):
+            return False  # no joint on a limit
+        lo, hi = self.lower_list, self.upper_list
+        free = [
+            i
+            for i, (v, gi, a, b) in enumerate(zip(x, g, lo, hi, strict=True))
+            if not ((v <= a + BOUND_TOL and gi > 0.0) or (v >= b - BOUND_TOL and gi < 0.0))
+        ]
+        if len(free) == self.n:
+            return False
+        h = self.hess
+        low = _cholesky([[h[i][j] for j in free] for i in free])
+        if low is None:
+            return False
+        z: list[float] = []  # z = L^-1 g_F, so |z|^2 = g_F^T H_FF^-1 g_F
+        for row, i in zip(low, free, strict=True):
+            k = len(z)
+            z.append((g[i] - sumprod(row[:k], z)) / row[k])
+        return sumprod(z, z) < tol
+
     def _nlopt_objective(self, y: np.ndarray, grad: np.ndarray) -> float:
         cache = self._cache
         if cache is not None:  # SLSQP's first evaluation is at the start: already computed
-            f, g = cache
+            f, gy = cache
             self._cache = None
-            x = self.best_x
-        else:
-            self.evals += 1
-            x = (self.center + self.m @ y).tolist()
-            f, g = self.value_and_grad(x)
-            if f < self.best_f:
-                self.best_f, self.best_x = f, x
-            if self.deadline is not None and time.perf_counter() > self.deadline:
-                self.opt.force_stop()  # the frame's time cap: keep the best point so far
+            if grad.size:
+                grad[:] = gy
+            return f
+        self.evals += 1
+        yl = y.tolist()
+        x = self._x_of(yl)
+        self._last = (yl, x)
+        f, g = self.value_and_grad(x)
+        gy = self._gy(g)  # d f / d y = M^T g
+        if f < self.best_f:
+            self.best_f, self.best_x = f, x
+            self._fk_best = self._fk_cache
+            if self.stop_decrease > 0 and self._converged(x, g, gy):
+                self.stopped += 1
+                self.opt.force_stop()  # a solution to tolerance: skip the confirming step
+        if self.deadline is not None and time.perf_counter() > self.deadline:
+            self.opt.force_stop()  # the frame's time cap: keep the best point so far
         if grad.size:
-            grad[:] = np.dot(g, self.m)  # d f / d y = M^T g
+            grad[:] = gy
         return f
 
     def _nlopt_bounds(self, result: np.ndarray, y: np.ndarray, grad: np.ndarray) -> None:
-        """``[x_0 + M y - upper; lower - x_0 - M y] <= 0``."""
-        result[:] = self.m_stack @ y + self.bound_offset
+        """``x_i - upper_i <= 0`` / ``lower_i - x_i <= 0`` for the bound limits, x = x0 + M y."""
+        yl = y.tolist()
+        last_y, x = self._last
+        if yl != last_y:  # NLopt evaluates the constraints right after the objective
+            x = self._x_of(yl)
+        lo, hi = self.lower_list, self.upper_list
+        result[:] = [x[i] - hi[i] if upper else lo[i] - x[i] for i, upper in self._limits]
         if grad.size:
             grad[:] = self.m_stack
 
+    # -- the solve --------------------------------------------------------------------------------
     def solve(
         self,
         q0: Sequence[float],
@@ -422,10 +671,16 @@ class GroupProblem:
         non-finite q: a failed solve returns ``q0`` (clipped to the limits).
         """
         lo, hi = self.lower_list, self.upper_list
-        x0 = [a if v < a else b if v > b else v for v, a, b in zip(q0, lo, hi, strict=True)]
+        x0 = self._clip(q0)
         self.q_prev = x0
         self.deadline = deadline
-        f, g, h = self.gauss_newton(x0)
+        m_at = self._m_at
+        reuse = m_at is not None and self._near(x0, m_at, REUSE_STEP)
+        if reuse:  # the last solve's Hessian (and M) still fit: no new factorisation
+            f, g = self.value_and_grad(x0)
+            h = self.hess
+        else:
+            f, g, h = self.gauss_newton(x0)
         self.evals = 1
         x = x0
         if self.seed_wait:
@@ -437,20 +692,68 @@ class GroupProblem:
             self.seeded += 1
             if fa < f:
                 x, f, g, h = alt, fa, ga, ha
+                reuse = False
             else:  # the warm start is as good as the grid: do not look again for a while
                 self.seed_wait = self.cfg.seed_every
-        if not (math.isfinite(f) and all(map(math.isfinite, g))):
+        if not math.isfinite(f + sum(g)):  # any NaN or inf
             return x0, self.evals, False
-        m = _preconditioner(h)
-        n = self.n
-        self.m = m
-        self.m_stack[:n] = m
-        self.m_stack[n:] = -m
-        self.center = np.array(x)
-        self.bound_offset[:n] = self.center - self.upper
-        self.bound_offset[n:] = self.lower - self.center
+        self.center = x
+        if not reuse:
+            self.hess = h
+            self._set_preconditioner(h)
+            self._m_at = x if self.reuse_hessian else None
         self.best_f, self.best_x = f, x
-        self._cache = (f, g)
+        self._fk_best = self._fk_cache
+        gy = self._gy(g)
+        skip = max(self.stop_decrease, self.skip_decrease)
+        if skip > 0 and x is x0 and self._converged(x, g, gy, skip):
+            self.skipped += 1  # the warm start is already a solution: no NLopt call
+            return x0, self.evals, True
+        result = self._optimize(f, gy, x, self._limits_near(x, gy))
+        xs = self.best_x  # the best evaluated point: never a line-search trial
+        if result > 0 or result in (nlopt.ROUNDOFF_LIMITED, nlopt.FORCED_STOP):
+            tol = 1e-7
+            if not all(a - tol <= v <= b + tol for v, a, b in zip(xs, lo, hi, strict=True)):
+                self.refits += 1  # a limit left out did bind: solve again with all of them
+                self.best_f, self.best_x = f, x
+                result = self._optimize(f, gy, x, self._all_limits())
+                xs = self.best_x
+        good = result > 0 or result in (nlopt.ROUNDOFF_LIMITED, nlopt.FORCED_STOP)
+        if not good or not math.isfinite(sum(xs)):
+            return x0, self.evals, False
+        return self._clip(xs), self.evals, True
+
+    def _clip(self, x: Sequence[float]) -> list[float]:
+        """``x`` clipped to the joint limits, as a new list."""
+        return [
+            a if v < a else b if v > b else v
+            for v, a, b in zip(x, self.lower_list, self.upper_list, strict=True)
+        ]
+
+    @staticmethod
+    def _near(x: Sequence[float], ref: Sequence[float], step: float) -> bool:
+        """Whether ``|x - ref| < step`` componentwise."""
+        for v, r in zip(x, ref, strict=True):
+            if not -step < v - r < step:
+                return False
+        return True
+
+    @staticmethod
+    def _inside(x: Sequence[float], lo: list[float], hi: list[float]) -> bool:
+        """Whether ``lo < x < hi`` componentwise."""
+        for v, a, b in zip(x, lo, hi, strict=True):
+            if not a < v < b:
+                return False
+        return True
+
+    def _optimize(
+        self, f: float, gy: list[float], x: list[float], limits: tuple[tuple[int, bool], ...]
+    ) -> int:
+        """One NLopt run from ``x`` (``f`` its objective, ``gy`` its gradient in ``y``) with
+        the constraints of ``limits``; the result code."""
+        self._bind_limits(limits)
+        self._cache = (f, gy)
+        self._last = (self._y0_list, x)
         try:
             self.opt.optimize(self.y0)
             result = self.opt.last_optimize_result()
@@ -459,24 +762,146 @@ class GroupProblem:
         except Exception:  # noqa: BLE001 - any solver error falls back to the warm start
             result = nlopt.FAILURE
         self._cache = None
-        xs = self.best_x  # the best evaluated point: never a line-search trial
-        good = result > 0 or result in (nlopt.ROUNDOFF_LIMITED, nlopt.FORCED_STOP)
-        if not good or not all(map(math.isfinite, xs)):
-            return x0, self.evals, False
-        return (
-            [a if v < a else b if v > b else v for v, a, b in zip(xs, lo, hi, strict=True)],
-            (self.evals),
-            True,
-        )
+        return result
 
 
-def _preconditioner(h: list[list[float]]) -> np.ndarray:
-    """``L^-T`` for the Cholesky factor of ``h`` (diagonal scaling if ``h`` is not SPD)."""
-    low = _cholesky(h)
-    if low is None:  # only possible with beta = 0
-        return np.diag([1.0 / math.sqrt(max(h[i][i], 1e-6)) for i in range(len(h))])
-    inv = _lower_inverse(low)
-    return np.array(inv).T
+class FingerProblem(GroupProblem):
+    """A one-chain group (4 variables: every finger, and the thumb when it pinches nothing).
+
+    The same problem as :class:`GroupProblem` with the hot paths unrolled: the objective via
+    :func:`_chain_eval`, ``M`` kept as its 10 upper-triangle entries ``m_ij`` (``M = L^-T`` is
+    upper triangular), and ``x_0 + M y`` / ``M^T g`` written out. These run for every
+    evaluation of most solves, so they are worth the repetition.
+    """
+
+    def __init__(self, chain: LeanChain, lower: np.ndarray, upper: np.ndarray, cfg: RetargetConfig):
+        super().__init__([chain], lower, upper, cfg)
+        self.chain = chain
+        self.reuse_hessian = True  # a finger's weights are fixed: H depends on q alone
+        self.m_tri = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+
+    def _kin(self, x: Sequence[float]) -> list:
+        if not isinstance(x, list):
+            x = list(x)
+        for cached_x, kin in (self._fk_cache, self._fk_best):
+            if x == cached_x:
+                return kin
+        kin = [self.chain.fk(x)]
+        self._fk_cache = (list(x), kin)
+        return kin
+
+    def value_and_grad(self, x: Sequence[float]) -> tuple[float, list[float]]:
+        kin = self._kin(x)
+        q0, q1, q2, q3 = self.q_prev
+        d0, d1, d2, d3 = x[0] - q0, x[1] - q1, x[2] - q2, x[3] - q3
+        beta = self.beta
+        b2 = 2.0 * beta
+        ft, (g0, g1, g2, g3), _ = _chain_eval(kin[0], self.terms, False)
+        f = beta * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3) + ft
+        return f, [b2 * d0 + g0, b2 * d1 + g1, b2 * d2 + g2, b2 * d3 + g3]
+
+    def gauss_newton(self, x: Sequence[float]) -> tuple[float, list[float], list[list[float]]]:
+        kin = self._kin(x)
+        q0, q1, q2, q3 = self.q_prev
+        d0, d1, d2, d3 = x[0] - q0, x[1] - q1, x[2] - q2, x[3] - q3
+        beta = self.beta
+        b2 = 2.0 * beta
+        ft, (g0, g1, g2, g3), h = _chain_eval(kin[0], self.terms, True)
+        h00, h01, h02, h03, h11, h12, h13, h22, h23, h33 = h
+        f = beta * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3) + ft
+        hess = [
+            [h00 + b2, h01, h02, h03],
+            [h01, h11 + b2, h12, h13],
+            [h02, h12, h22 + b2, h23],
+            [h03, h13, h23, h33 + b2],
+        ]
+        return f, [b2 * d0 + g0, b2 * d1 + g1, b2 * d2 + g2, b2 * d3 + g3], hess
+
+    def _x_of(self, y: list[float]) -> list[float]:
+        y0, y1, y2, y3 = y
+        c0, c1, c2, c3 = self.center
+        m00, m01, m02, m03, m11, m12, m13, m22, m23, m33 = self.m_tri
+        return [
+            c0 + m00 * y0 + m01 * y1 + m02 * y2 + m03 * y3,
+            c1 + m11 * y1 + m12 * y2 + m13 * y3,
+            c2 + m22 * y2 + m23 * y3,
+            c3 + m33 * y3,
+        ]
+
+    def _gy(self, g: list[float]) -> list[float]:
+        g0, g1, g2, g3 = g
+        m00, m01, m02, m03, m11, m12, m13, m22, m23, m33 = self.m_tri
+        return [
+            m00 * g0,
+            m01 * g0 + m11 * g1,
+            m02 * g0 + m12 * g1 + m22 * g2,
+            m03 * g0 + m13 * g1 + m23 * g2 + m33 * g3,
+        ]
+
+    def _set_preconditioner(self, h: list[list[float]]) -> None:
+        tri = _inverse_cholesky4(h)
+        if tri is None:  # not SPD (only possible with beta = 0): the generic fallback
+            GroupProblem._set_preconditioner(self, h)
+            rows = self.m_rows
+            tri = (*rows[0], *rows[1][1:], *rows[2][2:], rows[3][3])
+        self.m_tri = tri
+        self._stack_ready = False
+
+    def _m_flat(self) -> list[float]:
+        m00, m01, m02, m03, m11, m12, m13, m22, m23, m33 = self.m_tri
+        z = 0.0
+        return [m00, m01, m02, m03, z, m11, m12, m13, z, z, m22, m23, z, z, z, m33]
+
+    def _clip(self, x: Sequence[float]) -> list[float]:
+        v0, v1, v2, v3 = x
+        a0, a1, a2, a3 = self.lower_list
+        b0, b1, b2, b3 = self.upper_list
+        return [
+            a0 if v0 < a0 else b0 if v0 > b0 else v0,
+            a1 if v1 < a1 else b1 if v1 > b1 else v1,
+            a2 if v2 < a2 else b2 if v2 > b2 else v2,
+            a3 if v3 < a3 else b3 if v3 > b3 else v3,
+        ]
+
+    @staticmethod
+    def _inside(x: Sequence[float], lo: list[float], hi: list[float]) -> bool:
+        v0, v1, v2, v3 = x
+        a0, a1, a2, a3 = lo
+        b0, b1, b2, b3 = hi
+        return a0 < v0 < b0 and a1 < v1 < b1 and a2 < v2 < b2 and a3 < v3 < b3
+
+
+def _inverse_cholesky4(h: list[list[float]]) -> tuple[float, ...] | None:
+    """``M = L^-T`` for the Cholesky factor ``L`` of a 4x4 SPD matrix, unrolled: its upper
+    triangle ``(m00, m01, m02, m03, m11, m12, m13, m22, m23, m33)`` (None if not SPD).
+
+    The same numbers as :func:`_lower_inverse` of :func:`_cholesky`, without the loops: this
+    runs once per finger solve. ``x_ij`` below is ``(L^-1)_ij = M_ji``.
+    """
+    (h00, _, _, _), (h10, h11, _, _), (h20, h21, h22, _), (h30, h31, h32, h33) = h
+    if h00 <= 1e-12:
+        return None
+    l00 = math.sqrt(h00)
+    l10, l20, l30 = h10 / l00, h20 / l00, h30 / l00
+    s = h11 - l10 * l10
+    if s <= 1e-12:
+        return None
+    l11 = math.sqrt(s)
+    l21, l31 = (h21 - l20 * l10) / l11, (h31 - l30 * l10) / l11
+    s = h22 - l20 * l20 - l21 * l21
+    if s <= 1e-12:
+        return None
+    l22 = math.sqrt(s)
+    l32 = (h32 - l30 * l20 - l31 * l21) / l22
+    s = h33 - l30 * l30 - l31 * l31 - l32 * l32
+    if s <= 1e-12:
+        return None
+    x00, x11, x22, x33 = 1.0 / l00, 1.0 / l11, 1.0 / l22, 1.0 / math.sqrt(s)
+    x10, x21, x32 = -l10 * x00 * x11, -l21 * x11 * x22, -l32 * x22 * x33
+    x20 = -(l20 * x00 + l21 * x10) * x22
+    x31 = -(l31 * x11 + l32 * x21) * x33
+    x30 = -(l30 * x00 + l31 * x10 + l32 * x20) * x33
+    return (x00, x10, x20, x30, x11, x21, x31, x22, x32, x33)
 
 
 def _term_columns(term: Term, kin: list) -> tuple[tuple, list[tuple[int, tuple]]]:
@@ -514,17 +939,13 @@ def _cholesky(a: list[list[float]]) -> list[list[float]] | None:
     low = [[0.0] * n for _ in range(n)]
     for i in range(n):
         li, ai = low[i], a[i]
-        for j in range(i + 1):
+        for j in range(i):
             lj = low[j]
-            s = ai[j]
-            for k in range(j):
-                s -= li[k] * lj[k]
-            if i == j:
-                if s <= 1e-12:
-                    return None
-                li[i] = math.sqrt(s)
-            else:
-                li[j] = s / lj[j]
+            li[j] = (ai[j] - sumprod(li[:j], lj[:j])) / lj[j]
+        s = ai[i] - sumprod(li[:i], li[:i])
+        if s <= 1e-12:
+            return None
+        li[i] = math.sqrt(s)
     return low
 
 
@@ -532,14 +953,13 @@ def _lower_inverse(low: list[list[float]]) -> list[list[float]]:
     """Inverse of a lower-triangular matrix (forward substitution on the identity)."""
     n = len(low)
     inv = [[0.0] * n for _ in range(n)]
-    for j in range(n):
-        inv[j][j] = 1.0 / low[j][j]
-        for i in range(j + 1, n):
-            li = low[i]
-            s = 0.0
-            for k in range(j, i):
-                s -= li[k] * inv[k][j]
-            inv[i][j] = s / li[i]
+    for i in range(n):
+        li, row = low[i], inv[i]
+        d = 1.0 / li[i]
+        for j in range(i):
+            # row i of L^-1: (e_i - sum_{k<i} L_ik (L^-1)_k) / L_ii, column j
+            row[j] = -d * sumprod(li[j:i], [inv[k][j] for k in range(j, i)])
+        row[i] = d
     return inv
 
 
@@ -548,7 +968,9 @@ class SeedTable:
 
     The features are the robot side of :meth:`Retargeter.chain_terms` times sqrt(weight), so
     ``|| features - targets ||^2 + beta || q - q_prev ||^2`` is exactly the chain's objective
-    at each grid point: the lookup returns the best grid point of that very objective.
+    at each grid point: the lookup returns the best grid point of that very objective. It is
+    computed as one matrix-vector product, ``const - 2 [F, beta Q] [t; q_prev]`` plus the
+    grid points' squared norms (the terms constant over the grid are dropped).
     """
 
     def __init__(
@@ -564,14 +986,18 @@ class SeedTable:
             feats.append(math.sqrt(w) * (tip - base))
         self.features = np.concatenate(feats, axis=1)
         self.sqrt_w = np.repeat(np.sqrt(weights), 3)
+        self._fq = np.ascontiguousarray(np.concatenate([self.features, self.q], axis=1))
+        self._f_norm = np.einsum("ij,ij->i", self.features, self.features)
+        self._q_norm = np.einsum("ij,ij->i", self.q, self.q)
+        self._beta: float | None = None
+        self._norm = self._f_norm
 
     def lookup(self, targets: np.ndarray, q_prev: np.ndarray, beta: float) -> np.ndarray:
         """The grid point minimising the chain objective for TSV ``targets`` (n_terms * 3)."""
-        diff = self.features - self.sqrt_w * targets
-        cost = np.einsum("ij,ij->i", diff, diff)
-        if beta:
-            dq = self.q - q_prev
-            cost += beta * np.einsum("ij,ij->i", dq, dq)
+        if beta != self._beta:
+            self._beta, self._norm = beta, self._f_norm + beta * self._q_norm
+        v = np.concatenate([self.sqrt_w * targets, beta * np.asarray(q_prev, float)])
+        cost = self._norm - 2.0 * (self._fq @ v)
         return self.q[int(np.argmin(cost))]
 
 
@@ -616,7 +1042,9 @@ class Retargeter:
         self._pos = {n: i for i, n in enumerate(self.names)}
         self.lower, self.upper = self.hand.lower, self.hand.upper
         self.robot_size_mm = robot_hand_size_mm(self.kin["middle"])
+        self._recipes = {n: self._recipe(n) for n in CHAINS}  # the TSV terms' fixed parts
         self._problems: dict[tuple[str, ...], GroupProblem] = {}
+        self._group_data: dict[tuple[str, ...], tuple[GroupProblem, list[int], Any]] = {}
         self._tables: dict[str, SeedTable] = {}
         self.reset()
 
@@ -634,8 +1062,11 @@ class Retargeter:
             self._tables[name] = table
         return table
 
-    def _seed_fn(self, group: tuple[str, ...], terms: list[Term]):
-        """Seeds for the group's seedable chains from their tables; other chains keep q0."""
+    def _seed_fn(self, group: tuple[str, ...], prob: GroupProblem):
+        """Seeds for the group's seedable chains from their tables; other chains keep q0.
+
+        The seed reads the problem's current terms when called (so one closure per group).
+        """
         chains = [(i, n) for i, n in enumerate(group) if n in self.cfg.seed_chains]
         if not chains:
             return None
@@ -643,7 +1074,7 @@ class Retargeter:
         def seed(x0: list[float]) -> list[float]:
             x = list(x0)
             for i, n in chains:
-                own = [t for t in terms if t.slot_a == i and t.slot_b in (-1, i)]
+                own = [t for t in prob.terms if t.slot_a == i and t.slot_b in (-1, i)]
                 targets = np.array([(t.tx, t.ty, t.tz) for t in own]).ravel()
                 q = self._table(n).lookup(targets, np.asarray(x0[4 * i : 4 * i + 4]), self.cfg.beta)
                 x[4 * i : 4 * i + 4] = q.tolist()
@@ -706,8 +1137,13 @@ class Retargeter:
         if prob is None:
             lo = np.concatenate([self.lower[self.slices[n]] for n in group])
             hi = np.concatenate([self.upper[self.slices[n]] for n in group])
-            prob = GroupProblem([self.lean[n] for n in group], lo, hi, self.cfg)
+            if len(group) == 1:
+                prob = FingerProblem(self.lean[group[0]], lo, hi, self.cfg)
+            else:
+                prob = GroupProblem([self.lean[n] for n in group], lo, hi, self.cfg)
             self._problems[group] = prob
+            idx = [i for n in group for i in range(4 * self._pos[n], 4 * self._pos[n] + 4)]
+            self._group_data[group] = (prob, idx, self._seed_fn(group, prob))
         return prob
 
     def chain_terms(self, name: str, kp_mm: list, slot: int) -> list[Term]:
@@ -715,18 +1151,25 @@ class Retargeter:
 
         ``kp_mm``: palm-frame keypoints scaled by alpha, mm, as a (21, 3) nested list.
         """
+        tip, w_palm, phalanx = self._recipes[name]
+        tx, ty, tz = kp_mm[tip]
+        terms = [Term(w_palm, tx, ty, tz, slot, TIP)]
+        for w, base, frame in phalanx:
+            bx, by, bz = kp_mm[base]
+            terms.append(Term(w, tx - bx, ty - by, tz - bz, slot, TIP, slot, frame))
+        return terms
+
+    def _recipe(self, name: str) -> tuple[int, float, list[tuple[float, int, int]]]:
+        """(tip keypoint, palm weight, [(weight, base keypoint, robot frame)]) of a chain."""
         cfg = self.cfg
         ids = HUMAN_CHAIN_KEYPOINTS[name]
         scale = cfg.thumb_weight if name == "thumb" else 1.0
-        tx, ty, tz = kp_mm[ids[3]]
-        terms = [Term(scale * cfg.palm_weight, tx, ty, tz, slot, TIP)]
+        phalanx = []
         if cfg.phalanx_weight > 0:
-            w = scale * cfg.phalanx_weight
             for ph in cfg.phalanx:
                 frame, pos = PHALANX[ph]
-                bx, by, bz = kp_mm[ids[pos]]
-                terms.append(Term(w, tx - bx, ty - by, tz - bz, slot, TIP, slot, frame))
-        return terms
+                phalanx.append((scale * cfg.phalanx_weight, ids[pos], frame))
+        return ids[3], scale * cfg.palm_weight, phalanx
 
     def pinch_term(self, finger: str, activation: float, kp_mm: list, slot: int) -> Term:
         """Fingertip-minus-thumb-tip toward the human vector shrunk by ``1 - activation``."""
@@ -761,9 +1204,7 @@ class Retargeter:
             raise ValueError(f"expected keypoints of shape (21, 3), got {kp.shape}")
         if hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
-        if np.isfinite(kp).all():
-            kp = palm_keypoints(kp, hand)
-        return self.retarget_palm(kp)
+        return self._retarget(kp, hand)
 
     def retarget_deg(self, keypoints: np.ndarray, hand: str = "right") -> np.ndarray:
         return np.degrees(self.retarget(keypoints, hand))
@@ -775,33 +1216,46 @@ class Retargeter:
 
     def retarget_palm(self, kp: np.ndarray) -> np.ndarray:
         """Solve for keypoints already in the palm frame (wrist origin, robot palm axes)."""
-        start, cpu_start = time.perf_counter(), time.thread_time()
         kp = np.asarray(kp, dtype=float)
         if kp.shape != (21, 3):
             raise ValueError(f"expected keypoints of shape (21, 3), got {kp.shape}")
+        return self._retarget(kp, None)
+
+    def _retarget(self, kp: np.ndarray, hand: str | None) -> np.ndarray:
+        """One frame: ``kp`` (21, 3) m, in the palm frame if ``hand`` is None."""
+        start, cpu_start = time.perf_counter(), time.thread_time()
         info = RetargetInfo(failures=self.info.failures, timeouts=self.info.timeouts)
-        if not np.isfinite(kp).all():
+        if not math.isfinite(kp.sum()):  # any NaN or inf (an inf sum is not finite either)
             info.detected, info.alpha = False, self.alpha()
             info.ms = (time.perf_counter() - start) * 1e3
             info.cpu_ms = (time.thread_time() - cpu_start) * 1e3
             self.info = info
             return self.q.copy()
-        alpha = self.alpha(kp)
-        act = self.activations(kp)
-        kp_mm = ((alpha * MM) * kp).tolist()
+        alpha = self.alpha(kp)  # the hand size is invariant to rigid motions and mirroring
+        scale = alpha * MM
+        if hand is not None:
+            kp_mm = palm_keypoints(kp, hand, scale).tolist()
+        else:
+            kp_mm = (scale * kp).tolist()
+        if self.cfg.pinch:  # distances over the hand size: the mm keypoints serve as well
+            act = pinch_activations(kp_mm, self.cfg.pinch_thresholds, scale * self.human_size())
+        else:
+            act = dict.fromkeys(PINCH_FINGERS, 0.0)
         deadline = start + self.cfg.max_time_ms / 1e3
         q_old = self.q.tolist()
         q_new = list(q_old)
         objective = 0.0
         for group, pinched in self.groups(act):
-            idx = [i for n in group for i in range(4 * self._pos[n], 4 * self._pos[n] + 4)]
             if time.perf_counter() >= deadline:
                 info.timeouts += 1
                 info.ok = False
                 continue
-            prob = self._problem(group)
+            data = self._group_data.get(group)
+            if data is None:
+                self._problem(group)
+                data = self._group_data[group]
+            prob, idx, seed = data
             prob.terms = self.group_terms(group, pinched, kp_mm, act)
-            seed = self._seed_fn(group, prob.terms)
             x, evals, ok = prob.solve([q_old[i] for i in idx], deadline, seed)
             info.evaluations += evals
             if ok:
@@ -812,10 +1266,10 @@ class Retargeter:
                 objective += prob.value_and_grad(x)[0]
             for i, v in zip(idx, x, strict=True):
                 q_new[i] = v
-        q = np.asarray(q_new)
-        if not np.isfinite(q).all():  # never emit NaN
-            q, info.ok = self.q.copy(), False
-        self.q = q
+        if all(map(math.isfinite, q_new)):  # never emit NaN
+            self.q = np.array(q_new)
+        else:
+            info.ok = False
         top = max(act, key=act.get)
         info.alpha, info.objective, info.activations = alpha, objective, act
         if act[top] > self.cfg.pinch_min:
@@ -823,7 +1277,7 @@ class Retargeter:
         info.ms = (time.perf_counter() - start) * 1e3
         info.cpu_ms = (time.thread_time() - cpu_start) * 1e3
         self.info = info
-        return q.copy()
+        return self.q.copy()
 
     def activations(self, kp_palm: np.ndarray) -> dict[str, float]:
         """Pinch activation per finger for palm-frame keypoints (all zero if pinch is off)."""

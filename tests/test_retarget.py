@@ -14,10 +14,12 @@ from tracking_fixtures import tracked_video
 from dexhand.robots.kinematics import ChainKinematics
 from dexhand.teleop.pinch import PinchThresholds, pinch_activations
 from dexhand.teleop.retargeter import (
+    FingerProblem,
     GroupProblem,
     LeanChain,
     RetargetConfig,
     Retargeter,
+    Term,
     load_retarget_config,
     palm_keypoints,
     thumb_gaps_mm,
@@ -122,6 +124,105 @@ def test_objective_gradient_matches_finite_differences(hand_config, synthetic):
         assert g[i] == pytest.approx(fd, rel=1e-5, abs=1e-3)
     f_far = rt.objective(kp, q, q_prev + 0.1)[0]
     assert f_far != pytest.approx(f)  # the value includes beta * ||q - q_prev||^2
+
+
+def _finger_problems(rt: Retargeter, name: str, terms: list, q_prev: list):
+    """The unrolled one-chain problem and the generic one, same chain, terms and q_prev."""
+    sl = rt.slices[name]
+    args = (rt.lower[sl], rt.upper[sl], rt.cfg)
+    fast, generic = FingerProblem(rt.lean[name], *args), GroupProblem([rt.lean[name]], *args)
+    for prob in (fast, generic):
+        prob.terms, prob.q_prev = terms, list(q_prev)
+    return fast, generic
+
+
+def test_unrolled_finger_problem_matches_the_generic_group(hand_config, synthetic):
+    rt = Retargeter(_config(phalanx=("mcp", "pip", "dip")), hand_config)
+    kp = palm_keypoints(synthetic.keypoints[40])
+    kp_mm = (rt.alpha(kp) * 1000 * kp).tolist()
+    rng = np.random.default_rng(4)
+    for name in ("index", "thumb"):
+        terms = rt.chain_terms(name, kp_mm, 0)
+        assert len(terms) == 4  # palm + three phalanx vectors
+        sl = rt.slices[name]
+        fast, generic = _finger_problems(rt, name, terms, rng.uniform(rt.lower[sl], rt.upper[sl]))
+        for x in rng.uniform(rt.lower[sl], rt.upper[sl], size=(3, 4)).tolist():
+            (f1, g1), (f2, g2) = fast.value_and_grad(x), generic.value_and_grad(x)
+            assert f1 == pytest.approx(f2, rel=1e-12)
+            np.testing.assert_allclose(g1, g2, rtol=1e-10, atol=1e-9)
+            _, _, h1 = fast.gauss_newton(x)
+            _, _, h2 = generic.gauss_newton(x)
+            np.testing.assert_allclose(h1, h2, rtol=1e-10, atol=1e-8)
+            fast._set_preconditioner(h1)
+            generic._set_preconditioner(h2)
+            m = np.array(generic.m_rows)  # M = L^-T: M^T H M = I
+            np.testing.assert_allclose(m.T @ np.array(h2) @ m, np.eye(4), atol=1e-9)
+            fast.center = generic.center = x
+            y = rng.normal(size=4).tolist()
+            np.testing.assert_allclose(fast._x_of(y), generic._x_of(y), rtol=1e-12)
+            np.testing.assert_allclose(fast._gy(g1), generic._gy(g1), rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(fast._m_flat(), m.ravel(), rtol=1e-12, atol=1e-15)
+
+
+def test_solve_reaches_the_bounded_optimum(hand_config):
+    """Each finger solve lands within its stopping tolerance of a tightly converged SLSQP
+    run on the plain joint angles, also when targets pull joints against their limits."""
+    import nlopt
+
+    rt = Retargeter(_config(), hand_config)
+    rng = np.random.default_rng(5)
+    for trial in range(12):
+        name = ("index", "ring", "thumb")[trial % 3]
+        sl = rt.slices[name]
+        lo, hi = rt.lower[sl], rt.upper[sl]
+        q_true = rng.uniform(lo - 0.4, hi + 0.4)  # often beyond a limit
+        origins, _ = rt.lean[name].fk(q_true.tolist())
+        tip, dip = np.array(origins[4]), np.array(origins[3])
+        terms = [Term(1.0, *tip, 0, 4), Term(0.05, *(tip - dip), 0, 4, 0, 3)]
+        x0 = np.clip(q_true + rng.normal(0, 0.15, 4), lo, hi).tolist()
+        fast, generic = _finger_problems(rt, name, terms, x0)
+        q, evals, ok = fast.solve(x0)
+        assert ok and np.all(np.array(q) >= lo) and np.all(np.array(q) <= hi)
+
+        def objective(x, grad, prob=generic):
+            f, g = prob.value_and_grad(x.tolist())
+            if grad.size:
+                grad[:] = g
+            return f
+
+        ref = nlopt.opt(nlopt.LD_SLSQP, 4)
+        ref.set_min_objective(objective)
+        ref.set_lower_bounds(lo)
+        ref.set_upper_bounds(hi)
+        ref.set_xtol_abs(1e-10)
+        ref.set_maxeval(2000)
+        best = ref.optimize(np.array(x0))
+        f_ref = generic.value_and_grad(best.tolist())[0]
+        f_ours = generic.value_and_grad(q)[0]
+        # Stopped when the Gauss-Newton model predicts less than the tolerance to gain; the
+        # true gain may be up to about twice that here (the model is a local one).
+        tol = max(rt.cfg.stop_decrease, rt.cfg.skip_decrease)
+        assert f_ours <= f_ref + 2 * tol + 1e-6, (name, f_ours, f_ref)
+        assert evals < 20
+
+
+def test_converged_warm_start_skips_the_solver(hand_config, synthetic):
+    """Fixed targets: the solves settle (each one's smoothness term pulls less), and once the
+    warm start is a solution to tolerance the solver is not called and q is kept as is."""
+    rt = Retargeter(_config(), hand_config)
+    kp = palm_keypoints(synthetic.keypoints[40])
+    kp_mm = (rt.alpha(kp) * 1000 * kp).tolist()
+    terms = rt.chain_terms("middle", kp_mm, 0)
+    q = [0.2, 0.0, 0.3, 0.2]
+    fast, _ = _finger_problems(rt, "middle", terms, q)
+    q_new, evals, ok = fast.solve(q)
+    assert ok and evals >= 2 and fast.skipped == 0 and q_new != q
+    for _ in range(40):
+        q, (q_new, evals, ok) = q_new, fast.solve(q_new)
+        if fast.skipped:
+            break
+    assert fast.skipped == 1 and evals == 1 and ok
+    assert q_new == q  # the warm start itself
 
 
 def test_outputs_stay_in_limits_and_finite(hand_config):

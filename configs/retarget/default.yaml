@@ -29,3 +29,5 @@ retargeter:
   xtol: 0.05             # on the scaled variables (about sqrt(mm^2) of objective)
   ftol_abs: 0.05         # mm^2
   ftol_rel: 0.0001
+  stop_decrease: 0.5     # mm^2: a solve is done when the Gauss-Newton model predicts less gain
+  skip_decrease: 1.0     # mm^2: ... and keeps the warm start (no NLopt call) below this
