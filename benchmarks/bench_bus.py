@@ -20,7 +20,7 @@ from pathlib import Path
 N_SERVOS = 16
 BAUD = 1_000_000
 SECONDS = float(os.environ.get("DEXHAND_BENCH_BUS_S", "1.0"))
-ROUNDS = 3
+ROUNDS = 5
 
 
 def wire_bytes(protocol: str, n: int = N_SERVOS) -> int:
