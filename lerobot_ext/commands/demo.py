@@ -215,19 +215,20 @@ def plot_results(root: Path, table: dict[str, Any], out: Path) -> list[str]:
     ep = np.asarray(ds.hf_dataset["episode_index"])
     act = np.stack([np.asarray(a) for a in ds.hf_dataset["action"]])
     tasks_of = dict(zip(ds.meta.episodes["episode_index"], ds.meta.episodes["tasks"], strict=True))
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), sharey=True)
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 3.6), sharey=True)
     for ax, task in zip(axes, PINCH_TASKS, strict=True):
         eps = [e for e, t in tasks_of.items() if any(task.split("_")[1] in x for x in t)]
         if not eps:
             continue
         a = act[ep == eps[0]]
         t = np.arange(len(a)) / ds.fps
-        for j, name in enumerate(names):
-            ax.plot(t, a[:, j], lw=1, label=name.removesuffix(".pos") if j % 4 == 0 else None)
+        for j, name in enumerate(names):  # colour = chain, line style = joint within it
+            style = ("-", "--", ":", "-.")[j % 4]
+            ax.plot(t, a[:, j], lw=1, ls=style, color=f"C{j // 4}", label=name.removesuffix(".pos"))
         ax.set_title(f"{task}: episode {eps[0]} commands")
         ax.set_xlabel("time (s)")
     axes[0].set_ylabel("joint command (deg)")
-    axes[0].legend(fontsize=6, loc="upper left")
+    axes[-1].legend(fontsize=6, loc="center left", bbox_to_anchor=(1.02, 0.5), ncol=1)
     fig.tight_layout()
     fig.savefig(out / "demo_commands.png", dpi=120)
     plt.close(fig)
