@@ -113,9 +113,13 @@ class ChainKinematics:
         """Position Jacobian of frame ``frame``'s origin given precomputed frames (..., 5, 4, 4)."""
         p = f[..., frame, :3, 3]
         jac = np.zeros(f.shape[:-3] + (3, 4))
-        for k in range(frame):
-            axis = f[..., k, :3, 2] * self.signs[k]
-            jac[..., :, k] = np.cross(axis, p - f[..., k, :3, 3])
+        # All columns at once: z_k x (p - o_k), the cross product written out (np.cross on
+        # small arrays costs more than the arithmetic).
+        z = f[..., :frame, :3, 2] * self.signs[:frame, None]
+        r = p[..., None, :] - f[..., :frame, :3, 3]
+        jac[..., 0, :frame] = z[..., 1] * r[..., 2] - z[..., 2] * r[..., 1]
+        jac[..., 1, :frame] = z[..., 2] * r[..., 0] - z[..., 0] * r[..., 2]
+        jac[..., 2, :frame] = z[..., 0] * r[..., 1] - z[..., 1] * r[..., 0]
         return jac
 
 
