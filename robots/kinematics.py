@@ -132,6 +132,11 @@ class HandKinematics:
         self.names = [c.name for c in config.chains]
         self.lower = config.lower
         self.upper = config.upper
+        # All chains stacked on one axis, so fingertips() is one vectorised pass, not four.
+        self._base = np.stack([c.base[:3, :] for c in self.chains])  # (C, 3, 4)
+        self._offsets = np.stack([c.offsets for c in self.chains])  # (C, 4)
+        self._signs = np.stack([c.signs for c in self.chains])  # (C, 4)
+        self._consts = np.stack([c.consts for c in self.chains])  # (C, 4, 4, 4)
 
     def split(self, q: np.ndarray) -> list[np.ndarray]:
         q = np.asarray(q, dtype=float)
@@ -146,5 +151,31 @@ class HandKinematics:
 
     def fingertips(self, q: np.ndarray) -> np.ndarray:
         """Fingertip positions (..., n_chains, 3) in palm coordinates, metres."""
-        tips = [c.tip_fast(qc) for c, qc in zip(self.chains, self.split(q), strict=True)]
-        return np.stack(tips, axis=-2)
+        q = np.asarray(q, dtype=float)
+        n = len(self.chains)
+        if q.shape[-1] != 4 * n:
+            raise ValueError(f"expected {4 * n} joint values, got {q.shape[-1]}")
+        theta = self._offsets + self._signs * q.reshape(q.shape[:-1] + (n, 4))
+        c, s = np.cos(theta), np.sin(theta)  # (..., C, 4)
+        acc = self._base  # (..., C, 3, 4): the 3x4 affine part of the running product
+        for k in range(3):
+            const = self._consts[:, k]  # (C, 4, 4)
+            ck, sk = c[..., k, None], s[..., k, None]
+            m0 = ck * const[:, 0] - sk * const[:, 1]  # rows 0 and 1 of Rz(theta) @ const
+            m1 = sk * const[:, 0] + ck * const[:, 1]
+            acc = (
+                acc[..., :, 0:1] * m0[..., None, :]
+                + acc[..., :, 1:2] * m1[..., None, :]
+                + acc[..., :, 2:3] * const[:, None, 2]
+                + acc[..., :, 3:4] * const[:, None, 3]
+            )
+        tip = self._consts[:, 3, :3, 3]  # (C, 3): the tip after joint 4's rotation
+        ck, sk = c[..., 3], s[..., 3]
+        x = ck * tip[:, 0] - sk * tip[:, 1]
+        y = sk * tip[:, 0] + ck * tip[:, 1]
+        return (
+            acc[..., :, 0] * x[..., None]
+            + acc[..., :, 1] * y[..., None]
+            + acc[..., :, 2] * tip[:, None, 2]
+            + acc[..., :, 3]
+        )

@@ -125,3 +125,16 @@ def test_thumb_can_reach_finger_tips(hand_config):
         cells_t = {tuple(v) for v in np.floor(t / 0.01).astype(int)}
         cells_f = {tuple(v) for v in np.floor(f / 0.01).astype(int)}
         assert cells_t & cells_f, f"thumb cannot reach the {c.spec.name} fingertip"
+
+
+def test_hand_fingertips_equal_each_chain(hand_config):
+    """The stacked all-chain pass equals the per-chain FK, batched and for one configuration."""
+    kin = HandKinematics(hand_config)
+    rng = np.random.default_rng(7)
+    q = rng.uniform(kin.lower, kin.upper, size=(5, 3, 16))
+    for qq in (q, q[0, 0]):
+        tips = kin.fingertips(qq)
+        expected = np.stack([c.tip(p) for c, p in zip(kin.chains, kin.split(qq), strict=True)], -2)
+        np.testing.assert_allclose(tips, expected, atol=1e-12)
+    with pytest.raises(ValueError, match="16 joint values"):
+        kin.fingertips(np.zeros(15))
