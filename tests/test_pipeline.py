@@ -100,14 +100,12 @@ def test_lerobot_eval_runs_dexbc_in_the_dexhand_env(trained, tmp_path):
 
 
 def test_lerobot_rollout_drives_dexhand_sim_with_dexbc(trained):
-    from dexhand.commands.replay import TrackingProbe
+    from dexhand.commands.replay import TrackingProbe, probed
 
     probe = TrackingProbe()
     import lerobot.rollout.context as context
 
-    make = context.make_robot_from_config
-    context.make_robot_from_config = lambda cfg: probe.attach(make(cfg))
-    try:
+    with probed(probe, context):
         run_native(
             "rollout",
             [
@@ -120,8 +118,6 @@ def test_lerobot_rollout_drives_dexhand_sim_with_dexbc(trained):
                 "--play_sounds=false",
             ],
         )
-    finally:
-        context.make_robot_from_config = make
     assert len(probe.sent) >= 5  # about 15 ticks in 0.5 s; fewer when the cores are busy
     sent = np.array([list(a.values()) for a in probe.sent])
     assert np.isfinite(sent).all()

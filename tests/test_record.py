@@ -115,7 +115,9 @@ def test_lerobot_replay_reproduces_the_episode_on_dexhand_sim(recorded, tmp_path
 
 def test_native_lerobot_replay_accepts_dexhand_sim(recorded):
     probe = replay_cmd.TrackingProbe()
-    with replay_cmd.probed_replay(probe):
+    import lerobot.scripts.lerobot_replay as replay_script
+
+    with replay_cmd.probed(probe, replay_script):
         run_native(
             "replay",
             [
@@ -139,9 +141,7 @@ def test_lerobot_teleoperate_drives_dexhand_sim():
     import lerobot.scripts.lerobot_teleoperate as script
 
     probe = replay_cmd.TrackingProbe()
-    make = script.make_robot_from_config
-    script.make_robot_from_config = lambda cfg: probe.attach(make(cfg))
-    try:
+    with replay_cmd.probed(probe, script):
         run_native(
             "teleoperate",
             [
@@ -152,8 +152,6 @@ def test_lerobot_teleoperate_drives_dexhand_sim():
                 "--teleop_time_s=1.0",
             ],
         )
-    finally:
-        script.make_robot_from_config = make
     assert 10 <= len(probe.sent) <= 31
     sent = np.array([list(a.values()) for a in probe.sent])
     assert np.ptp(sent, axis=0).max() > 5.0

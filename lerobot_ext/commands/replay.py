@@ -13,6 +13,7 @@ import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -89,10 +90,8 @@ class TrackingProbe:
 
 
 @contextmanager
-def probed_replay(probe: TrackingProbe) -> Iterator[None]:
-    """Attach ``probe`` to the robot that lerobot's replay script creates (scoped)."""
-    import lerobot.scripts.lerobot_replay as script
-
+def probed(probe: TrackingProbe, script: ModuleType) -> Iterator[None]:
+    """Attach ``probe`` to the robot that a lerobot script module creates (scoped)."""
     make = script.make_robot_from_config
     script.make_robot_from_config = lambda cfg: probe.attach(make(cfg))
     try:
@@ -161,7 +160,9 @@ def replay(
     if port:
         options["robot.port"] = port
     probe = TrackingProbe()
-    with probed_replay(probe):
+    import lerobot.scripts.lerobot_replay as script
+
+    with probed(probe, script):
         run_lerobot("replay", lerobot_args(options, extra))
     state = np.stack([np.asarray(x) for x in ds.hf_dataset["observation.state"]])
     names = list(ds.features["action"]["names"])
