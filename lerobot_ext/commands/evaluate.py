@@ -17,6 +17,7 @@ from dexhand.commands.pipeline_common import (
     lerobot_args,
     passthrough,
     run_lerobot,
+    torch_threads,
 )
 
 PINCH_TASKS = ("pinch_index", "pinch_middle", "pinch_ring")
@@ -102,16 +103,10 @@ def evaluate(
     policy = Path(policy)
     output = Path(output) if output else OUTPUTS_ROOT / "eval" / policy.parent.parent.parent.name
     args = eval_args(policy, list(tasks), episodes, batch_size, output, seed, extra)
-    import torch
-
-    saved = torch.get_num_threads()
-    if json.loads((policy / "config.json").read_text()).get("type") == "dexbc":
-        torch.set_num_threads(1)  # a tiny MLP: one thread avoids oversubscribing the cores
-    try:
-        with _rendered_episodes(videos):
-            run_lerobot("eval", args)
-    finally:
-        torch.set_num_threads(saved)
+    # dexbc is a tiny MLP: one thread avoids oversubscribing the cores.
+    threads = 1 if json.loads((policy / "config.json").read_text()).get("type") == "dexbc" else None
+    with torch_threads(threads), _rendered_episodes(videos):
+        run_lerobot("eval", args)
     info_path = output / "eval_info.json"
     info = json.loads(info_path.read_text())
     table = success_table(info)

@@ -96,6 +96,20 @@ def _argv(argv: list[str]) -> Iterator[None]:
         sys.argv = saved
 
 
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run the block with ``n`` torch threads (unchanged when ``n`` is falsy), then restore."""
+    import torch
+
+    saved = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(saved)
+
+
 def run_lerobot(script: str, args: list[str], **kwargs: Any) -> Any:
     """Run lerobot's ``script`` (record, replay, train, eval, ...) in this process.
 

@@ -16,6 +16,7 @@ from dexhand.commands.pipeline_common import (
     passthrough,
     resolve_dataset,
     run_lerobot,
+    torch_threads,
 )
 
 PRETRAINED = Path("checkpoints") / "last" / "pretrained_model"
@@ -114,8 +115,6 @@ def train(
     extra: list[str] | None = None,
 ) -> Path:
     """Run lerobot-train; returns the trained policy folder (``.../pretrained_model``)."""
-    import torch
-
     args, output = train_args(dataset, preset, steps, batch_size, output, resume, extra)
     if output.exists() and not resume:
         if not overwrite:
@@ -123,11 +122,6 @@ def train(
         shutil.rmtree(output)
     if threads is None and "--policy.type=dexbc" in args:
         threads = 1  # tiny MLP: 222 vs 193 updates/s idle, 106 vs 3 with the cores shared
-    saved = torch.get_num_threads()
-    if threads:
-        torch.set_num_threads(threads)
-    try:
+    with torch_threads(threads):
         run_lerobot("train", args)
-    finally:
-        torch.set_num_threads(saved)
     return output / PRETRAINED
