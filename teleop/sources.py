@@ -176,7 +176,12 @@ class OpenCVCameraFrames(_LeRobotCameraFrames):
     ) -> None:
         from lerobot.cameras.opencv import OpenCVCamera, OpenCVCameraConfig
 
-        cfg = OpenCVCameraConfig(index_or_path=index, width=width, height=height, fps=fps)
+        # A video file has no exposure to settle, and lerobot's unpaced read thread reaches
+        # the end of a short file during the default 1 s warm-up (and then stops).
+        warmup_s = 0 if isinstance(index, Path) or not str(index).isdigit() else 1
+        cfg = OpenCVCameraConfig(
+            index_or_path=index, width=width, height=height, fps=fps, warmup_s=warmup_s
+        )
         self.camera = OpenCVCamera(cfg)
         self.fps = float(fps or 30.0)
 
