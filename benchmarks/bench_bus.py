@@ -38,7 +38,7 @@ def wire_bytes(protocol: str, n: int = N_SERVOS) -> int:
 
 
 def _start_emulator(protocol: str, cal_dir: Path) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "dexhand.cli", "emulate", "--protocol", protocol]
+    cmd = [sys.executable, "-m", "dexhand", "emulate", "--protocol", protocol]
     cmd += ["--calibration-dir", str(cal_dir), "--id", protocol]
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.Popen(

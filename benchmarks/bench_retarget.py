@@ -33,7 +33,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 KEYPOINTS = REPO / "outputs" / "keypoints" / "human_hand_video.npy"
 VIDEO = REPO.parent / "shared" / "data" / "human_hand_video.mp4"
-LABELS = REPO / "configs" / "retarget" / "human_hand_video_labels.yaml"
+LABELS = REPO / "dexhand" / "configs" / "retarget" / "human_hand_video_labels.yaml"
 PASSES = 2
 CLOSED_MM = 15.0
 OPEN_MM = 30.0
@@ -68,7 +68,7 @@ def calibration_ms() -> float:
 
 def real_keypoints() -> np.ndarray | None:
     if not KEYPOINTS.is_file() and VIDEO.is_file():
-        cmd = [sys.executable, "-m", "dexhand.cli", "track", "--video", str(VIDEO)]
+        cmd = [sys.executable, "-m", "dexhand", "track", "--video", str(VIDEO)]
         subprocess.run([*cmd, "--output", str(KEYPOINTS), "--quiet"], check=False, cwd=REPO)
     return np.load(KEYPOINTS).astype(float) if KEYPOINTS.is_file() else None
 

@@ -81,7 +81,7 @@ def _tracking(robot) -> dict:
 def _env_numbers() -> dict:
     import gymnasium as gym
 
-    from dexhand.env import ScriptedExpert, gym_id
+    from dexhand.lerobot_ext.env import ScriptedExpert, gym_id
 
     out: dict = {}
     for task, obs_type in (("pinch_index", "state"), ("hold_cube", "state"),

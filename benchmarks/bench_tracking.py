@@ -48,7 +48,7 @@ def _pct(values: list[float] | np.ndarray) -> dict[str, float]:
 
 
 def bench_mediapipe(video: Path) -> tuple[dict[str, Any], np.ndarray]:
-    from dexhand.commands.track import track_video
+    from dexhand.lerobot_ext.commands.track import track_video
 
     out: dict[str, Any] = {}
     kp = np.empty((0, 21, 3))
@@ -110,7 +110,7 @@ def bench_loop(source: str, frames: int | None = None, **teleop_options: Any) ->
     from lerobot.robots import make_robot_from_config
     from lerobot.scripts.lerobot_teleoperate import teleop_loop
 
-    import dexhand.registrations as registrations
+    import dexhand.lerobot_ext.registrations as registrations
     from dexhand.robots.sim_robot import DexHandSimConfig
     from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig, SourceEnded
 

@@ -83,7 +83,14 @@ def test_emulate_command_serves_lerobot_calibrate(tmp_path: Path):
     """``dexhand emulate`` prints the port alone first; lerobot-calibrate finds the plugin."""
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     bin_dir = Path(sys.executable).parent
-    emulate = [sys.executable, "-m", "dexhand.cli", "emulate", "--protocol", "feetech-sts"]
+    emulate = [
+        sys.executable,
+        "-m",
+        "dexhand.lerobot_ext.cli",
+        "emulate",
+        "--protocol",
+        "feetech-sts",
+    ]
     emulate += ["--calibration-dir", str(tmp_path / "emu"), "--id", "emu"]
     proc = subprocess.Popen(
         emulate, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env

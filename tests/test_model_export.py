@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dexhand.cli import main
+from dexhand.lerobot_ext.cli import main
 from dexhand.robots.model_export import build_mjcf, build_urdf
 
 

@@ -13,9 +13,9 @@ require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
-from dexhand.commands import evaluate as evaluate_cmd  # noqa: E402
-from dexhand.commands import train as train_cmd  # noqa: E402
-from dexhand.commands.pipeline_common import lerobot_args, resolve_dataset  # noqa: E402
+from dexhand.lerobot_ext.commands import evaluate as evaluate_cmd  # noqa: E402
+from dexhand.lerobot_ext.commands import train as train_cmd  # noqa: E402
+from dexhand.lerobot_ext.commands.pipeline_common import lerobot_args, resolve_dataset  # noqa: E402
 from dexhand.policies.toy_dataset import TOY_TASKS, make_toy_dataset  # noqa: E402
 
 FRAMES = 20
@@ -100,7 +100,7 @@ def test_lerobot_eval_runs_dexbc_in_the_dexhand_env(trained, tmp_path):
 
 
 def test_lerobot_rollout_drives_dexhand_sim_with_dexbc(trained):
-    from dexhand.commands.replay import TrackingProbe, probed
+    from dexhand.lerobot_ext.commands.replay import TrackingProbe, probed
 
     probe = TrackingProbe()
     import lerobot.rollout.context as context

@@ -18,8 +18,8 @@ require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
-from dexhand.commands import record as record_cmd  # noqa: E402
-from dexhand.commands import replay as replay_cmd  # noqa: E402
+from dexhand.lerobot_ext.commands import record as record_cmd  # noqa: E402
+from dexhand.lerobot_ext.commands import replay as replay_cmd  # noqa: E402
 
 FPS = 30
 EPISODE_S = 1.0
@@ -178,7 +178,14 @@ def test_dexhand_record_defaults(tmp_path, monkeypatch):
 def emulated_port(tmp_path):
     """`dexhand emulate` in a subprocess: 16 emulated STS servos on a pty, calibration written."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "dexhand.cli", "emulate", "--calibration-dir", str(tmp_path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "dexhand.lerobot_ext.cli",
+        "emulate",
+        "--calibration-dir",
+        str(tmp_path),
+    ]
     proc = subprocess.Popen(
         [*cmd, "--id", "emu"], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
     )

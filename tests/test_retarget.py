@@ -27,7 +27,7 @@ from dexhand.teleop.retargeter import (
 
 REPO = Path(__file__).resolve().parents[1]
 KEYPOINTS = REPO / "outputs" / "keypoints" / "human_hand_video.npy"
-LABELS = REPO / "configs" / "retarget" / "human_hand_video_labels.yaml"
+LABELS = REPO / "dexhand" / "configs" / "retarget" / "human_hand_video_labels.yaml"
 
 
 def _config(**overrides) -> RetargetConfig:
@@ -363,7 +363,7 @@ def test_config_errors_name_the_problem(tmp_path):
 
 
 def test_retarget_command_writes_angles_and_stats(tmp_path, synthetic, capsys):
-    from dexhand.cli import main
+    from dexhand.lerobot_ext.cli import main
 
     kp = synthetic.keypoints[:20].copy()
     kp[5] = np.nan  # a lost frame

@@ -149,7 +149,7 @@ def test_make_source_rejects_bad_specs(tmp_path):
 
 
 def test_track_command_writes_keypoints_and_sidecar(hand_video, tmp_path, capsys):
-    from dexhand.cli import main
+    from dexhand.lerobot_ext.cli import main
 
     out = tmp_path / "kp.npy"
     rc = main(["track", "--video", str(hand_video), "--output", str(out), "--max-frames", "4",

@@ -145,7 +145,7 @@ def test_bad_config_is_named():
 
 
 def test_dexhand_teleop_command_runs_the_lerobot_loop(tmp_path, fist_clip, capsys):
-    from dexhand.cli import main
+    from dexhand.lerobot_ext.cli import main
 
     src = _save(tmp_path, fist_clip)
     stats_path = tmp_path / "stats.json"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from dexhand.cli import main
+from dexhand.lerobot_ext.cli import main
 from dexhand.robots.hand_config import load_hand_config
 from dexhand.robots.workspace import PAPER, alpha_shape, sample_tips, voxel_occupancy
 

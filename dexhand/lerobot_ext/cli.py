@@ -1,6 +1,6 @@
 """The ``dexhand`` command: thin subcommands with the project's defaults.
 
-Each subcommand lives in its own module under ``dexhand.commands`` exposing
+Each subcommand lives in its own module under ``dexhand.lerobot_ext.commands`` exposing
 ``register(subparsers)``, which adds an argparse parser whose ``func`` runs it. Modules are
 imported lazily so ``dexhand --help`` stays fast and one broken command cannot hide the others.
 """
@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-# (subcommand, module under dexhand.commands, one-line help)
+# (subcommand, module under dexhand.lerobot_ext.commands, one-line help)
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("model", "model", "export the hand as URDF or MJCF"),
     ("analyze", "analyze", "the paper's kinematic analysis (workspace, SLI, continuity)"),
@@ -36,9 +36,9 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
             sub.add_parser(name, help=help_text)
             continue
         try:
-            mod = importlib.import_module(f"dexhand.commands.{module}")
+            mod = importlib.import_module(f"dexhand.lerobot_ext.commands.{module}")
         except ModuleNotFoundError as err:
-            if err.name != f"dexhand.commands.{module}":
+            if err.name != f"dexhand.lerobot_ext.commands.{module}":
                 raise
             continue  # not built yet
         mod.register(sub)

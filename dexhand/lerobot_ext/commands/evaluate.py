@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from dexhand.commands.pipeline_common import (
+from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
     lerobot_args,

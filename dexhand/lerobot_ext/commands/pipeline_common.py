@@ -123,9 +123,9 @@ def run_lerobot(script: str, args: list[str], **kwargs: Any) -> Any:
     module = importlib.import_module(module_name)
     from lerobot.utils.import_utils import register_third_party_plugins
 
-    import dexhand.registrations
+    import dexhand.lerobot_ext.registrations
 
-    dexhand.registrations.register_all()  # also works from a source checkout
+    dexhand.lerobot_ext.registrations.register_all()  # also works from a source checkout
     register_third_party_plugins()
     with _argv([f"lerobot-{script}", *args]):
         return getattr(module, func_name)(**kwargs)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from dexhand.commands.pipeline_common import (
+from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
     dataset_exists,

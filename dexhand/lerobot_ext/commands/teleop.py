@@ -77,7 +77,7 @@ def build_configs(args: argparse.Namespace) -> tuple[Any, Any]:
     """The ``dexhand_gesture`` and robot configs from the command line."""
     from lerobot.robots import RobotConfig
 
-    import dexhand.registrations as registrations
+    import dexhand.lerobot_ext.registrations as registrations
     from dexhand.teleop.config_gesture_teleop import DexHandGestureConfig
 
     registrations.register_all()

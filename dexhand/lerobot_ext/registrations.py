@@ -8,7 +8,7 @@ _REGISTERING_MODULES = (
     "dexhand.robots.dexhand_robot",
     "dexhand.robots.sim_robot",
     "dexhand.teleop.config_gesture_teleop",
-    "dexhand.env",
+    "dexhand.lerobot_ext.env",
     "dexhand.policies.configuration_dexbc",
 )
 

@@ -9,8 +9,8 @@ hand's orientation, damping) so that the generator stays the single source of th
 One ``send_action`` is one control tick: the position targets are set and the physics advances
 by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (``realtime``).
 :class:`HandSim` and :func:`safe_command` are shared with the simulated task suite
-(:mod:`dexhand.env`) so that recording on ``dexhand_sim`` and evaluating in the env see the
-same dynamics.
+(:mod:`dexhand.lerobot_ext.env`) so that recording on ``dexhand_sim`` and evaluating in the
+env see the same dynamics.
 """
 
 from __future__ import annotations

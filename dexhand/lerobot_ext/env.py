@@ -467,7 +467,7 @@ def register_gym_envs() -> None:
         if gym_id(task) not in registry:
             register(
                 id=gym_id(task),
-                entry_point="dexhand.env:DexHandEnv",
+                entry_point="dexhand.lerobot_ext.env:DexHandEnv",
                 max_episode_steps=EPISODE_STEPS,
                 kwargs={"task": task},
             )
@@ -536,7 +536,7 @@ class DexHandEnvConfig(EnvConfig):
 
     @property
     def package_name(self) -> str:
-        return "dexhand.env"
+        return "dexhand.lerobot_ext.env"
 
     @property
     def gym_id(self) -> str:

@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from dexhand.commands.pipeline_common import (
+from dexhand.lerobot_ext.commands.pipeline_common import (
     add_passthrough,
     dataset_exists,
     lerobot_args,
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
 def task_text(task: str) -> str:
     """The env's description of a known task name (so eval and data agree); else ``task``."""
     try:
-        from dexhand.env import TASK_DESCRIPTIONS
+        from dexhand.lerobot_ext.env import TASK_DESCRIPTIONS
     except ImportError:  # the env is optional for recording on the real hand
         return task
     return TASK_DESCRIPTIONS.get(task, task)

@@ -1,5 +1,5 @@
 """LeRobot plugin entry point: importing this module registers DexHand's device types."""
 
-from dexhand.registrations import register_all
+from dexhand.lerobot_ext.registrations import register_all
 
 register_all()

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dexhand.commands.pipeline_common import offline_defaults, resolve_dataset
+from dexhand.lerobot_ext.commands.pipeline_common import offline_defaults, resolve_dataset
 from dexhand.robots.hand_config import load_hand_config
 from dexhand.robots.workspace import WorkspaceParams, analysis_chains, analyze
 from dexhand.robots.workspace_report import write_reports
@@ -117,7 +117,7 @@ def _episode_count(root: Path) -> int:
 
 def record_demos(root: Path, episodes: int, out: Path) -> dict[str, Any]:
     """One lerobot-record run per episode (each a fresh synthetic human), appended."""
-    from dexhand.commands.record import record
+    from dexhand.lerobot_ext.commands.record import record
 
     kp_dir = out / "keypoints"
     kp_dir.mkdir(parents=True, exist_ok=True)
@@ -156,7 +156,7 @@ def _episode_frames(root: Path, episode: int) -> int:
 
 
 def evaluate_policy(policy: Path, out: Path, episodes: int) -> dict[str, Any]:
-    from dexhand.commands.evaluate import evaluate
+    from dexhand.lerobot_ext.commands.evaluate import evaluate
 
     with logged(out / "logs" / "eval.log"):
         result = evaluate(
@@ -179,7 +179,7 @@ def evaluate_policy(policy: Path, out: Path, episodes: int) -> dict[str, Any]:
 
 
 def replay_one(root: Path, out: Path) -> dict[str, Any]:
-    from dexhand.commands.replay import replay
+    from dexhand.lerobot_ext.commands.replay import replay
 
     with logged(out / "logs" / "replay.log"):
         return replay(root, episode=0, report=out / "replay_episode0_sim.json")
@@ -264,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
 
     say(f"[3/6] training dexbc for {args.steps} steps (lerobot-train)")
     t0 = time.perf_counter()
-    from dexhand.commands.train import train
+    from dexhand.lerobot_ext.commands.train import train
 
     with logged(out / "logs" / "train.log"):
         policy = train(root, "dexbc", steps=args.steps, output=out / "train", overwrite=True)
@@ -275,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     result = evaluate_policy(policy, out, args.eval_episodes)
     timings["eval_s"] = time.perf_counter() - t0
-    from dexhand.commands.evaluate import format_table
+    from dexhand.lerobot_ext.commands.evaluate import format_table
 
     say(format_table(result["tasks"]))
 
@@ -283,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     rep = replay_one(root, out)
     timings["replay_s"] = time.perf_counter() - t0
-    from dexhand.commands.replay import format_report
+    from dexhand.lerobot_ext.commands.replay import format_report
 
     say(format_report(rep))
 

@@ -1,0 +1,1 @@
+"""The LeRobot glue: type registrations, the gymnasium env and the ``dexhand`` CLI."""
