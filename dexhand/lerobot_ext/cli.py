@@ -1,8 +1,8 @@
 """The ``dexhand`` command: thin subcommands with the project's defaults.
 
 Each subcommand lives in its own module under ``dexhand.lerobot_ext.commands`` exposing
-``register(subparsers)``, which adds an argparse parser whose ``func`` runs it. Modules are
-imported lazily so ``dexhand --help`` stays fast and one broken command cannot hide the others.
+``register(subparsers)``, which adds an argparse parser whose ``func`` runs it. Only the
+module of the command being run is imported, so ``dexhand --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -35,13 +35,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         if wanted is not None and wanted != name:
             sub.add_parser(name, help=help_text)
             continue
-        try:
-            mod = importlib.import_module(f"dexhand.lerobot_ext.commands.{module}")
-        except ModuleNotFoundError as err:
-            if err.name != f"dexhand.lerobot_ext.commands.{module}":
-                raise
-            continue  # not built yet
-        mod.register(sub)
+        importlib.import_module(f"dexhand.lerobot_ext.commands.{module}").register(sub)
     return parser
 
 

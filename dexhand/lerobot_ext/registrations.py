@@ -2,9 +2,9 @@
 
 import importlib
 
-# Modules whose import runs a ``@XConfig.register_subclass`` decorator. A module that does
-# not exist yet is skipped, so the plugin works while the stack is being built up.
-_REGISTERING_MODULES = (
+# Modules whose import runs a ``@XConfig.register_subclass`` decorator. A failing import
+# raises: a half-registered plugin would make lerobot's CLIs reject our types confusingly.
+REGISTERING_MODULES = (
     "dexhand.robots.dexhand_robot",
     "dexhand.robots.sim_robot",
     "dexhand.teleop.config_gesture_teleop",
@@ -14,9 +14,5 @@ _REGISTERING_MODULES = (
 
 
 def register_all() -> None:
-    for name in _REGISTERING_MODULES:
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name != name:
-                raise
+    for name in REGISTERING_MODULES:
+        importlib.import_module(name)
