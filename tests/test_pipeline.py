@@ -13,6 +13,7 @@ require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
+from dexhand.lerobot_ext import compat  # noqa: E402
 from dexhand.lerobot_ext.commands import evaluate as evaluate_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands import train as train_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands.pipeline_common import lerobot_args, resolve_dataset  # noqa: E402
@@ -77,7 +78,7 @@ def test_lerobot_train_dexbc_writes_a_loadable_checkpoint(trained):
 
 def test_lerobot_eval_runs_dexbc_in_the_dexhand_env(trained, tmp_path):
     out = tmp_path / "eval"
-    with evaluate_cmd._rendered_episodes(0):  # rendering is slow on a CPU; not needed here
+    with compat.rendered_episodes(0):  # rendering is slow on a CPU; not needed here
         run_native(
             "eval",
             [

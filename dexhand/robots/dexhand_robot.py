@@ -367,31 +367,12 @@ class DexHand(Robot):
         logger.info("%s disconnected (%s)", self, self.config.disconnect_behavior)
 
     # -- reading --------------------------------------------------------------------------------
-    def _register(self, name: str) -> tuple[int, int]:
-        return self.bus.model_ctrl_table[self.model][name]
-
     def _read_registers(self, names: list[str]) -> dict[str, dict[int, int]]:
-        """Registers of every servo in one block read per servo (one sync read when possible)."""
-        spans = [self._register(n) for n in names]
-        start = min(a for a, _ in spans)
-        length = max(a + n for a, n in spans) - start
-        ids = self.bus.ids
-        if self.protocol == "feetech-scs":  # protocol 1 has no sync read
-            blocks = {i: self.bus.read_block(i, start, length) for i in ids}
-        else:
-            blocks = self.bus.sync_read_block(ids, start, length)
-        out: dict[str, dict[int, int]] = {}
-        for name, (addr, n) in zip(names, spans, strict=True):
-            raw = {
-                i: self.bus._from_bytes(b[addr - start : addr - start + n])
-                for i, b in blocks.items()
-            }
-            out[name] = self.bus._decode_sign(name, raw)
-        return out
+        return self.bus.read_registers(names)
 
     def _read_raw(self) -> dict[str, int]:
         ticks = self._read_registers(["Present_Position"])["Present_Position"]
-        return {self.bus._id_to_name(i): t for i, t in ticks.items()}
+        return {self.bus.name_of(i): t for i, t in ticks.items()}
 
     def _require_calibration(self) -> None:
         if not self.joints:
@@ -480,8 +461,4 @@ class DexHand(Robot):
         return out
 
     def _write_goal_ticks(self, ticks: dict[int, int]) -> None:
-        addr, length = self._register("Goal_Position")
-        encoded = self.bus._encode_sign("Goal_Position", dict(ticks))
-        self.bus.sync_write_block(
-            addr, length, {i: self.bus._to_bytes(v, length) for i, v in encoded.items()}
-        )
+        self.bus.write_goal_ticks(ticks)

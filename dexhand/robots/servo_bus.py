@@ -31,6 +31,8 @@ from lerobot.motors import Motor, MotorCalibration
 from lerobot.motors.dynamixel import DynamixelMotorsBus
 from lerobot.motors.feetech import FeetechMotorsBus
 
+from dexhand.lerobot_ext import compat
+
 logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
@@ -176,6 +178,7 @@ class CheckedBusMixin:
 
     # -- protocol specifics (overridden per family) ----------------------------------------------
     _big_endian = False
+    has_sync_read = True  # Feetech protocol 1 (SCS) has none
 
     def _assert_byte_order(self) -> None:
         pass
@@ -204,6 +207,41 @@ class CheckedBusMixin:
 
     def _from_bytes(self, data: bytes) -> int:
         return int.from_bytes(data, "big" if self._big_endian else "little")
+
+    # -- register blocks (what the robot reads and writes every tick) ---------------------------
+    def _register_span(self, name: str) -> tuple[int, int]:
+        """(address, length) of a named register; all servos on one bus share one model."""
+        model = next(iter(self.motors.values())).model
+        return self.model_ctrl_table[model][name]
+
+    def read_registers(self, names: list[str]) -> dict[str, dict[int, int]]:
+        """Named registers of every servo, decoded: one block read (a sync read if possible)."""
+        spans = [self._register_span(n) for n in names]
+        start = min(a for a, _ in spans)
+        length = max(a + n for a, n in spans) - start
+        ids = self.ids
+        if self.has_sync_read:
+            blocks = self.sync_read_block(ids, start, length)
+        else:
+            blocks = {i: self.read_block(i, start, length) for i in ids}
+        out: dict[str, dict[int, int]] = {}
+        for name, (addr, n) in zip(names, spans, strict=True):
+            raw = {
+                i: self._from_bytes(b[addr - start : addr - start + n]) for i, b in blocks.items()
+            }
+            out[name] = compat.decode_sign(self, name, raw)
+        return out
+
+    def write_goal_ticks(self, ticks: dict[int, int]) -> None:
+        """Goal positions (servo ID -> ticks) in one sync write."""
+        addr, length = self._register_span("Goal_Position")
+        encoded = compat.encode_sign(self, "Goal_Position", ticks)
+        self.sync_write_block(
+            addr, length, {i: self._to_bytes(v, length) for i, v in encoded.items()}
+        )
+
+    def name_of(self, motor_id: int) -> str:
+        return compat.id_to_name(self, motor_id)
 
     def _motor_label(self, motor_id: int) -> str:
         name = self._id_to_name_dict.get(motor_id)
@@ -337,7 +375,7 @@ class CheckedBusMixin:
         what = what or f"sync read @{addr}+{length} from motors {motor_ids}"
 
         def attempt() -> dict[int, tuple[int, bytes]]:
-            self._setup_sync_reader(motor_ids, addr, length)
+            compat.setup_sync_reader(self, motor_ids, addr, length)
             self._send(self.sync_reader.txPacket())
             ids = tuple(motor_ids)
             return {id_: self._receive(id_, length, ids[k + 1 :]) for k, id_ in enumerate(ids)}
@@ -516,6 +554,7 @@ class CheckedFeetechBus(CheckedBusMixin, FeetechMotorsBus):
     ):
         super().__init__(port, motors, calibration, protocol_version)
         self._big_endian = protocol_version == 1
+        self.has_sync_read = protocol_version == 0
         self._init_checks(options)
 
     def _assert_byte_order(self) -> None:

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from dexhand.lerobot_ext import compat
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
@@ -105,7 +106,7 @@ def evaluate(
     args = eval_args(policy, list(tasks), episodes, batch_size, output, seed, extra)
     # dexbc is a tiny MLP: one thread avoids oversubscribing the cores.
     threads = 1 if json.loads((policy / "config.json").read_text()).get("type") == "dexbc" else None
-    with torch_threads(threads), _rendered_episodes(videos):
+    with torch_threads(threads), compat.rendered_episodes(videos):
         run_lerobot("eval", args)
     info_path = output / "eval_info.json"
     info = json.loads(info_path.read_text())
@@ -133,26 +134,3 @@ def format_table(table: dict[str, dict[str, Any]]) -> str:
     for task, row in table.items():
         lines.append(f"| {task} | {100 * row['success_rate']:.0f} % | {row['episodes']} |")
     return "\n".join(lines)
-
-
-class _rendered_episodes:
-    """lerobot-eval renders 10 episodes per task; keep ``n`` (rendering costs CPU time)."""
-
-    def __init__(self, n: int) -> None:
-        self.n = max(0, int(n))
-
-    def __enter__(self) -> None:
-        import lerobot.scripts.lerobot_eval as script
-
-        self._script, self._orig = script, script.eval_policy_all
-        n = self.n
-
-        def eval_policy_all(*args: Any, **kwargs: Any) -> Any:
-            if kwargs.get("max_episodes_rendered"):
-                kwargs["max_episodes_rendered"] = n
-            return self._orig(*args, **kwargs)
-
-        script.eval_policy_all = eval_policy_all
-
-    def __exit__(self, *exc: Any) -> None:
-        self._script.eval_policy_all = self._orig

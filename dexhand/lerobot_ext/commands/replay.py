@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 
+from dexhand.lerobot_ext import compat
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
@@ -89,15 +89,9 @@ class TrackingProbe:
         return robot
 
 
-@contextmanager
-def probed(probe: TrackingProbe, script: ModuleType) -> Iterator[None]:
+def probed(probe: TrackingProbe, script: ModuleType) -> AbstractContextManager[None]:
     """Attach ``probe`` to the robot that a lerobot script module creates (scoped)."""
-    make = script.make_robot_from_config
-    script.make_robot_from_config = lambda cfg: probe.attach(make(cfg))
-    try:
-        yield
-    finally:
-        script.make_robot_from_config = make
+    return compat.wrapped_robot_factory(script, probe.attach)
 
 
 def _stats(err: np.ndarray, names: list[str]) -> dict[str, Any]:
