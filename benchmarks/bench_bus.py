@@ -92,7 +92,8 @@ def bench_protocol(protocol: str, cal_dir: Path) -> dict:
 
     from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
     from dexhand.robots.hand_config import load_hand_config
-    from dexhand.robots.servo_bus import FEETECH_PROTOCOL, make_bus
+    from dexhand.robots.servo_bus import make_bus
+    from dexhand.robots.servo_protocol import FEETECH_PROTOCOL
 
     hand = load_hand_config()
     model = hand.servos[protocol].model

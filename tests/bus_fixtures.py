@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from dexhand.robots.servo_emulator import PROTOCOLS, ServoEmulator
+from dexhand.robots.servo_emulator import ServoEmulator
+from dexhand.robots.servo_protocol import PROTOCOLS
 
 FAST_TIMEOUT_MS = 20.0  # short packet timeout keeps fault tests quick (loaded CI: not less)
 
@@ -62,7 +64,10 @@ def robot_factory(tmp_path: Path):
     yield make
     for robot in robots:
         if robot.is_connected:
-            robot.disconnect()
+            try:
+                robot.disconnect()
+            except Exception:  # a lost port (tests of issue 10): at least release the fd
+                robot.bus.port_handler.closePort()
 
 
 def tick_deg(emu: ServoEmulator) -> float:
@@ -73,3 +78,28 @@ def tick_deg(emu: ServoEmulator) -> float:
 def random_pose(hand, rng: np.random.Generator) -> np.ndarray:
     """Joint angles (deg) drawn inside the joint limits."""
     return rng.uniform(np.degrees(hand.lower), np.degrees(hand.upper))
+
+
+def true_goal_deg(emu: ServoEmulator) -> np.ndarray:
+    """Every servo's Goal_Position register as a joint angle, through the emulator's mounting.
+
+    Independent of DexHand's calibration code: it uses the emulator's own encoder model.
+    """
+    out = []
+    for sid in emu.hand.servo_ids:
+        goal = emu.register(sid, "Goal_Position")
+        servo = emu.servos[sid]
+        actual = servo.actual_from_present(goal)
+        out.append(servo.direction * (actual - servo.zero_actual) / emu.layout.ticks_per_deg)
+    return np.array(out)
+
+
+def wait_for(predicate: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+    """Poll ``predicate`` until it holds (a broadcast write has no reply to wait on)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if predicate():
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.001)

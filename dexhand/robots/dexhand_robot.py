@@ -40,14 +40,13 @@ from dexhand.robots.calibration import (
 )
 from dexhand.robots.hand_config import HandConfig, load_hand_config
 from dexhand.robots.servo_bus import (
-    PROTOCOLS,
     BusOptions,
     CheckedDynamixelBus,
     CheckedFeetechBus,
     PortLostError,
     make_bus,
-    ticks_per_degree,
 )
+from dexhand.robots.servo_protocol import PROTOCOLS, ticks_per_degree
 
 logger = logging.getLogger(__name__)
 

@@ -32,52 +32,22 @@ from lerobot.motors.dynamixel import DynamixelMotorsBus
 from lerobot.motors.feetech import FeetechMotorsBus
 
 from dexhand.lerobot_ext import compat
+from dexhand.robots.servo_protocol import (
+    DXL_ALERT,
+    DYNAMIXEL_ERRORS,
+    DYNAMIXEL_HW_ERROR_BITS,
+    FEETECH_ERROR_BITS,
+    FEETECH_PROTOCOL,
+    PING,
+    PROTOCOLS,
+    READ,
+    WRITE,
+    bit_names,
+)
 
 logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
-
-PROTOCOLS = ("feetech-sts", "feetech-scs", "dynamixel")
-FEETECH_PROTOCOL = {"feetech-sts": 0, "feetech-scs": 1}
-
-# Feetech status error byte (STS/SCS manuals; scservo_sdk ERRBIT_*).
-FEETECH_ERROR_BITS = {
-    1: "voltage",
-    2: "angle_sensor",
-    4: "overheat",
-    8: "overcurrent",
-    32: "overload",
-}
-# Dynamixel 2.0 Hardware_Error_Status register bits.
-DYNAMIXEL_HW_ERROR_BITS = {
-    1: "voltage",
-    4: "overheat",
-    8: "encoder",
-    16: "electrical_shock",
-    32: "overload",
-}
-# Dynamixel 2.0 status packet error numbers (bits 0..6); bit 7 is the hardware alert.
-DYNAMIXEL_ERRORS = {
-    1: "result fail",
-    2: "instruction error",
-    3: "crc error",
-    4: "data range error",
-    5: "data length error",
-    6: "data limit error",
-    7: "access error (EEPROM is locked while torque is on)",
-}
-DXL_ALERT = 0x80
-
-INST_PING, INST_READ, INST_WRITE = 1, 2, 3
-
-
-# Encoder span of one full count range, where it is not a whole turn (SCS0009: 1024 over 300 deg).
-_SPAN_DEG = {"scs0009": 300.0, "scs_series": 300.0}
-
-
-def ticks_per_degree(model: str, resolution: int) -> float:
-    """Encoder ticks per degree of a servo model."""
-    return resolution / _SPAN_DEG.get(model, 360.0)
 
 
 class BusError(ConnectionError):
@@ -360,7 +330,7 @@ class CheckedBusMixin:
         what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
 
         def attempt() -> tuple[int, bytes]:
-            self._send(self._tx_instruction(motor_id, INST_READ, self._addr_params(addr, length)))
+            self._send(self._tx_instruction(motor_id, READ, self._addr_params(addr, length)))
             self.port_handler.setPacketTimeout(length + 11)
             return self._receive(motor_id, length)
 
@@ -390,7 +360,7 @@ class CheckedBusMixin:
         what = what or f"write @{addr} to {self._motor_label(motor_id)}"
 
         def attempt() -> int:
-            self._send(self._tx_instruction(motor_id, INST_WRITE, self._addr_params(addr) + data))
+            self._send(self._tx_instruction(motor_id, WRITE, self._addr_params(addr) + data))
             self.port_handler.setPacketTimeout(11)
             return self._receive(motor_id, 0)[0]
 
@@ -576,14 +546,14 @@ class CheckedFeetechBus(CheckedBusMixin, FeetechMotorsBus):
         return self.packet_handler.txPacket(self.port_handler, packet)
 
     def _status_flags(self, motor_id: int, error: int) -> list[str]:
-        flags = [name for bit, name in FEETECH_ERROR_BITS.items() if error & bit]
+        flags = bit_names(error, FEETECH_ERROR_BITS)
         return flags or [f"error byte 0x{error:02x}"]
 
     def _ping_model(self, motor_id: int) -> int:
         what = f"ping {self._motor_label(motor_id)}"
 
         def attempt() -> int:
-            self._send(self._tx_instruction(motor_id, INST_PING, []))
+            self._send(self._tx_instruction(motor_id, PING, []))
             self.port_handler.setPacketTimeout(6)
             return self._receive(motor_id, 0)[0]
 
@@ -645,13 +615,13 @@ class CheckedDynamixelBus(CheckedBusMixin, DynamixelMotorsBus):
                 )
             except BusError:
                 hw = 0
-            flags += [name for bit, name in DYNAMIXEL_HW_ERROR_BITS.items() if hw & bit]
+            flags += bit_names(hw, DYNAMIXEL_HW_ERROR_BITS)
             if not hw:
                 flags.append("hardware alert")
         return flags
 
     def _read_hw_status(self, motor_id: int, addr: int) -> int:
-        self._send(self._tx_instruction(motor_id, INST_READ, self._addr_params(addr, 1)))
+        self._send(self._tx_instruction(motor_id, READ, self._addr_params(addr, 1)))
         self.port_handler.setPacketTimeout(12)
         return self._receive(motor_id, 1)[1][0]
 
@@ -659,7 +629,7 @@ class CheckedDynamixelBus(CheckedBusMixin, DynamixelMotorsBus):
         what = f"ping {self._motor_label(motor_id)}"
 
         def attempt() -> tuple[int, bytes]:
-            self._send(self._tx_instruction(motor_id, INST_PING, []))
+            self._send(self._tx_instruction(motor_id, PING, []))
             self.port_handler.setPacketTimeout(14)
             return self._receive(motor_id, 3)
 

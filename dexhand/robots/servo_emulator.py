@@ -29,28 +29,24 @@ import numpy as np
 from lerobot.motors.dynamixel import tables as dxl_tables
 from lerobot.motors.feetech import tables as ft_tables
 
-from dexhand.robots.servo_bus import ticks_per_degree
+from dexhand.robots.servo_protocol import (
+    BROADCAST,
+    DXL_ALERT,
+    DXL_ERR_ACCESS,
+    DYNAMIXEL_HW_ERROR_BITS,
+    FEETECH_ERROR_BITS,
+    PING,
+    PROTOCOLS,
+    READ,
+    REG_WRITE,
+    SYNC_READ,
+    SYNC_WRITE,
+    WRITE,
+    ticks_per_degree,
+)
 
-PROTOCOLS = ("feetech-sts", "feetech-scs", "dynamixel")
 DEFAULT_MODELS = {"feetech-sts": "sts3215", "feetech-scs": "scs0009", "dynamixel": "xl330-m288"}
 FAULT_KINDS = ("drop", "corrupt", "truncate", "late", "error_bits", "missing", "disconnect")
-
-# Status error bits by name. Feetech: the status packet's error byte. Dynamixel: the
-# Hardware_Error_Status register; the status packet then carries the alert bit 0x80.
-FEETECH_ERROR_BITS = {"voltage": 1, "angle": 2, "overheat": 4, "overcurrent": 8, "overload": 32}
-DYNAMIXEL_HW_ERROR_BITS = {
-    "voltage": 1,
-    "overheat": 4,
-    "encoder": 8,
-    "electrical_shock": 16,
-    "overload": 32,
-}
-DXL_ALERT = 0x80
-DXL_ERR_ACCESS = 7
-
-# Instructions (identical numbers in both protocol families).
-PING, READ, WRITE, REG_WRITE, ACTION, SYNC_READ, SYNC_WRITE = 1, 2, 3, 4, 5, 0x82, 0x83
-BROADCAST = 0xFE
 
 
 @dataclass

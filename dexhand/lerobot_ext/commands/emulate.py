@@ -16,7 +16,8 @@ import sys
 import threading
 from pathlib import Path
 
-from dexhand.robots.servo_emulator import FAULT_KINDS, PROTOCOLS, FaultSpec, ServoEmulator
+from dexhand.robots.servo_emulator import FAULT_KINDS, FaultSpec, ServoEmulator
+from dexhand.robots.servo_protocol import PROTOCOLS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
