@@ -17,7 +17,6 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from dexhand.lerobot_ext.env import (
     ENV_STATE_DIM,
     EPISODE_STEPS,
-    HOLD_STEPS,
     PINCH_TASKS,
     TASKS,
     DexHandEnv,
@@ -66,25 +65,153 @@ def test_scripted_expert_succeeds_and_open_hand_fails(envs, task):
         assert env.unwrapped.cube_drift() > 0.1  # dropped by the open hand
 
 
-def test_pinch_is_finger_specific(envs):
-    """The index pinch does not count for the middle task (the paper's wrong-finger error)."""
+# Pass/fail constants of the task suite, written here from its spec (the module docstring and
+# SPEC.md), not imported: loosening the env must not loosen its test.
+PINCH_M = 0.020  # a pinch is made at a thumb-to-fingertip gap of at most 20 mm ...
+HOLD = 10  # ... and succeeds when made for 10 consecutive steps; hold_cube: the cube stays
+TURN_DONE_STEP = 45 + 15  # within 40 mm of its start, counted once the turn (45-60) is done
+TIP_ORDER = ("index", "middle", "ring", "thumb")  # HandSim.tips() rows, servo-ID chain order
+THUMB_TIP = np.array([0.030, 0.050, 0.120])  # an arbitrary place in the palm frame (m)
+FAR_M = 0.060
+
+
+def _unit(*v: float) -> np.ndarray:
+    v = np.array(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+# A different direction per fingertip, none along an axis: the gaps are Euclidean distances.
+DIRECTIONS = {"index": _unit(2, -1, 2), "middle": _unit(-1, 2, 2), "ring": _unit(2, 2, -1)}
+
+
+def _tips(gaps_m: dict[str, float]) -> np.ndarray:
+    """Fingertip positions (4, 3) with each finger's tip ``gaps_m[finger]`` from the thumb tip."""
+    rows = [THUMB_TIP + gaps_m.get(f, FAR_M) * DIRECTIONS[f] for f in TIP_ORDER[:3]]
+    return np.stack([*rows, THUMB_TIP])
+
+
+class _PlacedTips:
+    """Stands in for ``env.sim.tips``: the env's pinch test then sees exactly these positions
+    (the physics still runs; only where the fingertips are is decided by the test)."""
+
+    def __init__(self, env: DexHandEnv, gaps_m: dict[str, float]):
+        self.tips = _tips(gaps_m)
+        env.sim.tips = self
+
+    def __call__(self) -> np.ndarray:
+        return self.tips.copy()
+
+
+def _first_success(env: DexHandEnv, n_steps: int, before_step=None) -> int | None:
+    """Step the open hand ``n_steps`` times; the first step (1-based) reporting success."""
+    hold_still = np.zeros(16, np.float32)
+    for step in range(1, n_steps + 1):
+        if before_step is not None:
+            before_step(step)
+        _, _, terminated, _, info = env.step(hold_still)
+        assert terminated == info["is_success"]  # terminate_on_success
+        if info["is_success"]:
+            return step
+    return None
+
+
+@pytest.fixture(scope="module")
+def pinch_envs():
+    made = {task: DexHandEnv(task, init_noise_deg=0.0) for task in PINCH_TASKS}
+    yield made
+    for env in made.values():
+        env.close()
+
+
+@pytest.mark.parametrize("task", PINCH_TASKS)
+@pytest.mark.parametrize(
+    "target_mm, others_mm, succeeds",
+    [
+        (19.0, (60.0, 60.0), True),  # inside the 20 mm threshold
+        (21.0, (60.0, 60.0), False),  # just outside it
+        (5.0, (19.0, 60.0), False),  # a second fingertip within 20 mm: ambiguous gesture
+        (5.0, (60.0, 19.0), False),
+        (5.0, (21.0, 21.0), True),  # both others just outside 20 mm
+    ],
+)
+def test_pinch_truth_table_at_its_boundaries(pinch_envs, task, target_mm, others_mm, succeeds):
+    """Success iff the task's fingertip is within 20 mm of the thumb tip and no other fingertip
+    is, for 10 steps: exactly at step 10 when the tips are placed so from the first step."""
+    env = pinch_envs[task]
+    env.reset(seed=0)
+    finger = PINCH_TASKS[task]
+    others = [f for f in TIP_ORDER[:3] if f != finger]
+    gaps = {finger: target_mm / 1000}
+    gaps.update({f: g / 1000 for f, g in zip(others, others_mm, strict=True)})
+    _PlacedTips(env, gaps)
+    assert env.pinch_distance() == pytest.approx(target_mm / 1000, abs=1e-12)
+    assert np.allclose(env.other_distances(), np.array(others_mm) / 1000, atol=1e-12)
+    assert _first_success(env, HOLD + 5) == (HOLD if succeeds else None)
+
+
+def test_pinch_is_finger_specific(pinch_envs):
+    """The paper's wrong-finger errors: the index pinch does not count for the middle task, and
+    a middle pinch that also takes the index (within 20 mm of the thumb) does not count."""
+    env = pinch_envs["pinch_middle"]
+    env.reset(seed=0)
+    _PlacedTips(env, {"index": 0.005})  # the index pinch, middle far
+    assert _first_success(env, HOLD + 5) is None
+    env.reset(seed=0)
+    _PlacedTips(env, {"middle": 0.005, "index": 0.015})  # middle pinch taking the index too
+    assert _first_success(env, HOLD + 5) is None
+    env.reset(seed=0)
+    _PlacedTips(env, {"middle": 0.005, "index": 0.025})  # a clean middle pinch
+    assert _first_success(env, HOLD + 5) == HOLD
+
+
+def test_index_pinch_in_the_middle_task_fails_in_the_physics(envs):
     env = envs["pinch_middle"]
     success, _, _ = _run(env, ScriptedExpert("pinch_index", env.unwrapped.hand))
-    assert not success
+    assert not success and env.unwrapped.pinch_distance() > 0.05
 
 
-def test_success_needs_the_pinch_held(hand_config):
+def test_success_needs_ten_consecutive_made_steps(pinch_envs):
+    """9 steps made, 1 broken, 9 made: no success; the 10th consecutive made step succeeds."""
+    env = pinch_envs["pinch_index"]
+    env.reset(seed=0)
+    placed = _PlacedTips(env, {})
+    made, broken = _tips({"index": 0.010}), _tips({"index": 0.030})
+
+    def schedule(step: int) -> None:
+        placed.tips = broken if step == HOLD else made  # 1-9 made, 10 broken, 11 on made
+
+    assert _first_success(env, 3 * HOLD, schedule) == 2 * HOLD  # the 10th of steps 11..20
+
+
+def test_scripted_pinch_succeeds_ten_steps_after_it_is_made(hand_config):
+    """In the physics: success comes at the 10th step with the pinch made."""
     env = DexHandEnv("pinch_ring", init_noise_deg=0.0)
     goal = pinch_pose(hand_config, "ring")
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     made_at = None
     for step in range(1, 60):
-        obs, _, terminated, _, info = env.step(goal)  # step-limited jump to the pinch
-        if made_at is None and env.unwrapped.pinch_distance() <= 0.02:
+        _, _, terminated, _, info = env.step(goal)  # step-limited jump to the pinch
+        if made_at is None and env.pinch_distance() <= PINCH_M:
             made_at = step
         if terminated:
             break
-    assert info["is_success"] and step == made_at + HOLD_STEPS - 1
+    assert info["is_success"] and step == made_at + HOLD - 1
+    env.close()
+
+
+@pytest.mark.parametrize("drift_mm, succeeds", [(39.0, True), (41.0, False)])
+def test_hold_cube_truth_table_at_its_boundaries(drift_mm, succeeds):
+    """The cube counts as held within 40 mm of its start once the turn is done, for 10 steps:
+    with the cube put 39 mm away from the first step on, success comes exactly at step 69."""
+    env = DexHandEnv("hold_cube", init_noise_deg=0.0)
+    env.reset(seed=0)
+    start, quat = env._cube_pose()
+    assert env.cube_drift() == 0.0
+    placed = start + drift_mm / 1000 * _unit(1, -2, 2)
+    env._cube_pose = lambda: (placed.copy(), quat.copy())  # where the test puts the cube
+    assert env.cube_drift() == pytest.approx(drift_mm / 1000, abs=1e-12)
+    expected = TURN_DONE_STEP + HOLD - 1 if succeeds else None
+    assert _first_success(env, TURN_DONE_STEP + HOLD + 5) == expected
     env.close()
 
 
@@ -118,14 +245,79 @@ def test_observations_and_safety(envs):
     assert env.observation_space.contains(obs)
     assert obs["agent_pos"].shape == (16,) and obs["environment_state"].shape == (ENV_STATE_DIM,)
     assert np.abs(obs["agent_pos"]).max() <= 2.0 + 1e-3  # the open hand with 2 deg noise
-    lower = env.unwrapped.lower_deg
-    for _ in range(20):
-        obs, *_ = env.step(np.full(16, -500.0, np.float32))
-    assert np.all(obs["agent_pos"] >= lower - 0.5)  # clamped to the joint limits
-    with pytest.raises(ValueError, match="non-finite"):
-        env.step(np.full(16, np.nan))
     with pytest.raises(ValueError, match="16 joint targets"):
         env.step(np.zeros(5))
+
+
+# Joint limits (degrees, servo-ID order) from the paper's Table III, and the env's default
+# per-step limit: the reference for the clamp tests, written here.
+FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
+THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]
+LOWER = np.array([lo for lo, _ in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
+UPPER = np.array([hi for _, hi in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
+MID = (LOWER + UPPER) / 2
+STEP_DEG = 20.0
+EXACT = 1e-6  # the clamps are arithmetic: no slack
+
+
+def _step_sent(env: DexHandEnv, start_deg: np.ndarray, action_deg: np.ndarray) -> np.ndarray:
+    """Put the hand at rest at ``start_deg``, step once; the joint targets the env applied."""
+    env.reset(seed=0)
+    env.sim.reset(np.radians(start_deg))
+    assert np.allclose(np.degrees(env.sim.q), start_deg, atol=EXACT)
+    env.step(action_deg.astype(np.float32))
+    return np.degrees(env.sim.target)
+
+
+@pytest.mark.parametrize(
+    "start, action, expected",
+    [
+        (UPPER - 5, UPPER + 30, UPPER),  # the step would allow upper + 15: the limit wins
+        (LOWER + 5, LOWER - 30, LOWER),
+        (MID, MID + 100, MID + STEP_DEG),  # 20 degrees per step from the present position
+        (MID, MID - 100, MID - STEP_DEG),
+        (MID, MID + 7, MID + 7),  # within both: sent as given
+        (MID, MID - 19.5, MID - 19.5),
+    ],
+)
+def test_action_is_clamped_to_limits_and_step_exactly(envs, start, action, expected):
+    env = envs["pinch_index"].unwrapped
+    assert env.max_relative_target == STEP_DEG  # the default is the documented 20 degrees
+    sent = _step_sent(env, start, action)
+    assert np.abs(sent - expected).max() <= EXACT
+
+
+def test_step_limit_is_relative_to_the_present_position(envs):
+    """Two steps toward a far target: the second is 20 degrees from where the hand is then,
+    not from the previous target."""
+    env = envs["pinch_index"].unwrapped
+    _step_sent(env, MID, MID + 100)
+    present = np.degrees(env.sim.q)
+    assert np.abs(present - MID).max() > 1.0  # the hand moved toward the first target
+    env.step((MID + 100).astype(np.float32))
+    assert np.abs(np.degrees(env.sim.target) - (present + STEP_DEG)).max() <= EXACT
+
+
+def test_without_a_step_limit_only_the_joint_limits_clamp():
+    env = DexHandEnv("pinch_index", max_relative_target=None, init_noise_deg=0.0)
+    try:
+        assert np.abs(_step_sent(env, MID, MID + 100) - np.minimum(MID + 100, UPPER)).max() <= EXACT
+        assert np.abs(_step_sent(env, MID, LOWER - 1) - LOWER).max() <= EXACT
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_is_rejected_and_nothing_is_applied(envs, bad):
+    env = envs["pinch_index"].unwrapped
+    env.reset(seed=0)
+    env.step(np.full(16, 5.0, np.float32))
+    target, t = env.sim.target, env.sim.time
+    action = np.full(16, 6.0)
+    action[13] = bad  # one bad joint rejects the whole action
+    with pytest.raises(ValueError, match=r"non-finite.*thumb_cmc_rot"):
+        env.step(action)
+    assert np.array_equal(env.sim.target, target) and env.sim.time == t  # not even a tick
 
 
 def test_reset_is_seeded(envs):
