@@ -13,13 +13,22 @@ from lerobot.robots import RobotConfig
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.utils.errors import DeviceNotConnectedError
 
-from dexhand.robots.sim_robot import (
-    TRACKING_SETTLE_S,
-    TRACKING_TOL_DEG,
-    DexHandSim,
-    DexHandSimConfig,
-    safe_command,
-)
+from dexhand.robots.sim_robot import DexHandSim, DexHandSimConfig, safe_command
+
+# The stated tracking tolerance (README, sim_robot.TRACKING_TOL_DEG): a pose reached by a
+# contact-free move and held 0.5 s is followed to within 0.5 degrees on every joint. Written
+# here so that loosening the code's constant does not loosen its test.
+TRACKING_TOL_DEG = 0.5
+TRACKING_SETTLE_S = 0.5
+# Joint limits (degrees, servo-ID order) from the paper's Table III, and the default
+# max_relative_target: the references of the clamp tests.
+FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
+THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]
+LOWER = np.array([lo for lo, _ in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
+UPPER = np.array([hi for _, hi in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
+MID = (LOWER + UPPER) / 2
+STEP_DEG = 20.0
+EXACT = 1e-6  # the clamps are arithmetic: no slack
 
 
 @pytest.fixture
@@ -117,30 +126,82 @@ def test_follows_commanded_poses_within_tolerance(robot):
     assert max(errors) < TRACKING_TOL_DEG
 
 
+def _sent(sent: dict[str, float], robot: DexHandSim) -> np.ndarray:
+    return np.array([sent[f"{n}.pos"] for n in robot.joint_names])
+
+
 def test_send_action_clamps_to_limits_and_returns_what_was_sent(robot):
-    beyond = robot.upper_deg + 30.0
+    beyond = UPPER + 30.0
     sent = {}
     for _ in range(30):
         sent = _command(robot, beyond)
-    sent_arr = np.array([sent[f"{n}.pos"] for n in robot.joint_names])
-    assert np.allclose(sent_arr, robot.upper_deg)
-    assert np.abs(_pose(robot) - robot.upper_deg).max() < TRACKING_TOL_DEG
+    assert np.abs(_sent(sent, robot) - UPPER).max() <= EXACT
+    assert np.abs(np.degrees(robot.sim.target) - UPPER).max() <= EXACT  # what was applied
+    assert np.abs(_pose(robot) - UPPER).max() < TRACKING_TOL_DEG
 
 
-def test_per_tick_step_limit(robot):
+@pytest.mark.parametrize(
+    "start, action, expected",
+    [
+        (UPPER - 5, UPPER + 30, UPPER),  # the step would allow upper + 15: the limit wins
+        (LOWER + 5, LOWER - 30, LOWER),
+        (MID, MID + 100, MID + STEP_DEG),  # 20 degrees per tick from the present position
+        (MID, MID - 100, MID - STEP_DEG),
+        (MID, MID + 7, MID + 7),  # within both: sent as given
+        (MID, MID - 19.5, MID - 19.5),
+    ],
+)
+def test_clamps_are_exact(robot, start, action, expected):
+    assert robot.config.max_relative_target == STEP_DEG  # the documented default
+    robot.reset(start)
+    sent = _sent(_command(robot, action), robot)
+    assert np.abs(sent - expected).max() <= EXACT
+    assert np.abs(np.degrees(robot.sim.target) - expected).max() <= EXACT
+
+
+def test_per_tick_step_limit_is_relative_to_the_present_position(robot):
+    """dexhand_sim's step reference is the present position (the bus robot's is its previous
+    goal): the second of two ticks toward a far target is 20 degrees from where the joint is."""
     name = robot.joint_names[0]  # index_mcp_flex, [-10, 100] degrees
     sent = robot.send_action({f"{name}.pos": 90.0})
-    assert sent[f"{name}.pos"] == pytest.approx(20.0)  # present 0 + max_relative_target
-    assert all(v == pytest.approx(0.0) for k, v in sent.items() if k != f"{name}.pos")
+    assert abs(sent[f"{name}.pos"] - STEP_DEG) <= EXACT  # present 0 + 20
+    assert all(abs(v) <= EXACT for k, v in sent.items() if k != f"{name}.pos")
+    present = _pose(robot)[0]
+    assert 1.0 < present < STEP_DEG - 1.0  # one tick got it part of the way
+    sent = robot.send_action({f"{name}.pos": 90.0})
+    assert abs(sent[f"{name}.pos"] - (present + STEP_DEG)) <= EXACT
 
 
-def test_non_finite_and_bad_actions_are_rejected_and_nothing_is_sent(robot):
+def test_without_a_step_limit_only_the_joint_limits_clamp(tmp_path):
+    robot = DexHandSim(DexHandSimConfig(calibration_dir=tmp_path, max_relative_target=None))
+    robot.connect()
+    try:
+        assert (
+            np.abs(_sent(_command(robot, MID + 100), robot) - np.minimum(MID + 100, UPPER)).max()
+            <= EXACT
+        )
+        assert np.abs(_sent(_command(robot, LOWER - 1), robot) - LOWER).max() <= EXACT
+    finally:
+        robot.disconnect()
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_non_finite_action_is_rejected_and_nothing_is_sent(robot, bad):
+    """dexhand_sim raises on NaN/inf (the bus robot holds that joint's goal instead): nothing
+    is applied, not even the valid joints of the same action, and the physics does not tick."""
+    robot.send_action({f"{robot.joint_names[2]}.pos": 10.0})
+    target, t = robot.sim.target, robot.sim.time
+    action = {f"{n}.pos": 5.0 for n in robot.joint_names}
+    action["thumb_mcp.pos"] = bad
+    with pytest.raises(ValueError, match=r"non-finite.*thumb_mcp"):
+        robot.send_action(action)
+    assert np.array_equal(robot.sim.target, target) and robot.sim.time == t
+
+
+def test_bad_actions_are_rejected_and_nothing_is_sent(robot):
     key = f"{robot.joint_names[2]}.pos"
     robot.send_action({key: 10.0})
     before = robot.sim.target.copy()
-    for bad in (float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="non-finite"):
-            robot.send_action({key: bad})
     with pytest.raises(ValueError, match="not a number"):
         robot.send_action({key: "ten"})
     with pytest.raises(ValueError, match="unknown action keys"):
