@@ -1,4 +1,11 @@
-"""Forward kinematics and Jacobians vs pinocchio (URDF), MuJoCo (MJCF) and finite differences."""
+"""Forward kinematics against an independent DH reference, hand-computed poses, the exported
+models (pinocchio on the URDF, MuJoCo on the MJCF) and finite differences.
+
+The reference FK below shares no code with ``robots/kinematics.py`` or ``model_export.py``: it
+is the standard DH product written out, on the paper's tables and the palm layout typed in
+from SPEC §1. The pinocchio and MuJoCo comparisons check the exported models (they are built
+with the same DH helpers as the FK, so they cannot catch a misread table).
+"""
 
 from __future__ import annotations
 
@@ -14,6 +21,60 @@ from dexhand.robots.model_export import build_mjcf, build_urdf
 TIPS = ("index_tip", "middle_tip", "ring_tip", "thumb_tip")
 
 
+# SPEC §1, typed in: (d mm, a mm, alpha deg, offset deg) per row; row 1 is fixed (q1 = 0).
+FINGER_DH = [(17, 0, 90, 0), (0, 47, -90, 90), (0, 16, -90, 0), (0, 52.13, 0, 0), (0, 70, 0, 0)]
+THUMB_DH = [
+    (17, 24.34, 0, 90),
+    (-36, 0, -90, -90),
+    (46.12, 0, 90, 90),
+    (0, 60.51, 0, 90),
+    (0, 63.37, 0, 0),
+]
+# Palm layout (SPEC §1): DH base origin (mm) and its axes x0, y0, z0 in palm coordinates.
+PALM = np.eye(3)
+THUMB_AXES = np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]], float).T  # x0=-z, y0=+y, z0=+x
+LAYOUT = {
+    "index": (FINGER_DH, (0, 45, 95), PALM),
+    "middle": (FINGER_DH, (0, 0, 95), PALM),
+    "ring": (FINGER_DH, (0, -45, 95), PALM),
+    "thumb": (THUMB_DH, (25, 15, 30), THUMB_AXES),
+}
+CHAIN_ORDER = ("index", "middle", "ring", "thumb")  # servo-ID order
+
+
+def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
+    """Rz(theta) Tz(d) Tx(a) Rx(alpha) as the textbook's closed-form matrix."""
+    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    return np.array(
+        [
+            [ct, -st * ca, st * sa, a * ct],
+            [st, ct * ca, -ct * sa, a * st],
+            [0.0, sa, ca, d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def reference_frames(chain: str, q: np.ndarray, literal: bool = False) -> list[np.ndarray]:
+    """Palm <- frame after each of the 5 DH rows (metres) for q2..q5 = ``q`` (radians).
+
+    The project's convention flips finger q2 (theta_2 = offset - q2), so that positive q2
+    flexes toward the palm like q4 and q5; ``literal`` uses the table as printed.
+    """
+    table, origin, axes = LAYOUT[chain]
+    joint = [0.0, *q]
+    if chain != "thumb" and not literal:
+        joint[1] = -joint[1]
+    t = np.eye(4)
+    t[:3, :3] = axes
+    t[:3, 3] = np.asarray(origin, float) / 1000
+    out = []
+    for (d, a, alpha, offset), qi in zip(table, joint, strict=True):
+        t = t @ _dh(np.radians(offset) + qi, d / 1000, a / 1000, np.radians(alpha))
+        out.append(t)
+    return out
+
+
 def random_q(config, n: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).uniform(config.lower, config.upper, size=(n, 16))
 
@@ -21,6 +82,81 @@ def random_q(config, n: int, seed: int = 0) -> np.ndarray:
 @pytest.fixture(scope="module", params=["convention", "literal"])
 def config(request):
     return load_hand_config(convention=request.param)
+
+
+@pytest.mark.parametrize("table", ["convention", "literal"])
+def test_fk_matches_independent_dh_reference(table):
+    """Every frame of every chain equals the DH product of SPEC §1 to 1e-9 (positions 1e-6 m).
+
+    The packaged default must be the convention table; ``literal`` reproduces the printed one.
+    """
+    config = load_hand_config() if table == "convention" else load_hand_config(convention=table)
+    assert [c.name for c in config.chains] == list(CHAIN_ORDER)
+    kin = HandKinematics(config)
+    qs = random_q(config, 40, seed=11)
+    tips = kin.fingertips(qs)
+    frames = kin.frames(qs)
+    for n, q in enumerate(qs):
+        for i, chain in enumerate(CHAIN_ORDER):
+            ref = reference_frames(chain, q[4 * i : 4 * i + 4], literal=table == "literal")
+            assert np.linalg.norm(tips[n, i] - ref[-1][:3, 3]) < 1e-6, (chain, q)
+            # F0 is the frame after the fixed row 1, F_k the frame after row k + 1.
+            np.testing.assert_allclose(frames[chain][n], np.stack(ref), atol=1e-9)
+
+
+def test_hand_computed_index_poses(hand_config):
+    """Index fingertip for poses worked out by hand from SPEC §1 (mm, palm frame).
+
+    Beyond the q2 joint at (0, 45, 112) the straight finger is 47+16+52.13+70 = 185.13 mm
+    long; positive q2 tilts it toward the palm normal +x (the convention; literally, -x). The
+    abduction joint q3 sits at (0, 45, 159) and turns about -x (tip toward +y, the thumb); q4
+    sits at (0, 45, 175) and turns about +y (toward +x), followed by 52.13 + 70 mm.
+    """
+    kin = HandKinematics(hand_config)
+    s30, c30 = np.sin(np.radians(30)), np.cos(np.radians(30))
+    s45, c45 = np.sin(np.radians(45)), np.cos(np.radians(45))
+    s10, c10 = np.sin(np.radians(10)), np.cos(np.radians(10))
+    cases = [
+        ((0, 0, 0, 0), (0, 45, 297.13)),
+        ((90, 0, 0, 0), (185.13, 45, 112)),
+        ((30, 0, 0, 0), (185.13 * s30, 45, 112 + 185.13 * c30)),
+        ((-10, 0, 0, 0), (-185.13 * s10, 45, 112 + 185.13 * c10)),
+        ((0, 30, 0, 0), (0, 45 + 138.13 * s30, 159 + 138.13 * c30)),
+        ((0, 0, 90, 0), (122.13, 45, 175)),
+        ((0, 0, 45, 45), (52.13 * s45 + 70, 45, 175 + 52.13 * c45)),
+    ]
+    for q_deg, expected_mm in cases:
+        q = np.zeros(16)
+        q[:4] = np.radians(q_deg)
+        tip = kin.fingertips(q)[0] * 1000
+        np.testing.assert_allclose(tip, expected_mm, atol=1e-6, err_msg=f"index at {q_deg} deg")
+        # The middle and ring fingers are the same chain 45 mm and 90 mm further along -y.
+        for j in (1, 2):
+            qj = np.zeros(16)
+            qj[4 * j : 4 * j + 4] = np.radians(q_deg)
+            shifted = np.asarray(expected_mm, float) - (0, 45 * j, 0)
+            np.testing.assert_allclose(kin.fingertips(qj)[j] * 1000, shifted, atol=1e-6)
+
+
+def test_hand_computed_thumb_poses(hand_config):
+    """Thumb tip by hand (mm): at zero it points along +y, and q4 (thumb_mcp) bends it to +x.
+
+    Base (25, 15, 30); row 1 moves 17 along +x and 24.34 along +y, row 2 moves -36 along +x,
+    row 3 moves 46.12 along +y to the q4 joint, at (6, 85.46, 30) with its axis along -z,
+    followed by 60.51 + 63.37 = 123.88 mm along +y at zero.
+    """
+    kin = HandKinematics(hand_config)
+    s30, c30 = np.sin(np.radians(30)), np.cos(np.radians(30))
+    cases = [
+        ((0, 0, 0, 0), (6, 209.34, 30)),
+        ((0, 0, 90, 0), (129.88, 85.46, 30)),
+        ((0, 0, 30, 0), (6 + 123.88 * s30, 85.46 + 123.88 * c30, 30)),
+    ]
+    for q_deg, expected_mm in cases:
+        q = np.zeros(16)
+        q[12:] = np.radians(q_deg)
+        tip = kin.fingertips(q)[3] * 1000
+        np.testing.assert_allclose(tip, expected_mm, atol=1e-6, err_msg=f"thumb at {q_deg} deg")
 
 
 def test_fk_matches_pinocchio_on_urdf(config, tmp_path):

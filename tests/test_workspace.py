@@ -1,4 +1,8 @@
-"""The kinematic analysis: volumes against the paper, SLI consistency, outputs and schema."""
+"""The kinematic analysis: the README's numbers pinned at a fixed seed, and the CLI's outputs.
+
+The reference numbers below are typed in from the README (10^6 samples, seed 0) and the paper;
+none is imported from the code under test, so loosening the code cannot loosen its test.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +12,37 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+import dexhand.robots.workspace as workspace
 from dexhand.lerobot_ext.cli import main
 from dexhand.robots.hand_config import load_hand_config
-from dexhand.robots.workspace import PAPER, alpha_shape, sample_tips, voxel_occupancy
+from dexhand.robots.workspace import (
+    WorkspaceParams,
+    alpha_shape,
+    analyze,
+    thumb_sensitivity,
+    voxel_occupancy,
+)
+
+# The README's table (10^6 samples, seed 0, convention table): convex-hull volume (cm^3),
+# Q_L of the hull, voxel volume (cm^3, 5 mm) and void fraction, per chain.
+README = {
+    "finger": {"hull": 11660.0, "sli": 0.8914, "voxel": 7674.8, "void": 0.383},
+    "thumb": {"hull": 5437.5, "sli": 1.4066, "voxel": 4129.6, "void": 0.293},
+    "c_hand_finger": {"hull": 12155.8, "sli": 0.8791, "voxel": 7566.6, "void": 0.413},
+}
+PAPER_FINGER = {"hull": 11623.0, "sli": 0.8923}  # the paper's V_F and Q_F
+LINK_SUM_MM = {"finger": 202.13, "thumb": 247.34, "c_hand_finger": 202.13}  # sum |a|+|d|
+
+# Why 10^6 samples: the hull grows with the sample count and its seed-to-seed spread shrinks;
+# measured spread over seeds 0-3 at 2*10^5 samples: finger hull 2.1 %, void 1.4 points; at
+# 10^6 (seeds 0-2): 0.33 % and 0.26 points. The run is seeded, so its numbers are fixed; the
+# tolerances leave room for numerical differences between library versions, are about the
+# seed-to-seed spread at 10^6, and the hull's +-0.5 % excludes the literal table's finger
+# (11580 cm^3 in the README, -0.69 %).
+HULL_REL = 0.005
+SLI_ABS = 0.0015  # Q_L ~ V^(-1/3): 0.5 % in V is 0.17 % in Q_L, 0.0015 at Q_L ~ 0.9
+VOXEL_REL = 0.01
+VOID_ABS = 0.005  # void fractions are rounded to 0.1 % in the README
 
 
 def test_alpha_shape_and_voxels_on_a_known_solid():
@@ -39,58 +71,116 @@ def test_alpha_shape_and_voxels_on_a_known_solid():
 
 
 @pytest.fixture(scope="module")
-def analysis(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ws")
-    assert main(["analyze", "workspace", "--samples", "200000", "--seed", "0",
-                 "--alpha-points", "20000", "--out", str(out)]) == 0  # fmt: skip
-    return out, json.loads((out / "workspace.json").read_text())
+def readme_run():
+    """The README's run (10^6 samples, seed 0) through ``analyze``, alpha shapes left out.
 
-
-def test_workspace_json_schema_and_consistency(analysis):
-    out, data = analysis
-    assert data["samples"] == 200000 and data["seed"] == 0 and data["table"] == "convention"
-    assert set(data["chains"]) == {"finger", "thumb", "c_hand_finger"}
-    for chain in data["chains"].values():
-        assert set(chain) >= {"link_sum_mm", "volume_cm3", "sli", "void_fraction"}
-        assert "convex_hull" in chain["volume_cm3"] and len(chain["volume_cm3"]) >= 2
-        assert set(chain["sli"]) == set(chain["volume_cm3"])
-        for method, vol in chain["volume_cm3"].items():
-            assert chain["sli"][method] == pytest.approx(
-                chain["link_sum_mm"] / 10 / vol ** (1 / 3), rel=1e-4
-            )
-            assert vol <= chain["volume_cm3"]["convex_hull"] + 1e-6
-        assert 0.0 <= chain["void_fraction"] < 1.0
-    finger = data["chains"]["finger"]
-    assert finger["volume_cm3"]["convex_hull"] == pytest.approx(
-        PAPER["finger"]["volume_cm3"], rel=0.03
-    )
-    assert finger["link_sum_mm"] == pytest.approx(202.13)
-    # The paper's continuity point: the C-Hand finger leaves more of its hull unreachable.
-    assert data["chains"]["c_hand_finger"]["void_fraction"] > finger["void_fraction"]
-    for name in ("workspace.md", "fig4_point_clouds.png", "fig5_envelopes.png"):
-        assert (out / name).stat().st_size > 1000
-    md = (out / "workspace.md").read_text()
-    assert "11623" in md and "Thumb:" in md and "q3 (roll) [-90,90]" in md
-
-
-def test_literal_table_keeps_hull_volume(hand_config):
-    """Flipping finger q2 changes the hull by under 2 % (0.7 % measured at 10^6 samples).
-
-    Not an exact mirror: q2's range [-10, 100] is not symmetric, so the two tables reach
-    slightly different sets; the README reports both volumes.
+    The alpha shape on 60,000 points is most of the 24 s the full run takes; it does not feed
+    the hull, voxel or void numbers pinned here, and the random subset it is built on is still
+    drawn, so the seeded stream (and every pinned number) is the README's.
     """
-    literal = load_hand_config(convention="literal")
-    assert literal.convention == "literal"
-    vols = []
-    for config in (hand_config, literal):
-        tips = sample_tips(config.representative("finger"), 200_000, np.random.default_rng(1),
-                           200_000, None)  # fmt: skip
-        vols.append(ConvexHull(tips).volume)
-    assert vols[0] == pytest.approx(vols[1], rel=0.02)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(workspace, "alpha_shape", lambda points, alpha: (np.nan, np.zeros((0, 3, 3))))
+        return analyze(load_hand_config(convention="convention"), WorkspaceParams(seed=0))
 
 
-def test_literal_table_command(tmp_path):
-    assert main(["analyze", "workspace", "--samples", "20000", "--table", "literal",
-                 "--alpha-points", "5000", "--no-plots", "--out", str(tmp_path)]) == 0  # fmt: skip
-    literal = json.loads((tmp_path / "workspace.json").read_text())
-    assert literal["table"] == "literal" and literal["samples"] == 20000
+@pytest.mark.parametrize("chain", ["finger", "thumb", "c_hand_finger"])
+def test_readme_analysis_at_seed_0(readme_run, chain):
+    r = readme_run[chain]
+    assert len(r.points) == 1_000_000
+    ref = README[chain]
+    assert r.link_sum_mm == pytest.approx(LINK_SUM_MM[chain], abs=1e-9)
+    assert r.volume_cm3["convex_hull"] == pytest.approx(ref["hull"], rel=HULL_REL)
+    assert r.sli["convex_hull"] == pytest.approx(ref["sli"], abs=SLI_ABS)
+    # Q_L is the definition applied to the hull: L / V^(1/3), L in cm.
+    assert r.sli["convex_hull"] == pytest.approx(
+        LINK_SUM_MM[chain] / 10 / r.volume_cm3["convex_hull"] ** (1 / 3), rel=1e-12
+    )
+    assert r.volume_cm3["voxel_5mm"] == pytest.approx(ref["voxel"], rel=VOXEL_REL)
+    assert r.void_fraction == pytest.approx(ref["void"], abs=VOID_ABS)
+
+
+def test_readme_finger_reproduces_the_paper(readme_run):
+    """The paper's finger (V_F 11623 cm^3, Q_F 0.8923) within 0.5 % and 0.002; C-Hand voids."""
+    finger = readme_run["finger"]
+    assert finger.volume_cm3["convex_hull"] == pytest.approx(PAPER_FINGER["hull"], rel=HULL_REL)
+    assert finger.sli["convex_hull"] == pytest.approx(PAPER_FINGER["sli"], abs=0.002)
+    # The paper's continuity point: the C-Hand finger leaves more of its hull unreachable,
+    # by 3 points in the README (41.3 % vs 38.3 %), well above the 0.26-point seed noise.
+    assert readme_run["c_hand_finger"].void_fraction - finger.void_fraction > 0.02
+
+
+# The CLI runs at a small sample count (its numbers are checked against the library, not the
+# README), at seed 3 and with non-default envelope sizes, so a command that dropped --seed,
+# --voxel-mm or --alpha-mm for the defaults would not match.
+CLI_ARGS = {"samples": 20_000, "seed": 3, "alpha_points": 3000, "alpha_mm": 15.0, "voxel_mm": 10.0}
+METHODS = {"convex_hull", "alpha_shape_15mm", "voxel_10mm"}
+
+
+def _cli(out, table: str, plots: bool) -> dict:
+    argv = ["analyze", "workspace", "--table", table, "--out", str(out)]
+    for key, value in CLI_ARGS.items():
+        argv += [f"--{key.replace('_', '-')}", str(value)]
+    assert main(argv + ([] if plots else ["--no-plots"])) == 0
+    return json.loads((out / "workspace.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ws")
+    return out, _cli(out, "convention", plots=True)
+
+
+def test_analyze_command_writes_the_library_numbers(cli_run):
+    """Every number in workspace.json and workspace.md equals the library's at the same seed."""
+    out, data = cli_run
+    assert data["samples"] == CLI_ARGS["samples"] and data["seed"] == CLI_ARGS["seed"]
+    assert data["table"] == "convention"
+    config = load_hand_config(convention="convention")
+    lib = analyze(config, WorkspaceParams(**CLI_ARGS))
+    assert set(data["chains"]) == set(lib) == {"finger", "thumb", "c_hand_finger"}
+    md = (out / "workspace.md").read_text()
+    assert f"{CLI_ARGS['samples']:,} samples, seed {CLI_ARGS['seed']}, convention table" in md
+    labels = {"finger": "finger", "thumb": "thumb", "c_hand_finger": "C-Hand finger*"}
+    for name, r in lib.items():
+        chain = data["chains"][name]
+        assert chain["link_sum_mm"] == pytest.approx(LINK_SUM_MM[name], abs=1e-4)
+        assert set(chain["volume_cm3"]) == set(chain["sli"]) == set(r.volume_cm3) == METHODS
+        for method, vol in r.volume_cm3.items():
+            assert chain["volume_cm3"][method] == pytest.approx(vol, abs=0.006)
+            assert chain["sli"][method] == pytest.approx(r.sli[method], abs=6e-6)
+            # The SLI written is L / V^(1/3) of the volume written (to the rounding).
+            assert chain["sli"][method] == pytest.approx(
+                LINK_SUM_MM[name] / 10 / chain["volume_cm3"][method] ** (1 / 3), rel=1e-4
+            )
+            row = f"| {labels[name]} | {method} | {vol:.1f} |"
+            assert row in md, f"{row!r} not in workspace.md"
+            assert f"| {r.sli[method]:.4f} |" in md
+        assert chain["void_fraction"] == pytest.approx(r.void_fraction, abs=6e-6)
+        assert f"| {r.void_fraction:.1%} |" in md
+        # The alpha shape and voxel envelopes follow concavities: below the hull.
+        for method in METHODS - {"convex_hull"}:
+            assert chain["volume_cm3"][method] < chain["volume_cm3"]["convex_hull"]
+    # The paper's numbers beside ours, and the thumb's readings at the same seed.
+    assert "| 11623.00 |" in md and "| 0.8923 |" in md and "| 6542.26 |" in md
+    variants = thumb_sensitivity(config, CLI_ARGS["samples"], CLI_ARGS["seed"])
+    assert data["thumb_variant_samples"] == CLI_ARGS["samples"]
+    assert data["thumb_variants_cm3"] == pytest.approx(variants, abs=0.006)
+    for label, vol in variants.items():
+        assert f"| {label} | {vol:.1f} |" in md
+    for name in ("fig4_point_clouds.png", "fig5_envelopes.png"):
+        png = (out / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_analyze_command_literal_table(cli_run, tmp_path):
+    """--table literal flips the finger chains only: the thumb's numbers are unchanged."""
+    _, convention = cli_run
+    literal = _cli(tmp_path, "literal", plots=False)
+    assert literal["table"] == "literal" and literal["samples"] == CLI_ARGS["samples"]
+    assert (tmp_path / "workspace.md").is_file()
+    assert not (tmp_path / "fig4_point_clouds.png").exists()
+    # Same seeded stream, same thumb table: an identical thumb; the flipped q2 moves the fingers.
+    assert literal["chains"]["thumb"] == convention["chains"]["thumb"]
+    for name in ("finger", "c_hand_finger"):
+        lit, conv = (d["chains"][name]["volume_cm3"]["convex_hull"] for d in (literal, convention))
+        assert abs(lit - conv) > 1.0, f"{name}: literal and convention hulls are the same"
