@@ -37,6 +37,50 @@ def test_defaults_follow_spec(hand_config):
     assert hand_config.chains[3].signed_link_sum_mm == pytest.approx(175.34)
 
 
+# SPEC §1, typed in: (d mm, a mm, alpha deg, offset deg) per DH row.
+SPEC_DH = {
+    "finger": [(17, 0, 90, 0), (0, 47, -90, 90), (0, 16, -90, 0), (0, 52.13, 0, 0), (0, 70, 0, 0)],
+    "thumb": [
+        (17, 24.34, 0, 90),
+        (-36, 0, -90, -90),
+        (46.12, 0, 90, 90),
+        (0, 60.51, 0, 90),
+        (0, 63.37, 0, 0),
+    ],
+}
+# Palm layout: origin (mm) and the base axes x0, y0, z0 (columns) in palm coordinates.
+SPEC_BASES = {
+    "index": ((0, 45, 95), np.eye(3)),
+    "middle": ((0, 0, 95), np.eye(3)),
+    "ring": ((0, -45, 95), np.eye(3)),
+    "thumb": ((25, 15, 30), np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]], float).T),
+}
+
+
+def test_dh_tables_and_palm_layout_follow_spec(hand_config):
+    for chain in (*hand_config.chains, hand_config.c_hand_finger):
+        rows = [
+            (1000 * r.d, 1000 * r.a, np.degrees(r.alpha), np.degrees(r.offset)) for r in chain.dh
+        ]
+        table = SPEC_DH["finger" if chain.name == "c_hand_finger" else chain.type]
+        np.testing.assert_allclose(rows, table, atol=1e-9, err_msg=chain.name)
+    for chain in hand_config.chains:
+        origin, axes = SPEC_BASES[chain.name]
+        np.testing.assert_allclose(chain.base[:3, 3] * 1000, origin, atol=1e-9, err_msg=chain.name)
+        np.testing.assert_allclose(chain.base[:3, :3], axes, atol=1e-12, err_msg=chain.name)
+
+
+def test_default_is_the_convention_table(hand_config):
+    """Packaged default: finger q2 flipped (flexion toward the palm); literal: none flipped."""
+    assert hand_config.convention == "convention"
+    literal = load_hand_config(convention="literal")
+    for chain in (*hand_config.chains, hand_config.c_hand_finger):
+        expected = [-1, 1, 1, 1] if chain.type == "finger" else [1, 1, 1, 1]
+        np.testing.assert_array_equal(chain.signs, expected, err_msg=chain.name)
+    for chain in (*literal.chains, literal.c_hand_finger):
+        np.testing.assert_array_equal(chain.signs, [1, 1, 1, 1], err_msg=chain.name)
+
+
 @pytest.mark.parametrize(
     ("edit", "field"),
     [

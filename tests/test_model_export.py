@@ -57,11 +57,44 @@ def test_mjcf_names_limits_and_actuators(hand_config):
     for tip in ("palm", "thumb_tip", "index_tip", "middle_tip", "ring_tip"):
         assert model.body(tip) is not None and model.site(tip) is not None
     assert model.ngeom >= 1 + 4 * 5  # palm + one capsule per DH segment
-    # The hand holds itself up: a zero command keeps every joint near zero under gravity.
+
+
+KP = 3.0  # N m / rad: the README's position-servo gain
+UPRIGHT_BOUND_DEG = 0.5
+HELD_BOUND_DEG = 1.5
+
+
+@pytest.mark.parametrize(
+    "gravity",
+    [(0, 0, -9.81), (9.81, 0, 0), (-9.81, 0, 0), (0, -9.81, 0)],
+    ids=["upright", "palm-down", "palm-up", "sideways"],
+)
+def test_position_servos_hold_the_hand_under_gravity(hand_config, gravity):
+    """A zero command holds every joint near zero for 1 s, whichever way gravity pulls.
+
+    Upright (fingers along +z, the default -z gravity) the fingers balance and only the
+    thumb's weight presses on its 0-degree limit: measured 0.025 deg; the bound 0.5 deg is 20x
+    that, and it is half a step of the 1-degree resolution the teleop cares about. Turned over
+    or on its side, the servos carry the weight: at rest each joint sits where the servo's
+    torque kp * (0 - q) balances gravity's, q = tau_g / kp (measured 0.72 deg at most, the
+    MCP flexion; the bound 1.5 deg fails when the gain drops to MuJoCo's default kp = 1).
+    """
+    model = mujoco.MjModel.from_xml_string(build_mjcf(hand_config))
+    model.opt.gravity[:] = gravity
     data = mujoco.MjData(model)
-    for _ in range(500):
+    mujoco.mj_forward(model, data)
+    tau_gravity = -data.qfrc_bias.copy()  # at rest, the bias force is gravity's alone
+    for _ in range(500):  # 1 s at the 2 ms time step
         mujoco.mj_step(model, data)
     assert np.all(np.isfinite(data.qpos))
+    assert np.max(np.abs(data.qvel)) < 1e-3, "the hand is still moving after 1 s"
+    q_deg = np.degrees(data.qpos)
+    worst = hand_config.joint_names[int(np.argmax(np.abs(q_deg)))]
+    bound = UPRIGHT_BOUND_DEG if gravity[2] else HELD_BOUND_DEG
+    assert np.max(np.abs(q_deg)) < bound, f"{worst} sags {np.max(np.abs(q_deg)):.3f} deg"
+    if not gravity[2]:
+        np.testing.assert_allclose(q_deg, np.degrees(tau_gravity / KP), rtol=0.02, atol=0.01)
+        assert np.max(np.abs(q_deg)) > 0.1  # gravity does load the joints in this pose
 
 
 def test_export_command(tmp_path, capsys):
