@@ -1,0 +1,187 @@
+"""Safety of the ``dexhand`` bus robot's ``send_action``, checked on the emulator's registers.
+
+The reference is what each servo was told: its Goal_Position register, turned into a joint
+angle from the servo's own mounting (encoder zero and drive direction), never the robot's
+calibration code. The limits and the step are written here (the paper's Table III, the
+documented ``max_step_deg`` default). The bus robot's current rules: the step is counted from
+the previous goal, and a NaN/inf joint keeps its previous goal (``dexhand_sim`` counts from the
+present position and raises; see test_sim_robot.py).
+"""
+
+# ruff: noqa: F811  (the bus_fixtures fixtures are imported, then named as test arguments)
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from bus_fixtures import emulator_factory, protocol, robot_factory, tick_deg  # noqa: F401
+
+from dexhand.robots.dexhand_robot import DexHand
+from dexhand.robots.servo_emulator import ServoEmulator
+
+FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
+THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]
+LOWER = np.array([lo for lo, _ in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
+UPPER = np.array([hi for _, hi in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
+STEP_DEG = 10.0  # DexHandConfig.max_step_deg default, per send_action
+EPS = 1e-9  # float noise only: a goal is never past a limit or the step, not even by rounding
+
+
+def swept_robot(robot_factory, emu: ServoEmulator, directory: Path, **config) -> DexHand:
+    """A robot whose calibrated ranges reach 3 degrees past the joint limits, as a sweep to the
+    end stops records them: the servo range then does not clamp at the limits, only
+    ``send_action`` does (with the emulator's exact calibration the range would hide it)."""
+    margin = round(3.0 * emu.layout.ticks_per_deg)
+    cal = emu.true_calibration()
+    for c in cal.values():
+        c["range_min"] = max(0, c["range_min"] - margin)
+        c["range_max"] = min(emu.layout.resolution - 1, c["range_max"] + margin)
+    path = directory / "swept.json"
+    path.write_text(json.dumps(cal, indent=4))
+    return robot_factory(emu, calibrated=False, id="swept", calibration_file=path, **config)
+
+
+def true_goal_deg(emu: ServoEmulator) -> np.ndarray:
+    """Joint angles (servo-ID order) of the goals the servos hold, from their mounting.
+
+    The encoder zero is taken to the tick (as in the emulator's true calibration), so a goal
+    is a whole number of ticks from it: the robot may round a goal inward by up to one tick,
+    never outward.
+    """
+    out = []
+    with emu._lock:
+        for sid in emu.hand.servo_ids:
+            s = emu.servos[sid]
+            actual = s.actual_from_present(s.get("Goal_Position"))
+            out.append(s.direction * (actual - round(s.zero_actual)) / emu.layout.ticks_per_deg)
+    return np.array(out)
+
+
+def _send(robot: DexHand, values: np.ndarray | dict[str, float]) -> np.ndarray:
+    """send_action, then a read (the broadcast write has been handled once a read returns);
+    the returned goals as an array."""
+    names = robot.hand.joint_names
+    if not isinstance(values, dict):
+        values = {f"{n}.pos": float(v) for n, v in zip(names, values, strict=True)}
+    sent = robot.send_action(values)
+    robot.get_observation()
+    return np.array([sent[f"{n}.pos"] for n in names])
+
+
+def _within_a_tick_inward(goal, expected, prev, tick) -> None:
+    """``goal`` is ``expected`` rounded toward ``prev`` by less than one tick (or exact)."""
+    toward = np.sign(prev - expected)
+    err = (goal - expected) * np.where(toward == 0, 1.0, toward)
+    assert np.all(np.abs(goal - expected) <= tick + EPS), np.abs(goal - expected).max()
+    assert np.all(err >= -EPS), err.min()  # never beyond the clamp it was rounded from
+
+
+def test_goal_registers_are_clamped_to_limits_and_step(
+    emulator_factory,
+    robot_factory,
+    protocol,
+    tmp_path,
+):
+    """From 5 degrees inside one limit, far past it: the goal stops at that limit; then toward
+    the other limit: exactly 10 degrees per call (one tick inward at most) until it is reached."""
+    emu = emulator_factory(protocol)
+    tick = tick_deg(emu)
+    up = np.arange(16) % 2 == 0  # half the joints start near the upper limit, half the lower
+    start = np.where(up, UPPER - 5, LOWER + 5)
+    emu.set_joint_angles_deg(start)
+    robot = swept_robot(robot_factory, emu, tmp_path)
+    assert robot.config.max_step_deg == STEP_DEG
+    robot.connect()
+    prev = true_goal_deg(emu)
+    assert np.abs(prev - start).max() <= tick + EPS  # configure holds the present pose
+
+    # Past the near limit: the step (10) would allow limit + 5; the limit wins.
+    near = np.where(up, UPPER, LOWER)
+    sent = _send(robot, np.where(up, UPPER + 30, LOWER - 30))
+    goal = true_goal_deg(emu)
+    assert np.abs(sent - goal).max() <= EPS  # what send_action returns is what was written
+    _within_a_tick_inward(goal, near, prev, tick)
+    assert np.all(goal <= UPPER + EPS) and np.all(goal >= LOWER - EPS)
+
+    # Toward the far limit, 180 degrees away at most: 18 calls of 10, then held there.
+    far = np.where(up, LOWER, UPPER)
+    prev = goal
+    for _ in range(19):
+        sent = _send(robot, np.where(up, LOWER - 30, UPPER + 30))
+        goal = true_goal_deg(emu)
+        assert np.abs(sent - goal).max() <= EPS
+        assert np.abs(goal - prev).max() <= STEP_DEG + EPS  # never more than one step
+        expected = np.clip(np.clip(far, prev - STEP_DEG, prev + STEP_DEG), LOWER, UPPER)
+        _within_a_tick_inward(goal, expected, prev, tick)
+        assert np.all(goal <= UPPER + EPS) and np.all(goal >= LOWER - EPS)
+        prev = goal
+    _within_a_tick_inward(goal, far, near, tick)
+
+
+def test_step_is_counted_from_the_previous_goal(emulator_factory, robot_factory, tmp_path):
+    """The bus robot's step reference is its previous goal, not the present position: with the
+    joints not moving (torque off), three calls toward a far target put the goal 30 degrees out."""
+    emu = emulator_factory("feetech-sts")
+    tick = tick_deg(emu)
+    robot = swept_robot(robot_factory, emu, tmp_path)
+    robot.connect()
+    robot.bus.disable_torque()
+    start = emu.joint_angles_deg()
+    prev = true_goal_deg(emu)
+    for _ in range(3):
+        _send(robot, np.full(16, 60.0))
+        goal = true_goal_deg(emu)
+        _within_a_tick_inward(goal, prev + STEP_DEG, prev, tick)  # 10 from the previous goal
+        prev = goal
+    assert np.all(goal - start >= 3 * (STEP_DEG - tick) - tick)  # 30 out, not 10
+    assert np.abs(emu.joint_angles_deg() - start).max() <= EPS  # the hand never moved
+
+
+def test_without_a_step_limit_only_the_joint_limits_clamp(
+    emulator_factory,
+    robot_factory,
+    tmp_path,
+):
+    emu = emulator_factory("dynamixel")
+    tick = tick_deg(emu)
+    robot = swept_robot(robot_factory, emu, tmp_path, max_step_deg=None)
+    robot.connect()
+    prev = true_goal_deg(emu)
+    _send(robot, UPPER + 30)
+    _within_a_tick_inward(true_goal_deg(emu), UPPER, prev, tick)
+    prev = true_goal_deg(emu)
+    _send(robot, LOWER - 30)
+    _within_a_tick_inward(true_goal_deg(emu), LOWER, prev, tick)
+
+
+def test_non_finite_and_missing_joints_keep_their_previous_goal(
+    emulator_factory,
+    robot_factory,
+    tmp_path,
+):
+    """NaN/inf in one joint holds that joint's goal (register untouched); the other joints of
+    the same action still move, and joints missing from the action keep their goal."""
+    emu = emulator_factory("feetech-scs")
+    tick = tick_deg(emu)
+    robot = swept_robot(robot_factory, emu, tmp_path)
+    robot.connect()
+    names = robot.hand.joint_names
+    first = _send(robot, np.full(16, 5.0))
+    regs = {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids}
+    bad = {"index_pip": float("nan"), "middle_dip": float("inf"), "thumb_ip": float("-inf")}
+    action = {f"{n}.pos": bad.get(n, 8.0) for n in names if n != "ring_mcp_abd"}
+    sent = _send(robot, action)
+    goal = true_goal_deg(emu)
+    held = np.array([n in bad or n == "ring_mcp_abd" for n in names])
+    assert np.array_equal(sent[held], first[held])
+    for sid, keep in zip(emu.hand.servo_ids, held, strict=True):
+        if keep:
+            assert emu.register(sid, "Goal_Position") == regs[sid]
+    assert np.abs(goal[~held] - 8.0).max() <= tick + EPS
+    assert np.abs(sent - goal).max() <= EPS
+    # An action of nothing but NaN writes the same goals again.
+    regs = {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids}
+    _send(robot, {f"{n}.pos": float("nan") for n in names})
+    assert {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids} == regs
