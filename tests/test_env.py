@@ -15,8 +15,6 @@ from lerobot.processor.converters import policy_action_to_transition, transition
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from dexhand.lerobot_ext.env import (
-    ENV_STATE_DIM,
-    EPISODE_STEPS,
     PINCH_TASKS,
     TASKS,
     DexHandEnv,
@@ -27,6 +25,9 @@ from dexhand.lerobot_ext.env import (
     pinch_pose,
     thumb_gaps,
 )
+
+EPISODE_STEPS_SPEC = 150  # the documented time limit: 5 s at 30 Hz
+ENV_STATE_DIM_SPEC = 24  # 4 fingertips x 3, task one-hot 4, cube position 3 and quaternion 4, turn
 
 
 def _run(env: gym.Env, act, seed: int = 0) -> tuple[bool, int, dict]:
@@ -54,13 +55,13 @@ def test_scripted_expert_succeeds_and_open_hand_fails(envs, task):
     env = envs[task]
     expert = ScriptedExpert(task, env.unwrapped.hand)
     success, steps, _ = _run(env, expert)
-    assert success and steps < EPISODE_STEPS  # terminated on success, not timed out
+    assert success and steps < EPISODE_STEPS_SPEC  # terminated on success, not timed out
     if task in PINCH_TASKS:
         assert env.unwrapped.pinch_distance() < 0.012
     else:
         assert env.unwrapped.cube_drift() < 0.02
     success, steps, _ = _run(env, lambda obs: np.zeros(16, np.float32))
-    assert not success and steps == EPISODE_STEPS  # the episode times out
+    assert not success and steps == EPISODE_STEPS_SPEC  # the episode times out
     if task == "hold_cube":
         assert env.unwrapped.cube_drift() > 0.1  # dropped by the open hand
 
@@ -243,7 +244,9 @@ def test_observations_and_safety(envs):
     env = envs["pinch_index"]
     obs, _ = env.reset(seed=5)
     assert env.observation_space.contains(obs)
-    assert obs["agent_pos"].shape == (16,) and obs["environment_state"].shape == (ENV_STATE_DIM,)
+    assert obs["agent_pos"].shape == (16,) and obs["environment_state"].shape == (
+        ENV_STATE_DIM_SPEC,
+    )
     assert np.abs(obs["agent_pos"]).max() <= 2.0 + 1e-3  # the open hand with 2 deg noise
     with pytest.raises(ValueError, match="16 joint targets"):
         env.step(np.zeros(5))
@@ -362,7 +365,7 @@ def test_cli_parses_env_type_and_features():
     assert isinstance(cfg, DexHandEnvConfig) and cfg.tasks == ["pinch_ring"]
     features = env_to_policy_features(cfg)
     assert features[OBS_STATE].shape == (16,) and features[ACTION].shape == (16,)
-    assert features[OBS_ENV_STATE].shape == (ENV_STATE_DIM,)
+    assert features[OBS_ENV_STATE].shape == (ENV_STATE_DIM_SPEC,)
     pixels = env_to_policy_features(DexHandEnvConfig(obs_type="pixels_agent_pos"))
     assert pixels[f"{OBS_IMAGES}.front"].shape == (3, 96, 128)  # channel first for policies
 
