@@ -2,7 +2,10 @@
 
 Real keypoints: ``outputs/keypoints/human_hand_video.npy`` (``dexhand track`` on
 ``../shared/data/human_hand_video.mp4``; made here if missing and the video is present), with
-the hand-labelled gesture ranges of ``configs/retarget/human_hand_video_labels.yaml``.
+the hand-labelled gesture ranges of ``configs/retarget/human_hand_video_labels.yaml``. That
+file is a git-ignored cache that this benchmark keeps (it times the retargeter, not the
+tracker; delete the file to re-track). The tests never read it: they track the video
+themselves (``tracked_hand_video`` in tests/conftest.py).
 Synthetic keypoints: :class:`dexhand.teleop.synthetic_hand.SyntheticHand` sequences.
 
 Timing: the process is pinned to one core; ``ms`` is wall time per frame, ``cpu_ms`` this
@@ -75,7 +78,7 @@ def real_keypoints() -> np.ndarray | None:
 
 def run_sequence(kp: np.ndarray, cfg, hand: str = "right", filt=None, calibrate=True) -> dict:
     """Retarget a sequence with a fresh retargeter; per-frame solutions and statistics."""
-    from dexhand.teleop.retargeter import Retargeter
+    from dexhand.teleop.retarget.retargeter import Retargeter
 
     rt = Retargeter(cfg)
     if calibrate:
@@ -123,7 +126,7 @@ def solve_counts(rt) -> dict:
 
 def tip_error(kp: np.ndarray, run: dict, hand: str = "right") -> np.ndarray:
     from dexhand.teleop.palm_frame import to_palm
-    from dexhand.teleop.retargeter import fingertip_errors_mm
+    from dexhand.teleop.retarget.metrics import fingertip_errors_mm
 
     rt = run["rt"]
     return fingertip_errors_mm(to_palm(kp, hand), run["q"], rt, rt.alpha())
@@ -138,7 +141,7 @@ def jitter(q: np.ndarray) -> dict:
 
 
 def pinch_stats(run: dict, labels: dict) -> dict:
-    from dexhand.teleop.retargeter import thumb_gaps_mm
+    from dexhand.teleop.retarget.metrics import thumb_gaps_mm
 
     gaps = thumb_gaps_mm(run["q"], run["rt"])
     out: dict = {}
@@ -183,7 +186,7 @@ def real_benchmark(kp: np.ndarray, cfg) -> dict:
 
 
 def synthetic_benchmark(cfg) -> dict:
-    from dexhand.teleop.retargeter import thumb_gaps_mm
+    from dexhand.teleop.retarget.metrics import thumb_gaps_mm
     from dexhand.teleop.synthetic_hand import PINCH_FINGER, SyntheticHand
 
     out: dict = {}
@@ -216,7 +219,7 @@ def synthetic_benchmark(cfg) -> dict:
 
 
 def run() -> dict:
-    from dexhand.teleop.retargeter import load_retarget_config
+    from dexhand.teleop.retarget.config import load_retarget_config
 
     cfg = load_retarget_config()
     result: dict = {"targets": {"ms_per_frame_median": 0.5, "fingertip_error_mm": 6.7,

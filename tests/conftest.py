@@ -27,3 +27,12 @@ def hand_video() -> Path:
     if not HAND_VIDEO.is_file():
         pytest.skip(f"shared video not found at {HAND_VIDEO} (../shared/data beside the repo)")
     return HAND_VIDEO
+
+
+@pytest.fixture(scope="session")
+def tracked_hand_video(hand_video):
+    """``dexhand track``'s keypoints (T, 21, 3) and metadata for the shared video, tracked in
+    this session (MediaPipe, about 15 s, once): tests never read a cached keypoints file."""
+    from dexhand.lerobot_ext.commands.track import track_video
+
+    return track_video(hand_video, model_complexity=1, progress=False)

@@ -9,24 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from tracking_fixtures import tracked_video
 
-from dexhand.robots.kinematics import ChainKinematics
+from dexhand.robots.kinematics import ChainKinematics, LeanChain
+from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.pinch import PinchThresholds, pinch_activations
-from dexhand.teleop.retargeter import (
-    FingerProblem,
-    GroupProblem,
-    LeanChain,
-    RetargetConfig,
-    Retargeter,
-    Term,
-    load_retarget_config,
-    palm_keypoints,
-    thumb_gaps_mm,
-)
+from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
+from dexhand.teleop.retarget.finger import FingerProblem
+from dexhand.teleop.retarget.metrics import thumb_gaps_mm
+from dexhand.teleop.retarget.retargeter import Retargeter
+from dexhand.teleop.retarget.solver import GroupProblem
+from dexhand.teleop.retarget.terms import Term
 
 REPO = Path(__file__).resolve().parents[1]
-KEYPOINTS = REPO / "outputs" / "keypoints" / "human_hand_video.npy"
 LABELS = REPO / "dexhand" / "configs" / "retarget" / "human_hand_video_labels.yaml"
 
 
@@ -41,12 +35,10 @@ def _config(**overrides) -> RetargetConfig:
 
 
 @pytest.fixture(scope="module")
-def real_keypoints(hand_video) -> np.ndarray:
-    """MediaPipe keypoints of the shared video: ``dexhand track``'s output if it exists here,
-    else tracked now (once per session, shared with the tracking tests)."""
-    if KEYPOINTS.is_file():
-        return np.load(KEYPOINTS).astype(float)
-    kp, _ = tracked_video(hand_video)
+def real_keypoints(tracked_hand_video) -> np.ndarray:
+    """MediaPipe keypoints of the shared video, tracked in this session (never a cached
+    file: a tracker regression must show here)."""
+    kp, _ = tracked_hand_video
     return np.asarray(kp, dtype=float)
 
 
@@ -76,7 +68,7 @@ def test_lean_chain_matches_project_kinematics(hand_config):
     rng = np.random.default_rng(0)
     for spec in hand_config.chains:
         ck = ChainKinematics(spec)
-        lean = LeanChain(ck)
+        lean = LeanChain(ck, 1000.0)
         for q in rng.uniform(spec.lower, spec.upper, size=(5, 4)):
             frames = ck.frames(q)
             origins, axes = lean.fk(q.tolist())
@@ -84,6 +76,26 @@ def test_lean_chain_matches_project_kinematics(hand_config):
             np.testing.assert_allclose(
                 np.array(axes), ck.signs[:, None] * frames[:4, :3, 2], atol=1e-12
             )
+
+
+def full_objective(
+    rt: Retargeter, kp_palm: np.ndarray, q: np.ndarray, q_prev: np.ndarray
+) -> tuple[float, np.ndarray]:
+    """The full 16-DoF eq. (1) objective (mm^2, pinch terms included) and its gradient: the
+    sum of the group problems' objectives, at the retargeter's current alpha and hand size."""
+    kp_palm = np.asarray(kp_palm, float)
+    act = rt.activations(kp_palm)
+    kp_mm = ((rt.alpha() * 1000.0) * kp_palm).tolist()
+    total, grad = 0.0, np.zeros(16)
+    for group, pinched in rt.builder.groups(act):
+        prob = rt._problem(group)
+        prob.terms = rt.builder.group_terms(group, pinched, kp_mm, act)
+        prob.q_prev = np.concatenate([q_prev[rt.slices[n]] for n in group]).tolist()
+        f, g = prob.value_and_grad(np.concatenate([q[rt.slices[n]] for n in group]).tolist())
+        total += f
+        for i, n in enumerate(group):
+            grad[rt.slices[n]] = g[4 * i : 4 * i + 4]
+    return total, grad
 
 
 def _fd_check(prob: GroupProblem, x: np.ndarray, h: float = 1e-6) -> None:
@@ -103,26 +115,28 @@ def _fd_check(prob: GroupProblem, x: np.ndarray, h: float = 1e-6) -> None:
 
 def test_objective_gradient_matches_finite_differences(hand_config, synthetic):
     rt = Retargeter(_config(), hand_config)
-    kp = palm_keypoints(synthetic.keypoints[40])
+    kp = to_palm(synthetic.keypoints[40])
     kp_mm = (rt.alpha(kp) * 1000 * kp).tolist()
     rng = np.random.default_rng(1)
     groups = [(("index",), []), (("thumb",), []), (("thumb", "middle"), ["middle"])]
     for group, pinched in groups:
         prob = rt._problem(group)
-        prob.terms = rt.group_terms(group, pinched, kp_mm, {"middle": 0.6})
+        prob.terms = rt.builder.group_terms(group, pinched, kp_mm, {"middle": 0.6})
         lo, hi = prob.lower, prob.upper
         prob.q_prev = rng.uniform(lo, hi).tolist()
         for _ in range(3):
             _fd_check(prob, rng.uniform(lo, hi))
     # The full 16-DoF objective: sum of the groups, with the smoothness term in value and grad.
     q, q_prev = rng.uniform(rt.lower, rt.upper), rng.uniform(rt.lower, rt.upper)
-    f, g = rt.objective(kp, q, q_prev)
+    f, g = full_objective(rt, kp, q, q_prev)
     for i in (0, 5, 10, 15):
         e = np.zeros(16)
         e[i] = 1e-6
-        fd = (rt.objective(kp, q + e, q_prev)[0] - rt.objective(kp, q - e, q_prev)[0]) / 2e-6
+        fd = (
+            full_objective(rt, kp, q + e, q_prev)[0] - full_objective(rt, kp, q - e, q_prev)[0]
+        ) / 2e-6
         assert g[i] == pytest.approx(fd, rel=1e-5, abs=1e-3)
-    f_far = rt.objective(kp, q, q_prev + 0.1)[0]
+    f_far = full_objective(rt, kp, q, q_prev + 0.1)[0]
     assert f_far != pytest.approx(f)  # the value includes beta * ||q - q_prev||^2
 
 
@@ -138,11 +152,11 @@ def _finger_problems(rt: Retargeter, name: str, terms: list, q_prev: list):
 
 def test_unrolled_finger_problem_matches_the_generic_group(hand_config, synthetic):
     rt = Retargeter(_config(phalanx=("mcp", "pip", "dip")), hand_config)
-    kp = palm_keypoints(synthetic.keypoints[40])
+    kp = to_palm(synthetic.keypoints[40])
     kp_mm = (rt.alpha(kp) * 1000 * kp).tolist()
     rng = np.random.default_rng(4)
     for name in ("index", "thumb"):
-        terms = rt.chain_terms(name, kp_mm, 0)
+        terms = rt.builder.chain_terms(name, kp_mm, 0)
         assert len(terms) == 4  # palm + three phalanx vectors
         sl = rt.slices[name]
         fast, generic = _finger_problems(rt, name, terms, rng.uniform(rt.lower[sl], rt.upper[sl]))
@@ -210,9 +224,9 @@ def test_converged_warm_start_skips_the_solver(hand_config, synthetic):
     """Fixed targets: the solves settle (each one's smoothness term pulls less), and once the
     warm start is a solution to tolerance the solver is not called and q is kept as is."""
     rt = Retargeter(_config(), hand_config)
-    kp = palm_keypoints(synthetic.keypoints[40])
+    kp = to_palm(synthetic.keypoints[40])
     kp_mm = (rt.alpha(kp) * 1000 * kp).tolist()
-    terms = rt.chain_terms("middle", kp_mm, 0)
+    terms = rt.builder.chain_terms("middle", kp_mm, 0)
     q = [0.2, 0.0, 0.3, 0.2]
     fast, _ = _finger_problems(rt, "middle", terms, q)
     q_new, evals, ok = fast.solve(q)
@@ -383,11 +397,3 @@ def test_retarget_command_writes_angles_and_stats(tmp_path, synthetic, capsys):
     assert main(["retarget", "--input", str(src), "--output", str(out)]) == 2
     assert "expected keypoints of shape (T, 21, 3)" in capsys.readouterr().err
     assert not math.isnan(meta["alpha"])
-
-
-def test_lean_palm_frame_matches_shared_palm_frame(synthetic):
-    from dexhand.teleop.palm_frame import to_palm
-
-    for kp in synthetic.keypoints[::17]:
-        for hand in ("right", "left"):
-            np.testing.assert_allclose(palm_keypoints(kp, hand), to_palm(kp, hand), atol=1e-12)

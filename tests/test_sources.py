@@ -4,12 +4,13 @@ keypoints), recorded keypoints files, the source factory and ``dexhand track``."
 from __future__ import annotations
 
 import json
-import time
+import threading
 
 import numpy as np
 import pytest
-from tracking_fixtures import tracked_video
 
+from dexhand.teleop.hand_pose import HandPose
+from dexhand.teleop.keypoints import TIPS, load_keypoints
 from dexhand.teleop.palm_frame import palm_size, to_palm
 from dexhand.teleop.sources import (
     KeypointsFileSource,
@@ -17,7 +18,6 @@ from dexhand.teleop.sources import (
     OpenCVCameraFrames,
     ThreadedSource,
     VideoFileFrames,
-    load_keypoints,
     make_source,
 )
 
@@ -69,8 +69,8 @@ def _run(source: MediaPipeSource) -> tuple[np.ndarray, list[str | None]]:
     return np.array(kps), labels
 
 
-def test_mediapipe_tracks_the_shared_video(hand_video):
-    kp, meta = tracked_video(hand_video)
+def test_mediapipe_tracks_the_shared_video(tracked_hand_video):
+    kp, meta = tracked_hand_video
     assert kp.shape == (621, 21, 3) and kp.dtype == np.float32
     detected = np.array(meta["detected"])
     assert detected.mean() >= 0.95
@@ -80,7 +80,9 @@ def test_mediapipe_tracks_the_shared_video(hand_video):
     sizes = palm_size(kp[detected].astype(float))
     assert 0.07 < np.median(sizes) < 0.12  # metres: a real wrist-to-middle-knuckle length
     # chirality: in the right hand's palm frame bent fingertips lie in front of the palm (+x)
-    tips_x = to_palm(kp[detected].astype(float), "right")[:, [8, 12, 16], 0]
+    tips_x = to_palm(kp[detected].astype(float), "right")[
+        :, [TIPS[f] for f in ("index", "middle", "ring")], 0
+    ]
     assert np.median(tips_x) > 0.01
     assert len(meta["ms_per_frame"]) == 621 and meta["fps"] == pytest.approx(30.0)
     np.testing.assert_allclose(np.diff(meta["timestamps"]), 1 / 30, atol=1e-5)
@@ -178,6 +180,31 @@ class _Failing:
         pass
 
 
+class _LiveCamera:
+    """Yields ``n`` poses (keypoints all equal to the frame number), then blocks in ``read``
+    (as a camera waiting for its next frame) until ``release`` is set, then ends."""
+
+    fps = 30.0
+
+    def __init__(self, n: int) -> None:
+        self.n, self.i = n, 0
+        self.waiting, self.release = threading.Event(), threading.Event()
+
+    def connect(self) -> None:
+        pass
+
+    def read(self) -> HandPose | None:
+        if self.i < self.n:
+            self.i += 1
+            return HandPose(np.full((21, 3), float(self.i - 1)), "right", 1.0, self.i / 30.0)
+        self.waiting.set()
+        self.release.wait(5.0)
+        return None
+
+    def close(self) -> None:
+        self.release.set()
+
+
 def test_threaded_source_keeps_order_or_only_the_newest(tmp_path):
     kp = np.arange(40 * 63, dtype=float).reshape(40, 21, 3)
     path = tmp_path / "kp.npy"
@@ -191,12 +218,18 @@ def test_threaded_source_keeps_order_or_only_the_newest(tmp_path):
     assert src.read() is None  # stays ended
     src.close()
     np.testing.assert_array_equal(np.array([p.keypoints for p in poses]), kp)  # all, in order
-    live = ThreadedSource(KeypointsFileSource(path), drop_old=True)
+    # A live camera that has produced 40 frames while the consumer was busy, and waits for
+    # the next one: the consumer must get only the newest (39), then nothing stale.
+    camera = _LiveCamera(40)
+    live = ThreadedSource(camera, drop_old=True)
     live.connect()
-    time.sleep(0.3)  # the consumer is late: the 40 frames were produced meanwhile
-    first = live.read()
+    assert camera.waiting.wait(5.0)  # all 40 handed to the thread's queue
+    newest = live.read()
+    camera.release.set()  # the camera stops: the stream ends
+    rest = live.read()
     live.close()
-    assert first is None or first.keypoints[0, 0] >= 38 * 63  # nothing stale is queued
+    assert newest is not None and newest.keypoints[0, 0] == 39.0
+    assert rest is None  # nothing older was kept behind the newest
     broken = ThreadedSource(_Failing())
     broken.connect()
     with pytest.raises(RuntimeError, match="camera unplugged"):

@@ -171,7 +171,7 @@ def test_native_lerobot_teleoperate():
 
 
 def test_synthetic_pinches_close_through_the_whole_pipeline():
-    from dexhand.teleop.retargeter import thumb_gaps_mm
+    from dexhand.teleop.retarget.metrics import thumb_gaps_mm
 
     opts = {"hold_s": 0.5, "transition_s": 0.3}
     teleop = _teleop(source="synthetic:3", source_options=opts)  # default filter included

@@ -61,6 +61,24 @@ def test_left_hand_maps_onto_the_right(hands):
     assert np.linalg.det(rot) == pytest.approx(-1.0)
 
 
+def test_scale_and_batches_are_the_single_frame_result(hands):
+    right, _ = hands
+    seq = right.sequence(cycles=1, hold_s=0.2, transition_s=0.1, camera="random")
+    kp = seq.keypoints[::9]
+    for hand in ("right", "left"):
+        one = np.array([to_palm(k, hand) for k in kp])
+        np.testing.assert_allclose(to_palm(kp, hand), one, atol=1e-15)
+        np.testing.assert_allclose(to_palm(kp, hand, 1570.0), 1570.0 * one, rtol=1e-12, atol=1e-12)
+        rot, origin = palm_frame(kp, hand)
+        assert rot.shape == (len(kp), 3, 3)
+        np.testing.assert_allclose(np.einsum("tki,tij->tkj", kp - origin[:, None], rot), one,
+                                   atol=1e-12)  # fmt: skip
+    # the batch may have any leading shape
+    grid = to_palm(kp[:4].reshape(2, 2, 21, 3))
+    np.testing.assert_allclose(grid.reshape(4, 21, 3), to_palm(kp[:4]), atol=1e-15)
+    assert np.isnan(to_palm(np.zeros((21, 3)))).all()  # degenerate: NaN, no exception
+
+
 def test_batches_nan_and_errors(hands):
     right, _ = hands
     seq = right.sequence(cycles=1, hold_s=0.2, transition_s=0.1)

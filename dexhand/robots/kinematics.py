@@ -8,9 +8,16 @@ Frames of one chain (all in palm coordinates, metres):
 
 Joint k rotates about ``sign_k * z(F_{k-1})`` through ``o(F_{k-1})``, so the position Jacobian
 column of a point p carried by ``F_m`` (m >= k) is ``sign_k * z_{k-1} x (p - o_{k-1})``.
+
+:class:`ChainKinematics` and :class:`HandKinematics` work on batches in numpy;
+:class:`LeanChain` is the fast path for one configuration in plain floats (the retargeter's
+per-evaluation FK, where numpy's per-call overhead would dominate at 4 joints).
 """
 
 from __future__ import annotations
+
+import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -121,6 +128,78 @@ class ChainKinematics:
         jac[..., 1, :frame] = z[..., 2] * r[..., 0] - z[..., 0] * r[..., 2]
         jac[..., 2, :frame] = z[..., 0] * r[..., 1] - z[..., 1] * r[..., 0]
         return jac
+
+
+class LeanChain:
+    """FK of one 4-DoF chain for one configuration in plain floats, lengths times ``scale``.
+
+    The constants are :class:`ChainKinematics`'s (frames F0..F4, same conventions); the
+    retargeter uses ``scale=1000`` (millimetres) and calls :meth:`fk` on every evaluation of
+    its objective, where numpy's per-call overhead would cost more than the arithmetic. With
+    the columns ``c0, c1, c2`` of a frame's rotation, one DH row ``Rz(th) Tz(d) Tx(a)
+    Rx(alpha)`` gives ``u0 = c c0 + s c1``, ``u1 = c c1 - s c0`` and the next frame
+    ``(u0, ca u1 + sa c2, ca c2 - sa u1)`` at ``o + a u0 + d c2``; rows with alpha = 0 or
+    +-90 deg (all of this hand's) skip the multiplications by 0 and 1, and the last row only
+    moves the tip.
+    """
+
+    def __init__(self, chain: ChainKinematics, scale: float = 1.0):
+        base = chain.base
+        self.r0 = tuple(float(v) for v in base[:3, :3].T.ravel())  # columns c0, c1, c2
+        self.o0 = tuple(scale * float(v) for v in base[:3, 3])
+        self.joints = []
+        for k in range(4):
+            const = chain.consts[k]
+            ca, sa = float(const[1, 1]), float(const[2, 1])
+            a, d = scale * float(const[0, 3]), scale * float(const[2, 3])
+            kind = 0 if abs(sa) < 1e-12 and abs(ca - 1) < 1e-12 else 1 if abs(ca) < 1e-12 else 2
+            if kind == 1:
+                sa = 1.0 if sa > 0 else -1.0
+            self.joints.append((float(chain.offsets[k]), float(chain.signs[k]), kind, ca, sa, a, d))
+
+    def fk(self, q: Sequence[float]) -> tuple[list[tuple[float, float, float]], list[tuple]]:
+        """Origins of F0..F4 (scaled) and the signed joint axes of q2..q5, in the palm frame."""
+        x0, x1, x2, y0, y1, y2, z0, z1, z2 = self.r0
+        ox, oy, oz = self.o0
+        origins = [(ox, oy, oz)]
+        axes = []
+        cos, sin = math.cos, math.sin
+        joints = self.joints
+        for k in range(3):
+            off, sg, kind, ca, sa, a, d = joints[k]
+            th = off + sg * q[k]
+            c, s = cos(th), sin(th)
+            axes.append((z0, z1, z2) if sg > 0 else (-z0, -z1, -z2))
+            u0, u1, u2 = c * x0 + s * y0, c * x1 + s * y1, c * x2 + s * y2
+            v0, v1, v2 = c * y0 - s * x0, c * y1 - s * x1, c * y2 - s * x2
+            ox, oy, oz = ox + a * u0 + d * z0, oy + a * u1 + d * z1, oz + a * u2 + d * z2
+            origins.append((ox, oy, oz))
+            x0, x1, x2 = u0, u1, u2
+            if kind == 0:
+                y0, y1, y2 = v0, v1, v2
+            elif kind == 1:
+                y0, y1, y2, z0, z1, z2 = sa * z0, sa * z1, sa * z2, -sa * v0, -sa * v1, -sa * v2
+            else:
+                y0, y1, y2, z0, z1, z2 = (
+                    ca * v0 + sa * z0,
+                    ca * v1 + sa * z1,
+                    ca * v2 + sa * z2,
+                    ca * z0 - sa * v0,
+                    ca * z1 - sa * v1,
+                    ca * z2 - sa * v2,
+                )
+        off, sg, _, _, _, a, d = joints[3]  # the last joint: only the tip's origin is needed
+        th = off + sg * q[3]
+        c, s = cos(th), sin(th)
+        axes.append((z0, z1, z2) if sg > 0 else (-z0, -z1, -z2))
+        origins.append(
+            (
+                ox + a * (c * x0 + s * y0) + d * z0,
+                oy + a * (c * x1 + s * y1) + d * z1,
+                oz + a * (c * x2 + s * y2) + d * z2,
+            )
+        )
+        return origins, axes
 
 
 class HandKinematics:

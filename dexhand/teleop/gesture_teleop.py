@@ -3,7 +3,7 @@
 ``DexHandGesture`` (``--teleop.type=dexhand_gesture``) chains a hand-pose source
 (:mod:`dexhand.teleop.sources`), the human palm frame (:mod:`dexhand.teleop.palm_frame`), a
 filter on the human keypoints (:mod:`dexhand.teleop.filters`, the paper's order: filter the
-human pose, then retarget) and the retargeter (:mod:`dexhand.teleop.retargeter`).
+human pose, then retarget) and the retargeter (:mod:`dexhand.teleop.retarget.retargeter`).
 ``get_action()`` returns exactly the robot's ``<joint>.pos`` keys in degrees, inside the joint
 limits and never NaN. When tracking is lost it holds the last pose for ``hold_s``, then eases
 to the rest pose over ``ease_s``; when the hand is found again it blends back in over
@@ -45,14 +45,10 @@ def _smoothstep(s: float) -> float:
 
 def build_retargeter(cfg: DexHandGestureConfig, hand_config: Any) -> Any:
     """The retargeter of the config: YAML preset (or packaged default) plus overrides."""
-    from dexhand.teleop import retargeter as rt
+    from dexhand.teleop.retarget.config import load_retarget_config
+    from dexhand.teleop.retarget.retargeter import Retargeter
 
-    if hasattr(rt, "load_retarget_config"):  # the published API (retarget_api.md)
-        rcfg = rt.load_retarget_config(cfg.retarget_config)
-    elif cfg.retarget_config:
-        rcfg = rt.RetargetConfig.from_yaml(cfg.retarget_config)
-    else:
-        rcfg = rt.RetargetConfig()
+    rcfg = load_retarget_config(cfg.retarget_config)
     overrides = {k: getattr(cfg, k) for k in ("alpha", "beta") if getattr(cfg, k) is not None}
     overrides.update(cfg.retarget_options)
     known = {f.name for f in dataclasses.fields(rcfg)}
@@ -63,7 +59,7 @@ def build_retargeter(cfg: DexHandGestureConfig, hand_config: Any) -> Any:
         )
     if overrides:
         rcfg = dataclasses.replace(rcfg, **overrides)
-    return rt.Retargeter(rcfg, hand_config)
+    return Retargeter(rcfg, hand_config)
 
 
 class LatencyStats:

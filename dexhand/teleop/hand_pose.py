@@ -7,17 +7,6 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-# MediaPipe's 21 hand landmarks, in its order.
-KEYPOINT_NAMES: tuple[str, ...] = (
-    "wrist",
-    "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip",
-    "index_mcp", "index_pip", "index_dip", "index_tip",
-    "middle_mcp", "middle_pip", "middle_dip", "middle_tip",
-    "ring_mcp", "ring_pip", "ring_dip", "ring_tip",
-    "pinky_mcp", "pinky_pip", "pinky_dip", "pinky_tip",
-)  # fmt: skip
-N_KEYPOINTS = len(KEYPOINT_NAMES)
-
 Handedness = Literal["right", "left"]
 
 
@@ -25,8 +14,9 @@ Handedness = Literal["right", "left"]
 class HandPose:
     """One frame of a tracked human hand.
 
-    ``keypoints`` are (21, 3) metres in MediaPipe order, in any rigid frame (the retargeter
-    builds its own palm frame from them); they are NaN when ``detected`` is False.
+    ``keypoints`` are (21, 3) metres in MediaPipe order (:mod:`dexhand.teleop.keypoints`), in
+    any rigid frame (the retargeter builds its own palm frame from them); they are NaN when
+    ``detected`` is False.
     """
 
     keypoints: np.ndarray

@@ -10,60 +10,83 @@ Public API (stable):
   still points out of the palm, which makes ``R`` a reflection (det -1): a left hand expressed
   in its palm frame looks exactly like a right hand, so it drives the (right) robot hand the
   same way.
-- ``to_palm(keypoints, hand="right") -> (..., 21, 3)``: keypoints in that frame. Invariant to
-  any rigid motion of the input (and, for a left hand, to mirroring it).
+- ``to_palm(keypoints, hand="right", scale=1.0) -> (..., 21, 3)``: keypoints in that frame,
+  times ``scale``. Invariant to any rigid motion of the input (and, for a left hand, to
+  mirroring it). The retargeter and the teleoperator call it once per frame.
 - ``palm_size(keypoints) -> float | array``: wrist-to-middle-MCP length (m), a hand-size scale.
 
-NaN keypoints give NaN outputs (no exception), so a lost frame propagates as NaN, not garbage.
+NaN keypoints (and degenerate ones, e.g. the wrist on the middle MCP) give NaN outputs, no
+exception, so a lost frame propagates as NaN, not garbage.
+
+The axes are computed in plain floats, one frame at a time (:func:`_axes`): on the per-frame
+path numpy's per-call overhead on 3-vectors costs several times the arithmetic; batches loop
+over frames.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-WRIST, INDEX_MCP, MIDDLE_MCP, PINKY_MCP = 0, 5, 9, 17
+from dexhand.teleop.keypoints import INDEX_MCP, MIDDLE_MCP, N_KEYPOINTS, PINKY_MCP, WRIST
 
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / n
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` for (..., 3) arrays, without its per-call overhead (it runs every frame)."""
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+_FRAME_POINTS = [WRIST, INDEX_MCP, MIDDLE_MCP, PINKY_MCP]
 
 
 def _check(keypoints: np.ndarray, hand: str) -> np.ndarray:
     kp = np.asarray(keypoints, dtype=float)
-    if kp.shape[-2:] != (21, 3):
+    if kp.shape[-2:] != (N_KEYPOINTS, 3):
         raise ValueError(f"keypoints must have shape (..., 21, 3), got {kp.shape}")
     if hand not in ("right", "left"):
         raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
     return kp
 
 
+def _inv(length_sq: float) -> float:
+    """``1 / sqrt(length_sq)``; NaN for a zero (degenerate) or NaN length."""
+    n = math.sqrt(length_sq)
+    return 1.0 / n if n > 0.0 else math.nan
+
+
+def _axes(kp: np.ndarray, hand: str, scale: float = 1.0) -> np.ndarray:
+    """``scale * R`` (3, 3), columns x, y, z, for one frame of keypoints (21, 3)."""
+    (w0, w1, w2), (i0, i1, i2), (m0, m1, m2), (p0, p1, p2) = kp[_FRAME_POINTS].tolist()
+    z0, z1, z2 = m0 - w0, m1 - w1, m2 - w2
+    n = _inv(z0 * z0 + z1 * z1 + z2 * z2)
+    z0, z1, z2 = z0 * n, z1 * n, z2 * n
+    a0, a1, a2 = i0 - p0, i1 - p1, i2 - p2  # toward the thumb, either hand
+    d = a0 * z0 + a1 * z1 + a2 * z2
+    y0, y1, y2 = a0 - d * z0, a1 - d * z1, a2 - d * z2
+    n = _inv(y0 * y0 + y1 * y1 + y2 * y2)
+    y0, y1, y2 = y0 * n, y1 * n, y2 * n
+    sx = -1.0 if hand == "left" else 1.0  # a left hand: out of the palm again (a reflection)
+    x0, x1, x2 = sx * (y1 * z2 - y2 * z1), sx * (y2 * z0 - y0 * z2), sx * (y0 * z1 - y1 * z0)
+    rot = np.array([[x0, y0, z0], [x1, y1, z1], [x2, y2, z2]])
+    if scale != 1.0:
+        rot *= scale
+    return rot
+
+
 def palm_frame(keypoints: np.ndarray, hand: str = "right") -> tuple[np.ndarray, np.ndarray]:
     """Palm axes (columns x, y, z of ``R``) and origin (the wrist), in the input frame."""
     kp = _check(keypoints, hand)
-    origin = kp[..., WRIST, :]
-    z = _unit(kp[..., MIDDLE_MCP, :] - origin)
-    across = kp[..., INDEX_MCP, :] - kp[..., PINKY_MCP, :]  # toward the thumb, either hand
-    y = _unit(across - np.sum(across * z, axis=-1, keepdims=True) * z)
-    x = _cross(y, z)
-    if hand == "left":
-        x = -x  # out of the palm again; the frame becomes a reflection
-    return np.stack([x, y, z], axis=-1), origin
+    flat = kp.reshape(-1, N_KEYPOINTS, 3)
+    rot = np.array([_axes(k, hand) for k in flat]).reshape(kp.shape[:-2] + (3, 3))
+    return rot, kp[..., WRIST, :]
 
 
-def to_palm(keypoints: np.ndarray, hand: str = "right") -> np.ndarray:
-    """Keypoints (..., 21, 3) expressed in the palm frame (a left hand comes out as a right)."""
+def to_palm(keypoints: np.ndarray, hand: str = "right", scale: float = 1.0) -> np.ndarray:
+    """Keypoints (..., 21, 3) in the palm frame times ``scale`` (a left hand comes out as a
+    right); rows: ``p^T R = (R^T p)^T``."""
     kp = _check(keypoints, hand)
-    rot, origin = palm_frame(kp, hand)
-    return (kp - origin[..., None, :]) @ rot  # rows: p^T R = (R^T p)^T
+    if kp.ndim == 2:
+        return (kp - kp[WRIST]) @ _axes(kp, hand, scale)
+    flat = kp.reshape(-1, N_KEYPOINTS, 3)
+    out = np.empty_like(flat)
+    for t, k in enumerate(flat):
+        out[t] = (k - k[WRIST]) @ _axes(k, hand, scale)
+    return out.reshape(kp.shape)
 
 
 def palm_size(keypoints: np.ndarray) -> np.ndarray | float:

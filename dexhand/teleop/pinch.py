@@ -26,18 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WRIST = 0
-THUMB_TIP = 4
-# MediaPipe indices (mcp, pip, dip, tip) of each finger; the pinky only competes.
-FINGER_KEYPOINTS: dict[str, tuple[int, int, int, int]] = {
-    "index": (5, 6, 7, 8),
-    "middle": (9, 10, 11, 12),
-    "ring": (13, 14, 15, 16),
-    "pinky": (17, 18, 19, 20),
-}
-PINCH_FINGERS = ("index", "middle", "ring")
-# Hand size: the wrist -> middle MCP -> PIP -> DIP -> tip path, invariant to the pose.
-SIZE_PATH = (0, 9, 10, 11, 12)
+from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, FINGERS, SIZE_PATH, THUMB_TIP, TIPS, WRIST
+
+PINCH_FINGERS = ("index", "middle", "ring")  # the pinky only competes (the robot lacks it)
 
 
 @dataclass(frozen=True)
@@ -77,7 +68,7 @@ def hand_size(kp: np.ndarray | list) -> float:
 def extension(kp: np.ndarray | list, finger: str) -> float:
     """Fingertip-to-wrist distance over the finger's joint-path length from the wrist."""
     pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
-    path = (WRIST, *FINGER_KEYPOINTS[finger])
+    path = (WRIST, *DIGIT_KEYPOINTS[finger])
     length = sum(math.dist(pts[a], pts[b]) for a, b in itertools.pairwise(path))
     return math.dist(pts[path[-1]], pts[WRIST]) / max(length, 1e-9)
 
@@ -88,7 +79,7 @@ def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[st
     size = hand_size(pts) if size is None else size
     thumb = pts[THUMB_TIP]
     scale = 1.0 / max(size, 1e-9)
-    return {f: math.dist(pts[ids[3]], thumb) * scale for f, ids in FINGER_KEYPOINTS.items()}
+    return {f: math.dist(pts[TIPS[f]], thumb) * scale for f in FINGERS}
 
 
 def pinch_activations(

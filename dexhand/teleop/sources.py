@@ -34,7 +34,6 @@ protocol: anything with ``connect``/``read``/``close`` yielding ``HandPose`` wor
 from __future__ import annotations
 
 import contextlib
-import json
 import queue
 import threading
 import time
@@ -43,7 +42,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dexhand.teleop.hand_pose import N_KEYPOINTS, HandPose, HandPoseSource
+from dexhand.teleop.hand_pose import HandPose, HandPoseSource
+from dexhand.teleop.keypoints import N_KEYPOINTS, load_keypoints
 from dexhand.teleop.synthetic_hand import SyntheticSource
 
 _NAN_KP = np.full((N_KEYPOINTS, 3), np.nan)
@@ -308,19 +308,6 @@ class MediaPipeSource:
 
 
 # -- recorded keypoints ---------------------------------------------------------------------
-def load_keypoints(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
-    """(T, 21, 3) keypoints from ``.npy`` and the ``.npy.json`` sidecar's metadata, if any."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"keypoints file not found: {path}")
-    kp = np.load(path, allow_pickle=False)
-    if kp.ndim != 3 or kp.shape[1:] != (N_KEYPOINTS, 3):
-        raise ValueError(f"{path}: expected keypoints of shape (T, 21, 3), got {kp.shape}")
-    side = path.with_name(path.name + ".json")
-    meta = json.loads(side.read_text()) if side.is_file() else {}
-    return kp.astype(float), meta
-
-
 class KeypointsFileSource:
     """Recorded keypoints as a HandPoseSource; rows with any NaN are 'not detected'."""
 

@@ -30,6 +30,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from dexhand.teleop.hand_pose import HandPose
+from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, FINGERS, THUMB_TIP, TIPS
 
 GESTURES: tuple[str, ...] = ("open", "fist", "pinch_index", "pinch_middle", "pinch_ring")
 PINCH_FINGER: dict[str, str] = {
@@ -38,11 +39,6 @@ PINCH_FINGER: dict[str, str] = {
     "pinch_ring": "ring",
 }
 TRANSITION = "transition"
-FINGERS: tuple[str, ...] = ("index", "middle", "ring", "pinky")
-# MediaPipe indices of the thumb chain and of each finger's (mcp, pip, dip, tip).
-THUMB_IDX = (1, 2, 3, 4)
-FINGER_IDX = {"index": (5, 6, 7, 8), "middle": (9, 10, 11, 12), "ring": (13, 14, 15, 16),
-              "pinky": (17, 18, 19, 20)}  # fmt: skip
 
 # Mean adult hand (metres, right hand, palm frame). Wrist-to-middle-tip about 18.5 cm.
 _MCP = {"index": (0.004, 0.022, 0.090), "middle": (0.004, 0.0, 0.094),
@@ -151,9 +147,9 @@ def thumb_points(shape: HandShape, a: np.ndarray) -> np.ndarray:
 def hand_points(shape: HandShape, angles: HandAngles) -> np.ndarray:
     """(21, 3) keypoints in MediaPipe order, right hand, palm frame."""
     kp = np.zeros((21, 3))
-    kp[list(THUMB_IDX)] = thumb_points(shape, angles.thumb)
+    kp[list(DIGIT_KEYPOINTS["thumb"])] = thumb_points(shape, angles.thumb)
     for f in FINGERS:
-        kp[list(FINGER_IDX[f])] = finger_points(shape, f, angles.fingers[f])
+        kp[list(DIGIT_KEYPOINTS[f])] = finger_points(shape, f, angles.fingers[f])
     return kp
 
 
@@ -358,7 +354,7 @@ def tip_distances(keypoints: np.ndarray) -> dict[str, np.ndarray]:
     """Thumb-tip-to-fingertip distances (m) for index, middle, ring, pinky; (..., 21, 3) in."""
     kp = np.asarray(keypoints)
     return {
-        f: np.linalg.norm(kp[..., 4, :] - kp[..., FINGER_IDX[f][3], :], axis=-1) for f in FINGERS
+        f: np.linalg.norm(kp[..., THUMB_TIP, :] - kp[..., TIPS[f], :], axis=-1) for f in FINGERS
     }
 
 

@@ -42,21 +42,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def load_keypoints(path: Path) -> np.ndarray:
-    """(T, 21, 3) float keypoints from ``path`` with a clear error for anything else."""
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: keypoints file not found")
-    try:
-        kp = np.load(path, allow_pickle=False)
-    except ValueError as err:
-        raise ValueError(f"{path}: not a numeric .npy array ({err})") from err
-    if kp.ndim != 3 or kp.shape[1:] != (21, 3):
-        raise ValueError(f"{path}: expected keypoints of shape (T, 21, 3), got {kp.shape}")
-    if not np.issubdtype(kp.dtype, np.number):
-        raise ValueError(f"{path}: expected numbers, got dtype {kp.dtype}")
-    return kp.astype(float)
-
-
 def retarget_sequence(
     kp: np.ndarray,
     retargeter,
@@ -80,10 +65,12 @@ def retarget_sequence(
 
 def run(args: argparse.Namespace) -> int:
     from dexhand.robots.hand_config import load_hand_config
-    from dexhand.teleop.retargeter import Retargeter, load_retarget_config
+    from dexhand.teleop.keypoints import load_keypoints
+    from dexhand.teleop.retarget.config import load_retarget_config
+    from dexhand.teleop.retarget.retargeter import Retargeter
 
     try:
-        kp = load_keypoints(args.input)
+        kp, _ = load_keypoints(args.input)
         cfg = load_retarget_config(args.config)
         if args.alpha is not None:
             cfg.alpha = args.alpha
