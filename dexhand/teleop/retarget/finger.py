@@ -106,32 +106,32 @@ class FingerProblem(GroupProblem):
         self._fk_cache = (list(x), kin)
         return kin
 
-    def value_and_grad(self, x: Sequence[float]) -> tuple[float, list[float]]:
+    def _evaluate(self, x: Sequence[float], hessian: bool) -> tuple[float, list[float], tuple]:
+        """Objective, gradient and (if ``hessian``) the terms' Hessian upper triangle."""
         kin = self._kin(x)
         q0, q1, q2, q3 = self.q_prev
         d0, d1, d2, d3 = x[0] - q0, x[1] - q1, x[2] - q2, x[3] - q3
         beta = self.beta
         b2 = 2.0 * beta
-        ft, (g0, g1, g2, g3), _ = chain_eval(kin[0], self.terms, False)
+        ft, (g0, g1, g2, g3), h = chain_eval(kin[0], self.terms, hessian)
         f = beta * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3) + ft
-        return f, [b2 * d0 + g0, b2 * d1 + g1, b2 * d2 + g2, b2 * d3 + g3]
+        return f, [b2 * d0 + g0, b2 * d1 + g1, b2 * d2 + g2, b2 * d3 + g3], h
+
+    def value_and_grad(self, x: Sequence[float]) -> tuple[float, list[float]]:
+        f, g, _ = self._evaluate(x, False)
+        return f, g
 
     def gauss_newton(self, x: Sequence[float]) -> tuple[float, list[float], list[list[float]]]:
-        kin = self._kin(x)
-        q0, q1, q2, q3 = self.q_prev
-        d0, d1, d2, d3 = x[0] - q0, x[1] - q1, x[2] - q2, x[3] - q3
-        beta = self.beta
-        b2 = 2.0 * beta
-        ft, (g0, g1, g2, g3), h = chain_eval(kin[0], self.terms, True)
+        f, g, h = self._evaluate(x, True)
         h00, h01, h02, h03, h11, h12, h13, h22, h23, h33 = h
-        f = beta * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3) + ft
+        b2 = 2.0 * self.beta
         hess = [
             [h00 + b2, h01, h02, h03],
             [h01, h11 + b2, h12, h13],
             [h02, h12, h22 + b2, h23],
             [h03, h13, h23, h33 + b2],
         ]
-        return f, [b2 * d0 + g0, b2 * d1 + g1, b2 * d2 + g2, b2 * d3 + g3], hess
+        return f, g, hess
 
     def _x_of(self, y: list[float]) -> list[float]:
         y0, y1, y2, y3 = y
