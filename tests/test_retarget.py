@@ -263,6 +263,15 @@ def test_lost_tracking_holds_previous_solution(hand_config, synthetic):
     np.testing.assert_array_equal(q1, q2)
 
 
+def test_degenerate_keypoints_hold_previous_solution(hand_config, synthetic):
+    """All keypoints on one point (no palm axes): no exception, the last solution is kept."""
+    rt = Retargeter(_config(), hand_config)
+    q1 = rt.retarget(synthetic.keypoints[30])
+    q2 = rt.retarget(np.zeros((21, 3)))
+    assert not rt.info.ok
+    np.testing.assert_array_equal(q1, q2)
+
+
 @pytest.mark.parametrize("mode", ["nan", "raise"])
 def test_solver_failure_falls_back_to_previous(hand_config, synthetic, monkeypatch, mode):
     rt = Retargeter(_config(), hand_config)
