@@ -80,11 +80,14 @@ def readme_run():
     """
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(workspace, "alpha_shape", lambda points, alpha: (np.nan, np.zeros((0, 3, 3))))
-        return analyze(load_hand_config(convention="convention"), WorkspaceParams(seed=0))
+        # The README command's method: 5 mm voxels, the alpha subset of 60,000 points drawn.
+        params = WorkspaceParams(samples=1_000_000, seed=0, voxel_mm=5.0, alpha_points=60_000)
+        return analyze(load_hand_config(convention="convention"), params)
 
 
 @pytest.mark.parametrize("chain", ["finger", "thumb", "c_hand_finger"])
 def test_readme_analysis_at_seed_0(readme_run, chain):
+    """Hull, Q_L, voxel volume and void fraction of each chain are the README's table."""
     r = readme_run[chain]
     assert len(r.points) == 1_000_000
     ref = README[chain]
