@@ -1,12 +1,14 @@
-"""The checked bus against the emulator: every value it returns is the servo's true state.
+"""The checked bus against the emulator, below the robot: reads, writes and error types.
 
-The fault matrix injects each fault into a share of replies and compares every position the
-bus returns with the emulator's register at that moment; a fault may end in a retry that
-recovers or in a clear error, never in a wrong value.
+Bus-level reads under the four reply faults (drop, corrupt, truncate, late) are compared with
+the emulator's Present_Position; a fault ends in a recovering retry or a named error, never in
+a wrong value. The full fault matrix (every fault kind, reads and writes, every protocol) runs
+through the robot in ``test_robot.py``.
 """
 
 from __future__ import annotations
 
+import termios
 import time
 
 import numpy as np
@@ -80,7 +82,7 @@ FAULTS = [
 
 
 @pytest.mark.parametrize("fault", FAULTS, ids=[f.kind for f in FAULTS])
-def test_fault_matrix_never_returns_a_wrong_value(emulator_factory, protocol, fault):  # noqa: F811
+def test_reply_faults_never_return_a_wrong_value(emulator_factory, protocol, fault):  # noqa: F811
     emu = emulator_factory(protocol, seed=7)
     bus = checked_bus(emu)
     emu.faults = [fault]  # after connect, so the handshake itself is clean
@@ -157,22 +159,38 @@ def test_status_error_bits_are_named(emulator_factory, protocol):  # noqa: F811
     assert {"overheat", "overload"} <= set(bus.stats.servo_errors[2])
 
 
-def test_persistent_drop_is_a_clear_error(emulator_factory):  # noqa: F811
-    emu = emulator_factory("dynamixel")
+def test_persistent_drop_is_a_clear_error(emulator_factory, protocol):  # noqa: F811
+    emu = emulator_factory(protocol)
     bus = checked_bus(emu, retries=2)
     emu.faults = [FaultSpec("drop", rate=1.0, motor=9)]
     with pytest.raises(NoReplyError, match=r"no reply from motor 9 \(ring_mcp_flex\).*3 attempts"):
         read_positions(bus, emu)
 
 
-def test_disconnect_is_a_port_error(emulator_factory):  # noqa: F811
-    emu = emulator_factory("feetech-sts")
+def test_disconnect_is_a_port_error(emulator_factory, protocol):  # noqa: F811
+    """The cable pulled during a read: PortLostError naming the port, not a missing reply."""
+    emu = emulator_factory(protocol)
     bus = checked_bus(emu)
     emu.faults = [FaultSpec("disconnect", rate=1.0)]
     with pytest.raises(BusError) as info:
-        for _ in range(3):
-            read_positions(bus, emu)
-    assert isinstance(info.value, PortLostError | NoReplyError)
+        read_positions(bus, emu)
+    assert type(info.value) is PortLostError, f"{type(info.value).__name__}: {info.value}"
+    assert f"serial port '{emu.port}' failed" in str(info.value)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=termios.error,
+    reason="issue 10: the call after a lost port raises a raw termios.error, not PortLostError",
+)
+def test_every_call_after_a_lost_port_is_port_lost_error(emulator_factory):  # noqa: F811
+    emu = emulator_factory("feetech-sts")
+    bus = checked_bus(emu)
+    emu.faults = [FaultSpec("disconnect", rate=1.0)]
+    with pytest.raises(PortLostError):
+        read_positions(bus, emu)
+    with pytest.raises(PortLostError, match=f"serial port '{emu.port}' failed"):
+        read_positions(bus, emu)
 
 
 def test_two_protocols_in_one_process_do_not_corrupt_each_other(emulator_factory):  # noqa: F811

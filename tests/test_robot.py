@@ -1,23 +1,36 @@
-"""The ``dexhand`` robot on the emulator: features, calibration, reading, writing, safety."""
+"""The ``dexhand`` robot on the emulator: features, calibration, reading, writing, faults."""
 
 from __future__ import annotations
 
 import json
+import math
+import re
+import termios
 import time
 
 import numpy as np
 import pytest
 from bus_fixtures import (  # noqa: F401
+    FAST_TIMEOUT_MS,
     emulator_factory,
     protocol,
     random_pose,
     robot_factory,
     tick_deg,
+    true_goal_deg,
+    wait_for,
     write_true_calibration,
 )
 
 from dexhand.robots.calibration import CalibrationError
 from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
+from dexhand.robots.servo_bus import (
+    BadReplyError,
+    NoReplyError,
+    PortLostError,
+    ServoStatusError,
+)
+from dexhand.robots.servo_emulator import FAULT_KINDS, FaultSpec
 
 
 def positions(obs: dict, robot) -> np.ndarray:
@@ -218,3 +231,271 @@ def test_plugin_builds_the_robot_from_its_config(emulator_factory, tmp_path):  #
     cfg_cls = RobotConfig.get_choice_class("dexhand")
     robot = make_robot_from_config(cfg_cls(port="/dev/null", calibration_dir=tmp_path))
     assert isinstance(robot, DexHand)
+
+
+# -- calibration tolerance at its boundary --------------------------------------------------------
+
+CAL_TOLERANCE_DEG = 5.0  # how far a calibrated range may fall short of a joint limit
+STS_RESOLUTION = 4096  # STS3215: one turn
+STS_CENTER = (STS_RESOLUTION - 1) // 2  # homing puts joint angle 0 at half a turn
+
+
+def _sts_calibration(hand, joint: str, end: str, drive_mode: int, short_by: float) -> dict:
+    """An STS calibration covering every limit by 2 deg, except ``joint`` at ``end``.
+
+    There the range ends ``short_by`` deg inside the limit, rounded to a tick on the side
+    that keeps ``short_by`` on its side of the tolerance (ticks are 0.088 deg apart).
+    """
+    tpd = STS_RESOLUTION / 360.0
+    lower, upper = np.degrees(hand.lower), np.degrees(hand.upper)
+    out = {}
+    for k, (name, sid) in enumerate(zip(hand.joint_names, hand.servo_ids, strict=True)):
+        sign = -1 if (name == joint and drive_mode) else 1
+        lo_deg, hi_deg = lower[k] - 2.0, upper[k] + 2.0
+        ticks = {
+            "lower": STS_CENTER + sign * lo_deg * tpd,
+            "upper": STS_CENTER + sign * hi_deg * tpd,
+        }
+        ticks = {e: round(t) for e, t in ticks.items()}
+        if name == joint:
+            limit = lower[k] if end == "lower" else upper[k]
+            inward = 1 if end == "lower" else -1
+            exact = STS_CENTER + sign * (limit + inward * short_by) * tpd
+
+            def shortfall(
+                tick: int, limit: float = limit, inward: int = inward, sign: int = sign
+            ) -> float:
+                return inward * (sign * (tick - STS_CENTER) / tpd - limit)
+
+            below = short_by < CAL_TOLERANCE_DEG
+            candidates = [math.floor(exact), math.ceil(exact)]
+            ticks[end] = next(
+                t
+                for t in candidates
+                if (shortfall(t) <= short_by if below else shortfall(t) >= short_by)
+            )
+            assert abs(shortfall(ticks[end]) - short_by) < 1.0 / tpd
+        lo, hi = sorted(ticks.values())
+        out[name] = {
+            "id": sid,
+            "drive_mode": int(sign < 0),
+            "homing_offset": 0,
+            "range_min": lo,
+            "range_max": hi,
+        }
+    return out
+
+
+@pytest.mark.parametrize("drive_mode", [0, 1])
+@pytest.mark.parametrize("end", ["lower", "upper"])
+@pytest.mark.parametrize("short_by", [CAL_TOLERANCE_DEG - 0.1, CAL_TOLERANCE_DEG + 0.1])
+def test_calibration_tolerance_boundary(hand_config, tmp_path, short_by, end, drive_mode):
+    """4.9 deg short of a joint limit is accepted, 5.1 deg is rejected naming the joint."""
+    joint = "middle_pip"
+    cal = _sts_calibration(hand_config, joint, end, drive_mode, short_by)
+    (tmp_path / "tol.json").write_text(json.dumps(cal))
+    cfg = DexHandConfig(
+        port="/dev/null", protocol="feetech-sts", id="tol", calibration_dir=tmp_path
+    )
+    if short_by < CAL_TOLERANCE_DEG:
+        robot = DexHand(cfg)
+        got = robot.calibration[joint]
+        assert (got.range_min, got.range_max) == (cal[joint]["range_min"], cal[joint]["range_max"])
+    else:
+        with pytest.raises(
+            CalibrationError, match=rf"joint '{joint}': calibrated range .* does not cover"
+        ):
+            DexHand(cfg)
+
+
+# -- the fault matrix, through the robot ----------------------------------------------------------
+
+MATRIX_STEPS = 10  # observe + act cycles per (protocol, fault)
+MATRIX_RATE = 0.05  # share of replies affected
+MISSING_ID, MISSING_LABEL = 6, r"motor 6 \(middle_mcp_abd\)"
+MATRIX = {  # fault kind -> (FaultSpec arguments, what a failed observation may raise)
+    "drop": ({"rate": MATRIX_RATE}, (NoReplyError, BadReplyError)),
+    "corrupt": ({"rate": MATRIX_RATE}, (NoReplyError, BadReplyError)),
+    "truncate": ({"rate": MATRIX_RATE}, (NoReplyError, BadReplyError)),
+    "late": (
+        {"rate": MATRIX_RATE, "delay_ms": 1.5 * FAST_TIMEOUT_MS},
+        (NoReplyError, BadReplyError),
+    ),
+    "error_bits": ({"rate": MATRIX_RATE, "bits": ("overheat",)}, (ServoStatusError,)),
+    "missing": ({"motor": MISSING_ID}, (NoReplyError,)),
+    "disconnect": ({"rate": MATRIX_RATE}, (PortLostError,)),
+}
+
+
+def limp_robot(emulator_factory, robot_factory, protocol: str, **config):  # noqa: F811
+    """A connected robot with torque off, so the joints stay where the test puts them."""
+    emu = emulator_factory(protocol, seed=11)
+    config.setdefault("packet_timeout_ms", FAST_TIMEOUT_MS)
+    robot = robot_factory(emu, **config)
+    robot.connect()
+    robot.bus.disable_torque()
+    return emu, robot
+
+
+def assert_goals_landed(emu, robot, sent: dict[str, float], absent: tuple[int, ...] = ()) -> None:
+    """Each present servo's Goal_Position is exactly the tick behind what send_action returned."""
+
+    def exact() -> bool:
+        return all(
+            j.to_deg(emu.register(j.id, "Goal_Position")) == sent[f"{j.name}.pos"]
+            for j in robot.joints
+            if j.id not in absent
+        )
+
+    assert wait_for(exact), "the servos' goals are not what send_action returned"
+    present = [k for k, sid in enumerate(robot.hand.servo_ids) if sid not in absent]
+    sent_arr = np.array([sent[f"{n}.pos"] for n in robot.hand.joint_names])
+    err = np.abs(true_goal_deg(emu) - sent_arr)[present]
+    assert err.max() <= 1.01 * tick_deg(emu), "goal angle differs from the emulator's mounting"
+
+
+def assert_observation_is_true(emu, robot, obs: dict) -> None:
+    """Every value is the servo's state now: positions within one tick, the rest exactly."""
+    truth = emu.joint_angles_deg()
+    got = positions(obs, robot)
+    assert np.abs(got - truth).max() <= 1.01 * tick_deg(emu), f"read {got}, servos hold {truth}"
+    for j in robot.joints:
+        assert obs[f"{j.name}.temp"] == emu.register(j.id, "Present_Temperature"), j.name
+        assert emu.register(j.id, "Present_Velocity") == 0 and obs[f"{j.name}.vel"] == 0.0, j.name
+        load_reg = "Present_Current" if emu.protocol == "dynamixel" else "Present_Load"
+        assert emu.register(j.id, load_reg) == 0 and obs[f"{j.name}.load"] == 0.0, j.name
+
+
+def test_fault_matrix_covers_every_fault_the_emulator_injects():
+    assert set(MATRIX) == set(FAULT_KINDS)
+
+
+@pytest.mark.parametrize("kind", list(MATRIX))
+def test_fault_matrix_through_the_robot(emulator_factory, robot_factory, protocol, kind):  # noqa: F811
+    """Under each fault, observe and act: never a wrong value, only the project's errors.
+
+    A read either returns the servos' true state or raises one of the project's bus errors
+    (a raw serial or termios error would fail here). A broadcast goal write has no reply, so it
+    must land exactly on every servo that is there; a missing servo shows up on the next read.
+    """
+    emu, robot = limp_robot(
+        emulator_factory,
+        robot_factory,
+        protocol,
+        use_velocity=True,
+        use_load=True,
+        use_temperature=True,
+    )
+    kwargs, allowed = MATRIX[kind]
+    emu.faults = [FaultSpec(kind, **kwargs)]  # after connect, so the handshake itself is clean
+    absent = (MISSING_ID,) if kind == "missing" else ()
+    rng = np.random.default_rng(5)
+    names = robot.hand.joint_names
+    ok = failed = 0
+    steps = 3 if kind == "missing" else MATRIX_STEPS  # a missing servo fails every read
+    for _ in range(steps):
+        emu.set_joint_angles_deg(random_pose(robot.hand, rng))
+        target = random_pose(robot.hand, rng)
+        sent = robot.send_action({f"{n}.pos": v for n, v in zip(names, target, strict=True)})
+        assert_goals_landed(emu, robot, sent, absent)
+        try:
+            obs = robot.get_observation()
+        except Exception as err:  # noqa: BLE001 - the type is what is checked
+            if not isinstance(err, allowed):
+                pytest.fail(f"{kind}: raised {type(err).__module__}.{type(err).__name__}: {err}")
+            failed += 1
+            if kind == "disconnect":
+                assert emu.port in str(err)
+                break
+            if kind == "missing":
+                assert re.search(MISSING_LABEL, str(err)), err
+            elif kind == "error_bits":
+                assert "overheat" in str(err)
+            else:
+                assert "motor" in str(err) and "attempts" in str(err), err
+            continue
+        assert_observation_is_true(emu, robot, obs)
+        ok += 1
+    if kind == "missing":  # it never answers, so the emulator counts no faulted reply
+        assert failed == steps
+        return
+    assert emu.stats.faults.get(kind, 0) >= 1, "the fault was not exercised"
+    if kind == "disconnect":
+        assert failed == 1 and emu.stats.faults["disconnect"] == 1
+    elif kind == "error_bits":  # a flagged servo is reported, not retried: both paths seen
+        assert ok >= 1 and failed >= 1, (ok, failed)
+    else:  # retries recover most reads
+        assert ok >= steps // 2, f"only {ok} of {steps} observations ({failed} failed)"
+
+
+PERSISTENT = {  # one servo always faulty -> the error that names it
+    "drop": (NoReplyError,),
+    "late": (NoReplyError,),
+    "corrupt": (BadReplyError,),
+    "truncate": (NoReplyError, BadReplyError),
+    "error_bits": (ServoStatusError,),
+}
+
+
+def test_persistent_fault_names_the_servo_then_reads_recover(
+    emulator_factory,  # noqa: F811
+    robot_factory,  # noqa: F811
+    protocol,  # noqa: F811
+):
+    emu, robot = limp_robot(emulator_factory, robot_factory, protocol, use_temperature=True)
+    rng = np.random.default_rng(9)
+    for kind, errors in PERSISTENT.items():
+        emu.set_joint_angles_deg(random_pose(robot.hand, rng))
+        emu.faults = [FaultSpec(kind, rate=1.0, motor=9, delay_ms=1.5 * FAST_TIMEOUT_MS)]
+        with pytest.raises(errors, match=r"motor 9 \(ring_mcp_flex\)"):
+            robot.get_observation()
+        emu.faults = []
+        obs = robot.get_observation()  # the servo is healthy again: the next read is right
+        assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 1.01 * tick_deg(emu)
+    # With on_servo_error=warn a flagged but valid reply comes back, flags kept.
+    robot.bus.options.on_servo_error = "warn"
+    emu.faults = [FaultSpec("error_bits", rate=1.0, motor=9, bits=("overload",))]
+    obs = robot.get_observation()
+    assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 1.01 * tick_deg(emu)
+    assert "overload" in robot.bus.stats.servo_errors[9]
+
+
+ISSUE_10_LOST_PORT = pytest.mark.xfail(
+    strict=True,
+    raises=termios.error,
+    reason="issue 10: once the port is lost, later calls raise a raw termios.error (EIO), "
+    "not PortLostError",
+)
+
+
+@ISSUE_10_LOST_PORT
+@pytest.mark.parametrize("call", ["get_observation", "send_action"])
+def test_every_call_after_a_lost_port_is_port_lost_error(
+    emulator_factory,  # noqa: F811
+    robot_factory,  # noqa: F811
+    protocol,  # noqa: F811
+    call,
+):
+    emu, robot = limp_robot(emulator_factory, robot_factory, protocol)
+    emu.faults = [FaultSpec("disconnect", rate=1.0)]
+    with pytest.raises(PortLostError):
+        robot.get_observation()  # the read during which the cable is pulled
+    with pytest.raises(PortLostError, match=re.escape(emu.port)):
+        if call == "get_observation":
+            robot.get_observation()
+        else:
+            robot.send_action({"index_pip.pos": 1.0})
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=termios.error,
+    reason="issue 10: disconnect() on a lost port raises a raw termios.error and keeps it open",
+)
+def test_disconnect_after_a_lost_port_releases_it(emulator_factory, robot_factory):  # noqa: F811
+    emu, robot = limp_robot(emulator_factory, robot_factory, "feetech-sts")
+    emu.faults = [FaultSpec("disconnect", rate=1.0)]
+    with pytest.raises(PortLostError):
+        robot.get_observation()
+    robot.disconnect()
+    assert not robot.bus.is_connected
