@@ -147,7 +147,8 @@ class DexHandGesture(Teleoperator):
         kind = cfg.source.strip().partition(":")[0].lower()
         opts: dict[str, Any] = dict(cfg.source_options)
         if kind == "synthetic":
-            opts.setdefault("seed", cfg.seed)
+            if not cfg.source.strip().partition(":")[2]:  # synthetic:SEED names its own seed
+                opts.setdefault("seed", cfg.seed)
             opts.setdefault("dropout", cfg.dropout)
             opts.setdefault("realtime", cfg.realtime)
         elif kind in ("video", "keypoints"):
