@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import importlib
 import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -52,3 +55,106 @@ def record_args(root: Path, task: str, episodes: int, seconds: float, **extra: A
     }
     options.update(extra)
     return [f"--{k}={v}" for k, v in options.items()]
+
+
+# -- lerobot-record on a virtual clock -------------------------------------------------------
+
+PAUSED = "virtual-clock: paused"  # printed (stdout) when the recording stops at pause_at_frame
+
+
+class VirtualClock:
+    """lerobot-record's control loop on simulated time: every control period lasts 1/fps.
+
+    Why: on the wall clock a busy machine drops frames, so a T-second episode holds a varying
+    number of them; here it holds exactly ceil(T * fps). Only lerobot_record's own ``time`` and
+    ``precise_sleep`` are replaced; the loop, the robot, the teleoperator and the dataset writer
+    run unchanged. ``pause_at_frame=N``: after the N-th recorded frame (counted over the whole
+    session) the loop announces :data:`PAUSED` and waits there, in its sleep, as a loop waiting
+    for its next tick does, until a signal ends it: a deterministic point for a Ctrl-C.
+    """
+
+    def __init__(self, fps: int, pause_at_frame: int | None = None) -> None:
+        self.fps = fps
+        self.frames = 0
+        self.pause_at_frame = pause_at_frame
+
+    def perf_counter(self) -> float:
+        return self.frames / self.fps
+
+    def precise_sleep(self, seconds: float) -> None:
+        self.frames += 1  # the loop is never late: one sleep ends one control period
+        if self.frames == self.pause_at_frame:
+            print(PAUSED, flush=True)
+            while True:
+                time.sleep(0.05)
+
+    def __getattr__(self, name: str) -> Any:  # anything else: the real time module
+        return getattr(time, name)
+
+
+@contextmanager
+def virtual_clock(fps: int, pause_at_frame: int | None = None) -> Iterator[VirtualClock]:
+    """Inside, lerobot-record (in this process) runs on a :class:`VirtualClock`."""
+    import lerobot.scripts.lerobot_record as script
+
+    clock = VirtualClock(fps, pause_at_frame)
+    saved = script.time, script.precise_sleep
+    script.time, script.precise_sleep = clock, clock.precise_sleep
+    try:
+        yield clock
+    finally:
+        script.time, script.precise_sleep = saved
+
+
+def dexhand_on_virtual_clock(argv: list[str], fps: int, pause_at_frame: int | None = None) -> int:
+    """``dexhand ARGV`` (the project CLI's ``main``) with lerobot-record on a virtual clock."""
+    from dexhand.lerobot_ext.cli import main
+
+    with virtual_clock(fps, pause_at_frame):
+        return main(argv)
+
+
+if __name__ == "__main__":  # python tests/pipeline_fixtures.py FPS PAUSE_AT_FRAME dexhand-args...
+    sys.exit(dexhand_on_virtual_clock(sys.argv[3:], int(sys.argv[1]), int(sys.argv[2])))
+
+
+def make_expert_dataset(
+    root: Path, tasks: tuple[str, ...], episodes: int, steps: int, seed: int = 100
+) -> float:
+    """Episodes of the env's scripted expert, in lerobot-record's dexhand_sim layout.
+
+    Returns the expert's own success rate on them (each task's env, seeded resets).
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from dexhand.lerobot_ext.env import DexHandEnv, ScriptedExpert
+
+    envs = {t: DexHandEnv(t, render_mode=None, terminate_on_success=False) for t in tasks}
+    names = [f"{n}.pos" for n in envs[tasks[0]].joint_names]
+    feature = {"dtype": "float32", "shape": (16,), "names": names}
+    ds = LeRobotDataset.create(
+        repo_id=f"local/{root.name}",
+        fps=30,
+        features={"observation.state": feature, "action": dict(feature)},
+        root=root,
+        robot_type="dexhand_sim",
+        use_videos=False,
+    )
+    successes = []
+    for task, env in envs.items():
+        for ep in range(episodes):
+            obs, _ = env.reset(seed=seed + ep)
+            expert, success = ScriptedExpert(task), False
+            for _ in range(steps):
+                action = expert(obs)
+                ds.add_frame(
+                    {"observation.state": obs["agent_pos"], "action": action, "task": task}
+                )
+                obs, _, _, _, info = env.step(action)
+                success |= bool(info["is_success"])
+            ds.save_episode()
+            successes.append(success)
+    ds.finalize()
+    for env in envs.values():
+        env.close()
+    return sum(successes) / len(successes)

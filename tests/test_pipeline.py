@@ -7,17 +7,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pipeline_fixtures import require_lerobot_datasets, run_native
+from pipeline_fixtures import make_expert_dataset, require_lerobot_datasets, run_native
 
 require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+from toy_dataset import TOY_TASKS, make_toy_dataset  # noqa: E402
 
 from dexhand.lerobot_ext import compat  # noqa: E402
 from dexhand.lerobot_ext.commands import evaluate as evaluate_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands import train as train_cmd  # noqa: E402
-from dexhand.lerobot_ext.commands.pipeline_common import lerobot_args, resolve_dataset  # noqa: E402
-from dexhand.policies.toy_dataset import TOY_TASKS, make_toy_dataset  # noqa: E402
+from dexhand.lerobot_ext.commands.pipeline_common import (  # noqa: E402
+    lerobot_args,
+    resolve_dataset,
+    torch_threads,
+)
 
 FRAMES = 20
 
@@ -29,29 +33,45 @@ def toy(tmp_path_factory) -> Path:
     return root
 
 
+EXPERT_EPISODES = 3  # per task
+EXPERT_STEPS = 40  # the expert ramps over 20 steps, then holds: success by step 30
+TRAIN_STEPS = 100  # measured: 60 steps already give 8/8 per task; 100 leaves a margin
+PINCH = ("pinch_index", "pinch_middle", "pinch_ring")
+
+
 @pytest.fixture(scope="module")
-def trained(toy, tmp_path_factory) -> Path:
-    """lerobot-train --policy.type=dexbc, 4 steps on the toy dataset."""
+def expert(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("expert") / "dexbc_expert"
+    assert make_expert_dataset(root, PINCH, EXPERT_EPISODES, EXPERT_STEPS) == 1.0
+    return root
+
+
+@pytest.fixture(scope="module")
+def trained(expert, tmp_path_factory) -> Path:
+    """lerobot-train --policy.type=dexbc, 100 steps on the expert's demonstrations."""
     out = tmp_path_factory.mktemp("train") / "run"
-    run_native(
-        "train",
-        [
-            "--policy.type=dexbc",
-            "--policy.device=cpu",
-            "--policy.push_to_hub=false",
-            "--policy.hidden_dim=32",
-            f"--dataset.repo_id=local/{toy.name}",
-            f"--dataset.root={toy}",
-            f"--output_dir={out}",
-            "--steps=4",
-            "--batch_size=8",
-            "--save_freq=4",
-            "--log_freq=2",
-            "--num_workers=0",
-            "--env_eval_freq=0",
-            "--wandb.enable=false",
-        ],
-    )
+    with torch_threads(1):  # a tiny MLP: one thread, immune to the other processes
+        run_native(
+            "train",
+            [
+                "--policy.type=dexbc",
+                "--policy.device=cpu",
+                "--policy.push_to_hub=false",
+                "--policy.hidden_dim=64",
+                "--policy.optimizer_lr=3e-3",
+                f"--dataset.repo_id=local/{expert.name}",
+                f"--dataset.root={expert}",
+                f"--output_dir={out}",
+                f"--steps={TRAIN_STEPS}",
+                "--batch_size=32",
+                f"--save_freq={TRAIN_STEPS}",
+                "--log_freq=50",
+                "--num_workers=0",
+                "--env_eval_freq=0",
+                "--wandb.enable=false",
+                "--seed=0",
+            ],
+        )
     return out / "checkpoints" / "last" / "pretrained_model"
 
 
@@ -69,44 +89,50 @@ def test_toy_dataset_loads_with_the_recorded_layout(toy, hand_config):
 def test_lerobot_train_dexbc_writes_a_loadable_checkpoint(trained):
     cfg = json.loads((trained / "config.json").read_text())
     assert cfg["type"] == "dexbc"
-    assert cfg["tasks"] == list(TOY_TASKS)  # the task vocabulary is saved with the weights
+    assert cfg["tasks"] == list(PINCH)  # the task vocabulary is saved with the weights
     assert cfg["input_features"]["observation.state"]["shape"] == [16]
     assert (trained / "model.safetensors").stat().st_size > 10_000
     step = json.loads((trained.parent / "training_state" / "training_step.json").read_text())
-    assert step["step"] == 4
+    assert step["step"] == TRAIN_STEPS
 
 
-def test_lerobot_eval_runs_dexbc_in_the_dexhand_env(trained, tmp_path):
+MIN_SUCCESS = 0.75  # per task, 4 episodes; measured 1.0 (4/4 at seed 1000, 8/8 at seed 2000)
+REACH_DEG = 5.0  # rollout: closest approach to the demonstrated pinch (measured below 1 deg)
+
+
+def test_lerobot_eval_of_dexbc_trained_on_the_expert_succeeds(trained, tmp_path):
     out = tmp_path / "eval"
-    with compat.rendered_episodes(0):  # rendering is slow on a CPU; not needed here
+    with torch_threads(1), compat.rendered_episodes(0):  # no videos: rendering is slow on a CPU
         run_native(
             "eval",
             [
                 f"--policy.path={trained}",
                 "--policy.device=cpu",
                 "--env.type=dexhand",
-                "--env.task=pinch_index,pinch_ring",
-                "--env.episode_length=12",
-                "--eval.n_episodes=2",
-                "--eval.batch_size=2",
+                "--env.task=" + ",".join(PINCH),
+                "--env.episode_length=45",
+                "--eval.n_episodes=4",
+                "--eval.batch_size=4",
                 "--eval.use_async_envs=false",
+                "--seed=1000",
                 f"--output_dir={out}",
             ],
         )
     table = evaluate_cmd.success_table(json.loads((out / "eval_info.json").read_text()))
-    assert set(table) == {"pinch_index", "pinch_ring"}
-    for row in table.values():
-        assert row["episodes"] == 2
-        assert 0.0 <= row["success_rate"] <= 1.0
+    assert set(table) == set(PINCH)
+    for task, row in table.items():
+        assert row["episodes"] == 4
+        assert row["success_rate"] >= MIN_SUCCESS, (task, row)
 
 
-def test_lerobot_rollout_drives_dexhand_sim_with_dexbc(trained):
+def test_lerobot_rollout_drives_dexhand_sim_into_the_demonstrated_pinch(trained, expert):
+    """lerobot-rollout of the expert-trained dexbc on dexhand_sim reaches the expert's pose."""
     from dexhand.lerobot_ext.commands.replay import TrackingProbe, probed
 
     probe = TrackingProbe()
     import lerobot.rollout.context as context
 
-    with probed(probe, context):
+    with torch_threads(1), probed(probe, context):
         run_native(
             "rollout",
             [
@@ -115,13 +141,27 @@ def test_lerobot_rollout_drives_dexhand_sim_with_dexbc(trained):
                 "--policy.device=cpu",
                 "--task=pinch_middle",
                 "--fps=30",
-                "--duration=0.5",
+                "--duration=2.0",
+                "--return_to_initial_position=false",
                 "--play_sounds=false",
             ],
         )
-    assert len(probe.sent) >= 5  # about 15 ticks in 0.5 s; fewer when the cores are busy
-    sent = np.array([list(a.values()) for a in probe.sent])
-    assert np.isfinite(sent).all()
+    ds = LeRobotDataset(f"local/{expert.name}", root=expert)
+    ep = np.asarray(ds.hf_dataset["episode_index"])
+    act = np.stack([np.asarray(a) for a in ds.hf_dataset["action"]])
+    meta = ds.meta.episodes
+    finals = [
+        act[ep == e][-1]
+        for e, tasks in zip(meta["episode_index"], meta["tasks"], strict=True)
+        if list(tasks) == ["pinch_middle"]
+    ]
+    assert len(finals) == EXPERT_EPISODES
+    goal = np.mean(finals, axis=0)  # the expert's held pinch_middle pose
+    names = list(ds.features["action"]["names"])
+    seen = np.array([[o[k] for k in names] for o in probe.observed])
+    assert len(probe.sent) >= 25  # 60 ticks in 2 s (fewer on busy cores); about 25 reach the pose
+    closest = np.abs(seen - goal).max(axis=1).min()
+    assert closest < REACH_DEG, closest
 
 
 def test_dexhand_train_arguments(toy, tmp_path):

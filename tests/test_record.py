@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import selectors
 import shutil
 import signal
 import subprocess
@@ -11,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pipeline_fixtures
 import pytest
 from pipeline_fixtures import record_args, require_lerobot_datasets, run_native
 
@@ -76,30 +78,103 @@ def test_resume_appends_and_keeps_the_saved_episodes(recorded, tmp_path):
         np.testing.assert_array_equal(_episode_actions(after, e), first[e])
 
 
-def test_ctrl_c_keeps_every_saved_episode(tmp_path):
-    """SIGINT in the middle of an episode: lerobot finalises what was saved."""
+# Ctrl-C through `dexhand record`: episodes of EPISODE_S_VC s at FPS on lerobot-record's loop run
+# on a virtual clock (tests/pipeline_fixtures.py), so an episode holds exactly
+# ceil(EPISODE_S_VC * FPS) frames; 1.05 s keeps the end half a frame away from a tick.
+EPISODE_S_VC = 1.05
+FRAMES_PER_EPISODE = 32  # ceil(1.05 * 30)
+KEPT = 2  # episodes saved before the Ctrl-C
+EXIT_ON_CTRL_C = 130  # dexhand's documented exit status on KeyboardInterrupt (128 + SIGINT)
+
+
+def _dexhand_record(root: Path, episodes: int, seed: int) -> list[str]:
+    return [
+        "record",
+        "--dataset",
+        str(root),
+        "--task",
+        "pinch_ring",
+        "--episodes",
+        str(episodes),
+        "--episode-s",
+        str(EPISODE_S_VC),
+        "--reset-s",
+        "0",
+        "--fps",
+        str(FPS),
+        "--source",
+        f"synthetic:{seed}",
+        "--",
+        # the retargeter's wall-clock safety net (20 ms) must not cut a solve short on a busy
+        # machine: the contents are compared bit for bit
+        "--teleop.retarget_options={max_time_ms: 10000}",
+    ]
+
+
+def _columns(ds: LeRobotDataset) -> dict[str, np.ndarray]:
+    return {
+        k: np.stack([np.asarray(v) for v in ds.hf_dataset[k]])
+        for k in ("episode_index", "frame_index", "observation.state", "action")
+    }
+
+
+def test_ctrl_c_in_dexhand_record_keeps_the_saved_episodes_exactly(tmp_path):
+    """SIGINT 5 frames into episode 2 of `dexhand record`: episodes 0-1 kept, exactly as recorded.
+
+    The subprocess stops at a deterministic frame (the virtual clock's pause), the test sends
+    SIGINT there; the kept episodes must equal an uninterrupted run of the same seed, bit for
+    bit, and a different seed must give different data (so the equality is not vacuous).
+    """
     root = tmp_path / "interrupted"
     env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "lerobot.scripts.lerobot_record"]
-    cmd += record_args(root, "pinch_ring", episodes=50, seconds=0.5)
-    proc = subprocess.Popen(
-        cmd, env=env, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True
-    )
-    deadline = time.monotonic() + 240
+    fixtures = Path(__file__).with_name("pipeline_fixtures.py")
+    pause = KEPT * FRAMES_PER_EPISODE + 5
+    cmd = [sys.executable, str(fixtures), str(FPS), str(pause), *_dexhand_record(root, 5, 7)]
+    log = tmp_path / "stderr.log"
+    with log.open("wb") as err:
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=err)
+    out = b""
     try:
-        for line in proc.stderr:  # lerobot logs "Recording episode N" as each one starts
-            if "Recording episode 2" in line or time.monotonic() > deadline:
-                break
-        time.sleep(0.2)  # inside episode 2
+        with selectors.DefaultSelector() as sel:  # never blocks past the deadline
+            sel.register(proc.stdout, selectors.EVENT_READ)
+            deadline = time.monotonic() + 180
+            while pipeline_fixtures.PAUSED.encode() not in out:
+                left = deadline - time.monotonic()
+                assert left > 0, f"no pause within 180 s; stderr: {log.read_text()[-2000:]}"
+                if sel.select(timeout=min(left, 1.0)):
+                    chunk = os.read(proc.stdout.fileno(), 4096)
+                    assert chunk, f"exited before the pause; stderr: {log.read_text()[-2000:]}"
+                    out += chunk
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=120)
+        rc = proc.wait(timeout=120)
+        out += proc.stdout.read()
     finally:
         if proc.poll() is None:
             proc.kill()
+            proc.wait()
+        proc.stdout.close()
+    assert rc == EXIT_ON_CTRL_C, log.read_text()[-2000:]
+    assert b"dataset:" not in out  # the wrapper did not report a normal end
+    assert "interrupted" in log.read_text().splitlines()[-1]
+
     ds = _load(root)
-    assert ds.num_episodes == 2  # episodes 0 and 1; the one interrupted is dropped
-    assert sum(ds.meta.episodes["length"]) == ds.num_frames == len(ds.hf_dataset)
-    assert np.isfinite(np.stack([np.asarray(a) for a in ds.hf_dataset["action"]])).all()
+    assert ds.num_episodes == KEPT  # the episode in progress is dropped
+    assert list(ds.meta.episodes["length"]) == [FRAMES_PER_EPISODE] * KEPT
+    got = _columns(ds)
+    np.testing.assert_array_equal(got["episode_index"], np.repeat(np.arange(KEPT), 32))
+    np.testing.assert_array_equal(got["frame_index"], np.tile(np.arange(32), KEPT))
+
+    ref_root = tmp_path / "uninterrupted"
+    assert pipeline_fixtures.dexhand_on_virtual_clock(_dexhand_record(ref_root, KEPT, 7), FPS) == 0
+    ref = _columns(_load(ref_root))
+    for key in ("observation.state", "action"):
+        np.testing.assert_array_equal(got[key], ref[key], err_msg=key)
+    assert np.ptp(got["action"], axis=0).max() > 5.0  # the hand moved: not a trivial equality
+
+    other_root = tmp_path / "other_seed"
+    assert pipeline_fixtures.dexhand_on_virtual_clock(_dexhand_record(other_root, 1, 8), FPS) == 0
+    other = _columns(_load(other_root))["action"]
+    assert np.abs(other - ref["action"][:FRAMES_PER_EPISODE]).max() > 1.0  # another human
 
 
 def test_lerobot_replay_reproduces_the_episode_on_dexhand_sim(recorded, tmp_path):
@@ -113,7 +188,15 @@ def test_lerobot_replay_reproduces_the_episode_on_dexhand_sim(recorded, tmp_path
     assert (tmp_path / "replay.json").is_file()
 
 
-def test_native_lerobot_replay_accepts_dexhand_sim(recorded):
+SIM_STEP_DEG = 20.0  # dexhand_sim's documented per-tick step limit (max_relative_target)
+EXACT_DEG = 1e-6  # sent == the rule applied to float32 data read back as float64: measured 0.0
+
+
+def test_native_lerobot_replay_sends_every_recorded_action_through_the_safety_rule(
+    recorded, hand_config
+):
+    """lerobot-replay on dexhand_sim, every frame: what reaches the sim is the dataset's action,
+    clamped to present +- 20 deg and then to the joint limits (the rule, written out here)."""
     probe = replay_cmd.TrackingProbe()
     import lerobot.scripts.lerobot_replay as replay_script
 
@@ -128,13 +211,16 @@ def test_native_lerobot_replay_accepts_dexhand_sim(recorded):
                 "--play_sounds=false",
             ],
         )
-    ds = LeRobotDataset(f"local/{recorded.name}", root=recorded, episodes=[1])
-    assert len(probe.sent) == ds.num_frames
-    np.testing.assert_allclose(
-        [list(a.values()) for a in probe.sent][-1],
-        _episode_actions(_load(recorded), 1)[-1],
-        atol=20.0,  # the sim limits each tick's change to max_relative_target (20 deg)
-    )
+    names = [f"{n}.pos" for n in hand_config.joint_names]
+    actions = _episode_actions(_load(recorded), 1).astype(float)
+    sent = np.array([[a[k] for k in names] for a in probe.sent])
+    present = np.array([[o[k] for k in names] for o in probe.observed])
+    assert sent.shape == present.shape == actions.shape  # one observation and one send per frame
+    lo, hi = np.degrees(hand_config.lower), np.degrees(hand_config.upper)
+    expected = np.clip(np.clip(actions, present - SIM_STEP_DEG, present + SIM_STEP_DEG), lo, hi)
+    np.testing.assert_allclose(sent, expected, rtol=0, atol=EXACT_DEG)
+    # the rule matters here: episode 1 starts from the open hand, not where it was recorded
+    assert (np.abs(sent - actions) > 1.0).any(axis=1).sum() >= 5
 
 
 def test_lerobot_teleoperate_drives_dexhand_sim():
@@ -201,8 +287,21 @@ def emulated_port(tmp_path):
             proc.kill()
 
 
-def test_replay_on_the_real_robot_type_over_the_emulator(recorded, emulated_port, tmp_path):
+# dexhand over a fresh emulator vs the dexhand_sim recording (measured on 3 runs: state error
+# mean 1.9-2.0 deg, max 14.5-14.7 deg, the thumb held where the sim's fingertips block each
+# other; command error mean 1.1-1.3 deg). A slower loop only lets the servos settle more.
+EMU_STATE_MEAN_DEG = 3.0
+EMU_STATE_MAX_DEG = 20.0
+EMU_COMMAND_MEAN_DEG = 2.0
+ENCODER_TICK_DEG = 360 / 4096  # both hands start open: equal up to one encoder tick
+
+
+def test_replay_on_the_real_robot_type_over_the_emulator(
+    recorded, emulated_port, tmp_path, monkeypatch
+):
     port, cal_dir = emulated_port
+    probe = replay_cmd.TrackingProbe()
+    monkeypatch.setattr(replay_cmd, "TrackingProbe", lambda: probe)  # observe what it observes
     result = replay_cmd.replay(
         recorded,
         episode=0,
@@ -212,10 +311,18 @@ def test_replay_on_the_real_robot_type_over_the_emulator(recorded, emulated_port
         extra=["--robot.id=emu", f"--robot.calibration_dir={cal_dir}"],
     )
     ds = LeRobotDataset(f"local/{recorded.name}", root=recorded, episodes=[0])
+    state = np.stack([np.asarray(x) for x in ds.hf_dataset["observation.state"]]).astype(float)
+    names = list(ds.features["observation.state"]["names"])
+    seen = np.array([[o[k] for k in names] for o in probe.observed])
+    assert seen.shape == state.shape
+    np.testing.assert_allclose(seen[0], state[0], rtol=0, atol=ENCODER_TICK_DEG)
+    err = np.abs(seen - state)
+    assert err.mean() < EMU_STATE_MEAN_DEG and err.max() < EMU_STATE_MAX_DEG
+    assert result["state_error"]["frames"] == ds.num_frames
+    assert result["state_error"]["mean_deg"] == pytest.approx(err.mean())  # the report agrees
     assert result["command_error"]["frames"] == ds.num_frames - 1
     # the emulated servos reach each goal by the next read, up to the robot's 10 deg step limit
-    assert result["command_error"]["mean_deg"] < 10.0
-    assert result["state_error"]["frames"] == ds.num_frames
+    assert result["command_error"]["mean_deg"] < EMU_COMMAND_MEAN_DEG
 
 
 def test_lerobot_calibrate_applies_a_calibration_file_over_the_emulator(emulated_port, tmp_path):
