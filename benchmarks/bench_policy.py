@@ -7,6 +7,7 @@ two numbers together predict `lerobot-train` throughput; inference must fit in o
 from __future__ import annotations
 
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -15,27 +16,33 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
 from dexhand.policies.configuration_dexbc import DexBCConfig
 from dexhand.policies.modeling_dexbc import DexBCPolicy
+from dexhand.robots.hand_config import load_hand_config
 
-TASKS = ["pinch_index", "pinch_middle", "pinch_ring"]
+TASKS = list(PINCH_TASK_NAMES)
+N_JOINTS = len(load_hand_config().joint_names)
 BATCH = 64
+# The toy dataset is test code (tests/toy_dataset.py). Not importable as ``tests.toy_dataset``:
+# draccus installs a top-level ``tests`` package in site-packages, which shadows the repo's.
+TESTS_DIR = Path(__file__).resolve().parents[1] / "tests"
 
 
 def _policy() -> DexBCPolicy:
     cfg = DexBCConfig(device="cpu", push_to_hub=False, tasks=list(TASKS))
-    cfg.input_features = {OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(16,))}
-    cfg.output_features = {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(16,))}
+    cfg.input_features = {OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(N_JOINTS,))}
+    cfg.output_features = {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(N_JOINTS,))}
     return DexBCPolicy(cfg)
 
 
 def _update_rate(policy: DexBCPolicy, threads: int, steps: int = 200) -> float:
     torch.set_num_threads(threads)
     batch = {
-        OBS_STATE: torch.randn(BATCH, 16),
-        ACTION: torch.randn(BATCH, policy.config.chunk_size, 16),
+        OBS_STATE: torch.randn(BATCH, N_JOINTS),
+        ACTION: torch.randn(BATCH, policy.config.chunk_size, N_JOINTS),
         "action_is_pad": torch.zeros(BATCH, policy.config.chunk_size, dtype=torch.bool),
-        "task": [TASKS[i % 3] for i in range(BATCH)],
+        "task": [TASKS[i % len(TASKS)] for i in range(BATCH)],
     }
     opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
     policy.train()
@@ -52,7 +59,7 @@ def _update_rate(policy: DexBCPolicy, threads: int, steps: int = 200) -> float:
 def _inference_ms(policy: DexBCPolicy, calls: int = 300) -> dict[str, float]:
     torch.set_num_threads(1)
     policy.reset()
-    obs = {OBS_STATE: torch.randn(1, 16), "task": ["pinch_middle"]}
+    obs = {OBS_STATE: torch.randn(1, N_JOINTS), "task": [TASKS[1]]}
     times = []
     for _ in range(calls):
         t = time.perf_counter()
@@ -66,10 +73,12 @@ def _sample_ms(samples: int = 300) -> float | None:
     """Per-sample cost of LeRobotDataset.__getitem__ with dexbc's 10-step action window."""
     try:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-        from dexhand.policies.toy_dataset import make_toy_dataset
     except ImportError:
         return None
+    if str(TESTS_DIR) not in sys.path:
+        sys.path.insert(0, str(TESTS_DIR))
+    from toy_dataset import make_toy_dataset
+
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "toy"
         make_toy_dataset(root, episodes_per_task=2, n_frames=50)

@@ -82,10 +82,12 @@ def _env_numbers() -> dict:
     import gymnasium as gym
 
     from dexhand.lerobot_ext.env import ScriptedExpert, gym_id
+    from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES, TASKS
 
+    pinch = PINCH_TASK_NAMES[0]
+    (cube,) = (t for t in TASKS if t not in PINCH_TASK_NAMES)
     out: dict = {}
-    for task, obs_type in (("pinch_index", "state"), ("hold_cube", "state"),
-                           ("pinch_index", "pixels_agent_pos")):  # fmt: skip
+    for task, obs_type in ((pinch, "state"), (cube, "state"), (pinch, "pixels_agent_pos")):
         env = gym.make(gym_id(task), obs_type=obs_type)
         expert = ScriptedExpert(task, env.unwrapped.hand)
         state = {"obs": env.reset(seed=0)[0]}

@@ -286,6 +286,7 @@ def _step_sent(env: DexHandEnv, start_deg: np.ndarray, action_deg: np.ndarray) -
 def test_action_is_clamped_to_limits_and_step_exactly(envs, start, action, expected):
     env = envs["pinch_index"].unwrapped
     assert env.max_relative_target == STEP_DEG  # the default is the documented 20 degrees
+    assert env.step_reference == "present_position"  # ... from the present position
     sent = _step_sent(env, start, action)
     assert np.abs(sent - expected).max() <= EXACT
 
@@ -299,6 +300,20 @@ def test_step_limit_is_relative_to_the_present_position(envs):
     assert np.abs(present - MID).max() > 1.0  # the hand moved toward the first target
     env.step((MID + 100).astype(np.float32))
     assert np.abs(np.degrees(env.sim.target) - (present + STEP_DEG)).max() <= EXACT
+
+
+def test_step_from_the_previous_target_when_asked():
+    """``step_reference="previous_goal"``: two steps toward a far target put the target 40
+    degrees out, however far the hand got."""
+    env = DexHandEnv("pinch_index", step_reference="previous_goal", init_noise_deg=0.0)
+    try:
+        _step_sent(env, MID, MID + 100)
+        env.step((MID + 100).astype(np.float32))
+        expected = np.minimum(MID + 2 * STEP_DEG, UPPER)
+        assert np.abs(np.degrees(env.sim.target) - expected).max() <= EXACT
+        assert np.abs(np.degrees(env.sim.q) - expected).max() > 1.0  # the hand lags behind
+    finally:
+        env.close()
 
 
 def test_without_a_step_limit_only_the_joint_limits_clamp():
@@ -349,6 +364,7 @@ def test_pixels_and_render():
         ({"task": ""}, "--env.task is required"),
         ({"obs_type": "pixels"}, "obs_type"),
         ({"fps": 50}, "30 Hz"),
+        ({"step_reference": "goal"}, "step_reference"),
     ],
 )
 def test_bad_env_config_is_a_clear_error(kwargs, match):

@@ -88,7 +88,7 @@ def test_connect_read_write_per_protocol(emulator_factory, robot_factory, protoc
 
 def test_clamping_step_limit_and_non_finite(emulator_factory, robot_factory):  # noqa: F811
     emu = emulator_factory("feetech-sts")
-    robot = robot_factory(emu, max_step_deg=5.0)
+    robot = robot_factory(emu, max_relative_target=5.0)
     robot.connect()
     names = robot.hand.joint_names
     lower, upper = np.degrees(robot.hand.lower), np.degrees(robot.hand.upper)
@@ -107,9 +107,9 @@ def test_clamping_step_limit_and_non_finite(emulator_factory, robot_factory):  #
 
     robot.get_observation()
     before = {j.id: emu.register(j.id, "Goal_Position") for j in robot.joints}
-    held = robot.send_action({"index_pip.pos": float("nan"), "middle_dip.pos": float("inf")})
-    robot.get_observation()
-    assert held["index_pip.pos"] == sent["index_pip.pos"]
+    with pytest.raises(ValueError, match=r"non-finite.*index_pip.*middle_dip"):
+        robot.send_action({"index_pip.pos": float("nan"), "middle_dip.pos": float("inf")})
+    robot.get_observation()  # NaN/inf rejects the whole action: nothing is written
     assert {j.id: emu.register(j.id, "Goal_Position") for j in robot.joints} == before
     with pytest.raises(ValueError, match="unknown action keys"):
         robot.send_action({"index_pip": 3.0})

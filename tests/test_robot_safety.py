@@ -3,9 +3,11 @@
 The reference is what each servo was told: its Goal_Position register, turned into a joint
 angle from the servo's own mounting (encoder zero and drive direction), never the robot's
 calibration code. The limits and the step are written here (the paper's Table III, the
-documented ``max_step_deg`` default). The bus robot's current rules: the step is counted from
-the previous goal, and a NaN/inf joint keeps its previous goal (``dexhand_sim`` counts from the
-present position and raises; see test_sim_robot.py).
+documented ``max_relative_target`` default). The shared contract (dexhand.robots.safety): a
+NaN/inf in any joint rejects the whole action and nothing is written; joints missing from an
+action keep their previous goal; the bus robot counts the step from its previous goal by
+default (``step_reference="previous_goal"``; ``dexhand_sim`` from the present position, see
+test_sim_robot.py).
 """
 
 # ruff: noqa: F811  (the bus_fixtures fixtures are imported, then named as test arguments)
@@ -16,16 +18,17 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from bus_fixtures import emulator_factory, protocol, robot_factory, tick_deg  # noqa: F401
 
-from dexhand.robots.dexhand_robot import DexHand
+from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
 from dexhand.robots.servo_emulator import ServoEmulator
 
 FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
 THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]
 LOWER = np.array([lo for lo, _ in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
 UPPER = np.array([hi for _, hi in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
-STEP_DEG = 10.0  # DexHandConfig.max_step_deg default, per send_action
+STEP_DEG = 10.0  # DexHandConfig.max_relative_target default, per send_action
 EPS = 1e-9  # float noise only: a goal is never past a limit or the step, not even by rounding
 
 
@@ -92,7 +95,7 @@ def test_goal_registers_are_clamped_to_limits_and_step(
     start = np.where(up, UPPER - 5, LOWER + 5)
     emu.set_joint_angles_deg(start)
     robot = swept_robot(robot_factory, emu, tmp_path)
-    assert robot.config.max_step_deg == STEP_DEG
+    assert robot.config.max_relative_target == STEP_DEG
     robot.connect()
     prev = true_goal_deg(emu)
     assert np.abs(prev - start).max() <= tick + EPS  # configure holds the present pose
@@ -126,6 +129,7 @@ def test_step_is_counted_from_the_previous_goal(emulator_factory, robot_factory,
     emu = emulator_factory("feetech-sts")
     tick = tick_deg(emu)
     robot = swept_robot(robot_factory, emu, tmp_path)
+    assert robot.config.step_reference == "previous_goal"  # the documented default
     robot.connect()
     robot.bus.disable_torque()
     start = emu.joint_angles_deg()
@@ -146,7 +150,7 @@ def test_without_a_step_limit_only_the_joint_limits_clamp(
 ):
     emu = emulator_factory("dynamixel")
     tick = tick_deg(emu)
-    robot = swept_robot(robot_factory, emu, tmp_path, max_step_deg=None)
+    robot = swept_robot(robot_factory, emu, tmp_path, max_relative_target=None)
     robot.connect()
     prev = true_goal_deg(emu)
     _send(robot, UPPER + 30)
@@ -156,32 +160,97 @@ def test_without_a_step_limit_only_the_joint_limits_clamp(
     _within_a_tick_inward(true_goal_deg(emu), LOWER, prev, tick)
 
 
-def test_non_finite_and_missing_joints_keep_their_previous_goal(
+def test_step_from_the_present_position_when_asked(emulator_factory, robot_factory, tmp_path):
+    """``step_reference="present_position"``: with the joints not moving (torque off), three
+    calls toward a far target leave the goal 10 degrees from where the hand is, not 30."""
+    emu = emulator_factory("feetech-sts")
+    tick = tick_deg(emu)
+    robot = swept_robot(robot_factory, emu, tmp_path, step_reference="present_position")
+    robot.connect()
+    robot.bus.disable_torque()
+    start = emu.joint_angles_deg()
+    for _ in range(3):
+        _send(robot, np.full(16, 60.0))
+        # 10 from the present position as read (within half a tick of the true one), rounded
+        assert np.abs(true_goal_deg(emu) - (start + STEP_DEG)).max() <= 1.5 * tick + EPS
+    assert np.abs(emu.joint_angles_deg() - start).max() <= EPS  # the hand never moved
+
+
+@pytest.mark.parametrize(
+    "option, match",
+    [
+        ({"max_relative_target": 0.0}, "robot.max_relative_target"),
+        ({"step_reference": "goal"}, "robot.step_reference"),
+    ],
+)
+def test_bad_safety_options_are_a_clear_error(option, match):
+    with pytest.raises(ValueError, match=match):
+        DexHandConfig(port="/dev/null", **option)
+
+
+def _goal_registers(emu: ServoEmulator) -> dict[int, int]:
+    return {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids}
+
+
+def test_non_finite_action_is_rejected_whole_and_nothing_is_written(
     emulator_factory,
     robot_factory,
     tmp_path,
 ):
-    """NaN/inf in one joint holds that joint's goal (register untouched); the other joints of
-    the same action still move, and joints missing from the action keep their goal."""
+    """NaN/inf in one joint rejects the whole action: a ValueError naming that joint, no goal
+    register written (not even the finite joints'), and the next action steps from the goals
+    held before it."""
     emu = emulator_factory("feetech-scs")
     tick = tick_deg(emu)
     robot = swept_robot(robot_factory, emu, tmp_path)
     robot.connect()
     names = robot.hand.joint_names
     first = _send(robot, np.full(16, 5.0))
-    regs = {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids}
-    bad = {"index_pip": float("nan"), "middle_dip": float("inf"), "thumb_ip": float("-inf")}
-    action = {f"{n}.pos": bad.get(n, 8.0) for n in names if n != "ring_mcp_abd"}
-    sent = _send(robot, action)
+    regs = _goal_registers(emu)
+    for bad in (float("nan"), float("inf"), float("-inf")):
+        action = {f"{n}.pos": 8.0 for n in names}
+        action["middle_dip.pos"] = bad
+        with pytest.raises(ValueError, match=r"non-finite.*\['middle_dip'\]"):
+            robot.send_action(action)
+        robot.get_observation()  # any write sent before this read has been handled
+        assert _goal_registers(emu) == regs
+        # Several bad joints: all named, still nothing written.
+        action["index_pip.pos"] = bad
+        with pytest.raises(ValueError, match=r"non-finite.*\['index_pip', 'middle_dip'\]"):
+            robot.send_action(action)
+        robot.get_observation()
+        assert _goal_registers(emu) == regs
+    # An action of nothing but NaN is rejected too.
+    with pytest.raises(ValueError, match="non-finite"):
+        robot.send_action({f"{n}.pos": float("nan") for n in names})
+    robot.get_observation()
+    assert _goal_registers(emu) == regs
+    # The loop may go on: a finite action is applied from the goals held before the rejection.
+    sent = _send(robot, np.full(16, 5.0 + 2 * STEP_DEG))
+    _within_a_tick_inward(true_goal_deg(emu), first + STEP_DEG, first, tick)
+    assert np.abs(sent - true_goal_deg(emu)).max() <= EPS
+
+
+def test_missing_joints_keep_their_previous_goal(emulator_factory, robot_factory, tmp_path):
+    """A joint missing from the action keeps its goal register; the others move."""
+    emu = emulator_factory("feetech-scs")
+    tick = tick_deg(emu)
+    robot = swept_robot(robot_factory, emu, tmp_path)
+    robot.connect()
+    names = robot.hand.joint_names
+    first = _send(robot, np.full(16, 5.0))
+    regs = _goal_registers(emu)
+    missing = {"ring_mcp_abd", "thumb_ip"}
+    sent = _send(robot, {f"{n}.pos": 8.0 for n in names if n not in missing})
     goal = true_goal_deg(emu)
-    held = np.array([n in bad or n == "ring_mcp_abd" for n in names])
+    held = np.array([n in missing for n in names])
     assert np.array_equal(sent[held], first[held])
     for sid, keep in zip(emu.hand.servo_ids, held, strict=True):
         if keep:
             assert emu.register(sid, "Goal_Position") == regs[sid]
     assert np.abs(goal[~held] - 8.0).max() <= tick + EPS
     assert np.abs(sent - goal).max() <= EPS
-    # An action of nothing but NaN writes the same goals again.
-    regs = {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids}
-    _send(robot, {f"{n}.pos": float("nan") for n in names})
-    assert {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids} == regs
+    # An empty action writes the same goals again.
+    regs = _goal_registers(emu)
+    _send(robot, {})
+    assert _goal_registers(emu) == regs

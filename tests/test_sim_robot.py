@@ -13,7 +13,8 @@ from lerobot.robots import RobotConfig
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.utils.errors import DeviceNotConnectedError
 
-from dexhand.robots.sim_robot import DexHandSim, DexHandSimConfig, safe_command
+from dexhand.robots.safety import safe_command
+from dexhand.robots.sim_robot import DexHandSim, DexHandSimConfig
 
 # The stated tracking tolerance (README, sim_robot.TRACKING_TOL_DEG): a pose reached by a
 # contact-free move and held 0.5 s is followed to within 0.5 degrees on every joint. Written
@@ -172,6 +173,22 @@ def test_per_tick_step_limit_is_relative_to_the_present_position(robot):
     assert abs(sent[f"{name}.pos"] - (present + STEP_DEG)) <= EXACT
 
 
+def test_step_from_the_previous_goal_when_asked(tmp_path):
+    """``step_reference="previous_goal"``: the second of two ticks toward a far target is 20
+    degrees from the first target, wherever the joint got to."""
+    cfg = DexHandSimConfig(calibration_dir=tmp_path, step_reference="previous_goal")
+    robot = DexHandSim(cfg)
+    robot.connect()
+    try:
+        name = robot.joint_names[0]  # index_mcp_flex, [-10, 100] degrees
+        for expected in (STEP_DEG, 2 * STEP_DEG, 3 * STEP_DEG):
+            sent = robot.send_action({f"{name}.pos": 90.0})
+            assert abs(sent[f"{name}.pos"] - expected) <= EXACT
+        assert _pose(robot)[0] < 3 * STEP_DEG - 1.0  # the joint lags: not the reference
+    finally:
+        robot.disconnect()
+
+
 def test_without_a_step_limit_only_the_joint_limits_clamp(tmp_path):
     robot = DexHandSim(DexHandSimConfig(calibration_dir=tmp_path, max_relative_target=None))
     robot.connect()
@@ -235,6 +252,7 @@ def test_realtime_paces_to_the_wall_clock(tmp_path):
         ({"camera": "top"}, "camera"),
         ({"gravity": "sideways"}, "gravity"),
         ({"max_relative_target": 0.0}, "max_relative_target"),
+        ({"step_reference": "goal"}, "step_reference"),
         ({"control_hz": -1.0}, "control_hz"),
     ],
 )
@@ -250,6 +268,9 @@ def test_safe_command_step_then_limit():
     # Present outside the limits (after a collision): the result is still inside them.
     out = safe_command(np.array([120.0, 0.0]), np.array([130.0, 0.0]), lower, upper, 5.0)
     assert out.tolist() == [100.0, 0.0]
+    # The same below the lower limit: the limit wins over the step window [-35, -25].
+    out = safe_command(np.array([-50.0, 0.0]), np.array([-30.0, 0.0]), lower, upper, 5.0)
+    assert out.tolist() == [-10.0, 0.0]
 
 
 def test_cli_parses_robot_type():
@@ -261,3 +282,4 @@ def test_cli_parses_robot_type():
     cfg = draccus.parse(Wrapper, args=args).robot
     assert isinstance(cfg, DexHandSimConfig)
     assert (cfg.camera, cfg.control_hz, cfg.max_relative_target) == ("side", 15.0, 20.0)
+    assert cfg.step_reference == "present_position"  # the documented default

@@ -6,22 +6,23 @@ the keys ``<joint>.pos``. The bus is lerobot's own, with checked transactions
 (:mod:`dexhand.robots.calibration`), not by lerobot's normalisation, whose degree mode ignores
 the drive direction and centres every joint on its range instead of its zero.
 
-Safety, in ``send_action``: commands are clamped to the joint limits and to ``max_step_deg``
-per call, non-finite values keep the previous goal, and the returned action is exactly what
-was written (after tick quantisation). Torque limits are written in ``configure``; on
+Safety, in ``send_action``: the contract of :mod:`dexhand.robots.safety` (joint limits,
+``max_relative_target`` degrees per call counted from the previous goal by default, an action
+with NaN/inf in any joint rejected whole), and the returned action is exactly what was written
+(after tick quantisation, which rounds inward). Torque limits are written in ``configure``; on
 ``disconnect`` the hand holds its pose or goes limp (``disconnect_behavior``).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import sys
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from lerobot.cameras import CameraConfig, make_cameras_from_configs
 from lerobot.motors import Motor, MotorCalibration, MotorNormMode
 from lerobot.robots import Robot, RobotConfig
@@ -39,6 +40,7 @@ from dexhand.robots.calibration import (
     validate_calibration,
 )
 from dexhand.robots.hand_config import HandConfig, load_hand_config
+from dexhand.robots.safety import action_targets, step_window, validate_options
 from dexhand.robots.servo_bus import (
     BusOptions,
     CheckedDynamixelBus,
@@ -76,8 +78,10 @@ class DexHandConfig(RobotConfig):
     packet_timeout_ms: float = 50.0
     retries: int = 3
     on_servo_error: str = "raise"
-    # Safety.
-    max_step_deg: float | None = 10.0  # per send_action; None: no step limit
+    # Safety (dexhand.robots.safety): degrees per send_action (None: no step limit), counted
+    # from the previous goal by default ("present_position" costs one bus read per command).
+    max_relative_target: float | None = 10.0
+    step_reference: str = "previous_goal"
     torque_limit_pct: float = 60.0  # of the servo's maximum torque (PWM for Dynamixel)
     current_limit: int | None = None  # raw Protection_Current / Current_Limit, if set
     disconnect_behavior: str = "torque_off"  # or "hold"
@@ -96,8 +100,7 @@ class DexHandConfig(RobotConfig):
                 f"robot.disconnect_behavior {self.disconnect_behavior!r} is not one of "
                 f"{DISCONNECT_BEHAVIORS}"
             )
-        if self.max_step_deg is not None and not self.max_step_deg > 0:
-            raise ValueError(f"robot.max_step_deg must be > 0 or None, got {self.max_step_deg}")
+        validate_options(self.max_relative_target, self.step_reference, "robot")
         if not 0 < self.torque_limit_pct <= 100:
             raise ValueError(
                 f"robot.torque_limit_pct must be in (0, 100], got {self.torque_limit_pct}"
@@ -147,7 +150,6 @@ class DexHand(Robot):
         self.joints: list[JointMap] = []
         self._goal_deg: dict[str, float] = {}
         self._current_limit_raw: dict[int, int] = {}
-        self._warned_nonfinite: set[str] = set()
         # Interactive hooks; tests and scripts replace them to calibrate without a person.
         self.prompt = input
         self.sweep_done = enter_pressed
@@ -418,46 +420,29 @@ class DexHand(Robot):
     def send_action(self, action: dict[str, Any]) -> dict[str, float]:
         """Clamp, step-limit, quantise and write; returns the goals exactly as written."""
         self._require_calibration()
-        wanted = self._parse_action(action)
-        step = self.config.max_step_deg
+        previous = np.array([self._goal_deg[j.name] for j in self.joints])
+        wanted = self._parse_action(action, previous)
+        if self.config.step_reference == "present_position":
+            present = self._read_registers(["Present_Position"])["Present_Position"]
+            reference = np.array([j.to_deg(present[j.id]) for j in self.joints])
+        else:
+            reference = previous
+        lower = np.array([j.lower_deg for j in self.joints])
+        upper = np.array([j.upper_deg for j in self.joints])
+        los, his = step_window(reference, lower, upper, self.config.max_relative_target)
         ticks: dict[int, int] = {}
         sent: dict[str, float] = {}
-        for j in self.joints:
-            prev = self._goal_deg[j.name]
-            goal = wanted.get(j.name, prev)
-            lo, hi = j.lower_deg, j.upper_deg
-            if step is not None:
-                lo, hi = max(lo, prev - step), min(hi, prev + step)
-            goal = min(max(goal, lo), hi)
-            t = j.to_ticks(goal, lo, hi)
+        for j, goal, lo, hi in zip(self.joints, wanted, los, his, strict=True):
+            t = j.to_ticks(min(max(float(goal), lo), hi), lo, hi)  # rounded inside [lo, hi]
             ticks[j.id] = t
             sent[j.name] = j.to_deg(t)
         self._write_goal_ticks(ticks)
         self._goal_deg = sent
         return {f"{n}.pos": v for n, v in sent.items()}
 
-    def _parse_action(self, action: dict[str, Any]) -> dict[str, float]:
-        known = set(self.action_features)
-        unknown = [k for k in action if k not in known]
-        if unknown:
-            raise ValueError(
-                f"{self}: unknown action keys {unknown}; expected '<joint>.pos' keys such as "
-                f"{sorted(known)[:2]}"
-            )
-        out = {}
-        for key, value in action.items():
-            name = key.removesuffix(".pos")
-            try:
-                v = float(value)
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"{self}: action '{key}' is not a number: {value!r}") from err
-            if not math.isfinite(v):
-                if name not in self._warned_nonfinite:
-                    logger.warning("%s: action '%s' is %s; holding the previous goal", self, key, v)
-                    self._warned_nonfinite.add(name)
-                continue
-            out[name] = v
-        return out
+    def _parse_action(self, action: dict[str, Any], previous: np.ndarray) -> np.ndarray:
+        """Targets in ``self.joints`` order; missing joints keep ``previous`` (their goals)."""
+        return action_targets(action, [j.name for j in self.joints], previous, who=str(self))
 
     def _write_goal_ticks(self, ticks: dict[int, int]) -> None:
         self.bus.write_goal_ticks(ticks)

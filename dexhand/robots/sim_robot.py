@@ -1,14 +1,15 @@
 """``dexhand_sim``: the MuJoCo twin of the hand as a LeRobot robot.
 
 Same observation and action keys as the servo-bus robot (``<joint>.pos`` in degrees, 16 joints
-in servo-ID order) and the same safety rules (joint-limit clamp, per-tick maximum step, NaN/inf
-rejected before anything reaches the actuators). The physics model is the MJCF of
-:func:`dexhand.robots.model_export.build_mjcf`, turned into a scene here (lights, a camera, the
-hand's orientation, damping) so that the generator stays the single source of the hand.
+in servo-ID order) and the same safety contract (:mod:`dexhand.robots.safety`: joint-limit
+clamp, per-tick maximum step, NaN/inf rejected before anything reaches the actuators). The
+physics model is the MJCF of :func:`dexhand.robots.model_export.build_mjcf`, turned into a
+scene here (lights, a camera, the hand's orientation, damping) so that the generator stays the
+single source of the hand.
 
 One ``send_action`` is one control tick: the position targets are set and the physics advances
 by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (``realtime``).
-:class:`HandSim` and :func:`safe_command` are shared with the simulated task suite
+:class:`HandSim` and the safety contract are shared with the simulated task suite
 (:mod:`dexhand.lerobot_ext.env`) so that recording on ``dexhand_sim`` and evaluating in the
 env see the same dynamics.
 """
@@ -21,6 +22,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 if not os.environ.get("DISPLAY"):
@@ -37,6 +39,7 @@ from lerobot.utils.decorators import (  # noqa: E402
 
 from dexhand.robots.hand_config import HandConfig, load_hand_config  # noqa: E402
 from dexhand.robots.model_export import build_mjcf  # noqa: E402
+from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
 
 # Physics step. The control period is split into an integer number of steps no longer than this.
 MAX_TIMESTEP = 0.002
@@ -56,34 +59,6 @@ SCENE_JOINT_DAMPING = 0.35
 # is followed to within this on every joint (measured 0.07-0.19 degrees, gravity palm up).
 TRACKING_TOL_DEG = 0.5
 TRACKING_SETTLE_S = 0.5
-
-
-# ----------------------------------------------------------------------------------- safety
-
-
-def check_finite(values: np.ndarray, names: Sequence[str]) -> None:
-    """Raise ``ValueError`` naming every joint whose command is NaN or infinite."""
-    bad = [n for n, v in zip(names, values, strict=True) if not math.isfinite(float(v))]
-    if bad:
-        raise ValueError(f"non-finite joint command (NaN or inf) for {bad}; nothing was sent")
-
-
-def safe_command(
-    target: np.ndarray,
-    present: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    max_step: float | None,
-) -> np.ndarray:
-    """Clamp a target to the joint limits and to ``present +- max_step`` (same units throughout).
-
-    The step limit is applied first and the limit clamp last, so the result is always inside
-    the joint limits even when ``present`` is not (for example after a collision).
-    """
-    out = np.asarray(target, dtype=float).copy()
-    if max_step is not None:
-        out = np.clip(out, present - max_step, present + max_step)
-    return np.clip(out, lower, upper)
 
 
 # ------------------------------------------------------------------------------------ scene
@@ -250,15 +225,17 @@ class DexHandSimConfig(RobotConfig):
     """Configuration of the simulated hand (``--robot.type=dexhand_sim``)."""
 
     # Hand description (default: the packaged configs/hand/dexhand.yaml) and sign convention.
-    hand_config: str | None = None
+    hand_config: Path | None = None
     convention: str | None = None
     # Control ticks per second of simulated time; one send_action is one tick. Use the
     # recording's --dataset.fps so that a recorded episode has the simulated time it claims.
     control_hz: float = 30.0
     # True: pace ticks to the wall clock; False: as fast as possible.
     realtime: bool = False
-    # Largest change of a joint target per tick, degrees, relative to the present position.
+    # Safety (dexhand.robots.safety): largest change of a joint target per tick, degrees (None:
+    # no step limit), counted from the present position by default (or "previous_goal").
     max_relative_target: float | None = 20.0
+    step_reference: str = "present_position"
     # Name of a scene camera to render into the observation ("front", "side"), or None.
     camera: str | None = None
     camera_width: int = 128
@@ -267,8 +244,7 @@ class DexHandSimConfig(RobotConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if self.max_relative_target is not None and not self.max_relative_target > 0:
-            raise ValueError(f"max_relative_target must be > 0, got {self.max_relative_target}")
+        validate_options(self.max_relative_target, self.step_reference, "robot")
         if not (self.control_hz > 0 and math.isfinite(self.control_hz)):
             raise ValueError(f"control_hz must be a positive number, got {self.control_hz}")
         if self.camera is not None and self.camera not in CAMERAS:
@@ -390,27 +366,18 @@ class DexHandSim(Robot):
 
     def _parse_action(self, action: dict[str, Any]) -> np.ndarray:
         """Targets in degrees; joints missing from ``action`` keep their current target."""
-        unknown = sorted(set(action) - set(self._motors_ft))
-        if unknown:
-            raise ValueError(f"unknown action keys {unknown}; expected '<joint>.pos' keys")
-        target = np.degrees(self.sim.target)
-        for i, n in enumerate(self.joint_names):
-            key = f"{n}.pos"
-            if key in action:
-                try:
-                    target[i] = float(action[key])
-                except (TypeError, ValueError) as err:
-                    raise ValueError(f"action {key!r} is not a number: {action[key]!r}") from err
-        check_finite(target, self.joint_names)
-        return target
+        return action_targets(action, self.joint_names, np.degrees(self.sim.target))
 
     @check_if_not_connected
     def send_action(self, action: dict[str, Any]) -> dict[str, float]:
         """Clamp, step-limit and apply the targets, advance one tick; return what was sent."""
         target = self._parse_action(action)
-        present = np.degrees(self.sim.q)
+        if self.config.step_reference == "present_position":
+            reference = np.degrees(self.sim.q)
+        else:  # "previous_goal": the target set by the last tick
+            reference = np.degrees(self.sim.target)
         sent = safe_command(
-            target, present, self.lower_deg, self.upper_deg, self.config.max_relative_target
+            target, reference, self.lower_deg, self.upper_deg, self.config.max_relative_target
         )
         self.sim.set_target(np.radians(sent))
         self.sim.tick()

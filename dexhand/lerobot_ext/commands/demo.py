@@ -28,12 +28,13 @@ import numpy as np
 from tqdm import tqdm
 
 from dexhand.lerobot_ext.commands.pipeline_common import offline_defaults, resolve_dataset
+from dexhand.lerobot_ext.tasks import FPS
+from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES as PINCH_TASKS
 from dexhand.robots.hand_config import load_hand_config
 from dexhand.robots.workspace import WorkspaceParams, analysis_chains, analyze
 from dexhand.robots.workspace_report import write_reports
 
-PINCH_TASKS = ("pinch_index", "pinch_middle", "pinch_ring")
-FPS = 30
+VIDEO_TASK = PINCH_TASKS[0]  # the task of the rendered rollout
 # The synthetic human: a short open hand, then the pinch, held to the end of the episode.
 OPEN_S, TRANSITION_S, PINCH_HOLDS = 0.1, 0.7, 4  # 99 frames: longer than an episode
 EPISODE_S = 3.0
@@ -164,7 +165,7 @@ def evaluate_policy(policy: Path, out: Path, episodes: int) -> dict[str, Any]:
         )
         video = evaluate(  # 3 s that show the pinch being made and held
             policy,
-            ("pinch_index",),
+            (VIDEO_TASK,),
             episodes=1,
             batch_size=1,
             videos=1,
@@ -173,8 +174,8 @@ def evaluate_policy(policy: Path, out: Path, episodes: int) -> dict[str, Any]:
         )
     clips = [p for paths in video["videos"].values() for p in paths]
     if clips:
-        shutil.copy(clips[0], out / "rollout_pinch_index.mp4")
-    result["video"] = str(out / "rollout_pinch_index.mp4") if clips else None
+        shutil.copy(clips[0], out / f"rollout_{VIDEO_TASK}.mp4")
+    result["video"] = str(out / f"rollout_{VIDEO_TASK}.mp4") if clips else None
     return result
 
 

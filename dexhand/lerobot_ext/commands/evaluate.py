@@ -20,8 +20,7 @@ from dexhand.lerobot_ext.commands.pipeline_common import (
     run_lerobot,
     torch_threads,
 )
-
-PINCH_TASKS = ("pinch_index", "pinch_middle", "pinch_ring")
+from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--policy", required=True, type=Path, help="trained policy folder (pretrained_model)"
     )
     parser.add_argument(
-        "--tasks", default=",".join(PINCH_TASKS), help="comma-separated dexhand env tasks"
+        "--tasks", default=",".join(PINCH_TASK_NAMES), help="comma-separated dexhand env tasks"
     )
     parser.add_argument("--episodes", type=int, default=20, help="episodes per task")
     parser.add_argument("--batch-size", type=int, default=10, help="envs stepped together")
@@ -92,7 +91,7 @@ def eval_args(
 
 def evaluate(
     policy: Path,
-    tasks: list[str] | tuple[str, ...] = PINCH_TASKS,
+    tasks: list[str] | tuple[str, ...] = PINCH_TASK_NAMES,
     episodes: int = 20,
     batch_size: int = 10,
     videos: int = 1,

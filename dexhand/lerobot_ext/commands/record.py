@@ -22,6 +22,7 @@ from dexhand.lerobot_ext.commands.pipeline_common import (
     resolve_dataset,
     run_lerobot,
 )
+from dexhand.lerobot_ext.tasks import TASK_DESCRIPTIONS, TASKS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--task",
         required=True,
-        help="task name (pinch_index, pinch_middle, pinch_ring, hold_cube) or free text",
+        help=f"task name ({', '.join(TASKS)}) or free text",
     )
     parser.add_argument("--preset", default="sim", help="configs/record/<preset>.yaml: sim, real")
     parser.add_argument("--episodes", type=int, default=None, help="episodes to record now")
@@ -70,10 +71,6 @@ def run(args: argparse.Namespace) -> int:
 
 def task_text(task: str) -> str:
     """The env's description of a known task name (so eval and data agree); else ``task``."""
-    try:
-        from dexhand.lerobot_ext.env import TASK_DESCRIPTIONS
-    except ImportError:  # the env is optional for recording on the real hand
-        return task
     return TASK_DESCRIPTIONS.get(task, task)
 
 
