@@ -379,6 +379,9 @@ def test_cli_parses_env_type_and_features():
 
     cfg = draccus.parse(Wrapper, args=["--env.type=dexhand", "--env.task=pinch_ring"]).env
     assert isinstance(cfg, DexHandEnvConfig) and cfg.tasks == ["pinch_ring"]
+    # The safety defaults reach the env lerobot builds: 20 degrees from the present position.
+    assert cfg.gym_kwargs["max_relative_target"] == STEP_DEG
+    assert cfg.gym_kwargs["step_reference"] == "present_position"
     features = env_to_policy_features(cfg)
     assert features[OBS_STATE].shape == (16,) and features[ACTION].shape == (16,)
     assert features[OBS_ENV_STATE].shape == (ENV_STATE_DIM_SPEC,)

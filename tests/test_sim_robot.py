@@ -215,6 +215,16 @@ def test_non_finite_action_is_rejected_and_nothing_is_sent(robot, bad):
     assert np.array_equal(robot.sim.target, target) and robot.sim.time == t
 
 
+def test_missing_joints_keep_their_target(robot):
+    """A joint missing from the action keeps the target it was last sent; the others move."""
+    _command(robot, np.full(16, 10.0))
+    missing = {robot.joint_names[1], "thumb_ip"}
+    sent = robot.send_action({f"{n}.pos": 15.0 for n in robot.joint_names if n not in missing})
+    for n in robot.joint_names:
+        assert abs(sent[f"{n}.pos"] - (10.0 if n in missing else 15.0)) <= EXACT
+    assert np.abs(np.degrees(robot.sim.target) - _sent(sent, robot)).max() <= EXACT
+
+
 def test_bad_actions_are_rejected_and_nothing_is_sent(robot):
     key = f"{robot.joint_names[2]}.pos"
     robot.send_action({key: 10.0})
