@@ -79,6 +79,32 @@ class ServoSpec:
 
 
 @dataclass(frozen=True)
+class DynamicsSpec:
+    """Servo and joint dynamics (SI units), the one source for the simulation and the exports.
+
+    Every joint is driven by a position servo, ``torque = kp (target - q)`` clipped to
+    ``+-force_limit``, and adds ``damping * qdot`` and the rotor's ``armature``. The
+    ``velocity_limit`` is the URDF's ``<limit velocity>``; the MuJoCo model does not clip speed.
+    """
+
+    kp: float  # N m / rad
+    damping: float  # N m s / rad
+    armature: float  # kg m^2
+    force_limit: float  # N m
+    velocity_limit: float  # rad / s
+
+
+# Field -> (smallest allowed value, whether the bound itself is allowed).
+_DYNAMICS_BOUNDS = {
+    "kp": (0.0, False),
+    "damping": (0.0, True),
+    "armature": (0.0, True),
+    "force_limit": (0.0, False),
+    "velocity_limit": (0.0, False),
+}
+
+
+@dataclass(frozen=True)
 class HandConfig:
     """The whole hand: chains in servo-ID order, the comparison finger and the servo models."""
 
@@ -88,6 +114,7 @@ class HandConfig:
     chains: tuple[ChainSpec, ...]
     c_hand_finger: ChainSpec
     servos: dict[str, ServoSpec]
+    dynamics: DynamicsSpec
 
     @property
     def joint_names(self) -> list[str]:
@@ -202,6 +229,24 @@ def _dh_rows(r: _Reader, tables: Any, chain_type: str) -> tuple[DHRow, ...]:
     return tuple(out)
 
 
+def _dynamics(r: _Reader, node: Any) -> DynamicsSpec:
+    if not isinstance(node, dict):
+        raise r.fail("dynamics", f"expected a mapping, got {node!r}")
+    unknown = sorted(set(node) - set(_DYNAMICS_BOUNDS))
+    if unknown:
+        raise r.fail(
+            f"dynamics.{unknown[0]}", f"unknown field; fields are {list(_DYNAMICS_BOUNDS)}"
+        )
+    values = {}
+    for key, (low, inclusive) in _DYNAMICS_BOUNDS.items():
+        value = r.number(node, key, "dynamics")
+        if value < low or (value == low and not inclusive):
+            relation = ">=" if inclusive else ">"
+            raise r.fail(f"dynamics.{key}", f"must be {relation} {low:g}, got {value!r}")
+        values[key] = value
+    return DynamicsSpec(**values)
+
+
 def parse_hand_config(data: Any, source: str, convention: str | None = None) -> HandConfig:
     """Build a :class:`HandConfig` from parsed YAML; ``convention`` overrides the file's."""
     r = _Reader(source)
@@ -288,6 +333,7 @@ def parse_hand_config(data: Any, source: str, convention: str | None = None) -> 
         chains=tuple(chains),
         c_hand_finger=c_hand,
         servos=servos,
+        dynamics=_dynamics(r, r.get(data, "dynamics", "")),
     )
 
 
