@@ -3,8 +3,9 @@ models (pinocchio on the URDF, MuJoCo on the MJCF) and finite differences.
 
 The reference FK below shares no code with ``robots/kinematics.py`` or ``model_export.py``: it
 is the standard DH product written out, on the paper's tables and the palm layout typed in
-from SPEC §1. The pinocchio and MuJoCo comparisons check the exported models (they are built
-with the same DH helpers as the FK, so they cannot catch a misread table).
+from SPEC §1. The pinocchio and MuJoCo comparisons check the exported models (their bodies are
+the FK's frames at q = 0, so they check the joint axes and the tree away from zero, and cannot
+catch a misread table).
 """
 
 from __future__ import annotations

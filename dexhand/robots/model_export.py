@@ -1,43 +1,52 @@
-"""URDF and MJCF of the hand, generated from the hand description.
+"""The hand as a MuJoCo ``MjSpec`` (saved as MJCF) and as a URDF, built from the hand description.
 
-Both files share one body tree per chain, mirroring :mod:`dexhand.robots.kinematics`:
+One body tree per chain, whose frames are the frames of :mod:`dexhand.robots.kinematics` at
+q = 0, so the models hold no kinematics of their own:
 
-* ``{chain}_base``: fixed to ``palm`` at the chain's DH base frame;
-* ``{chain}_link{k}`` (k = 1..4): placed at ``F_{k-1} . Rz(offset_k)``, rotating about its own
-  ``sign_k * z`` axis by the joint named in the config, so the joint angle is exactly q_k;
-* ``{chain}_tip``: fixed at the end of the last DH row (the fingertip frame).
+* ``{chain}_base``: the chain's DH base frame, fixed to ``palm``;
+* ``{chain}_link{k}`` (k = 1..4): frame ``F_{k-1}``, turning by the joint named in the config
+  about its own ``sign_k * z`` axis (the axis of joint k), so the joint angle is exactly q_k;
+* ``{chain}_tip``: frame ``F4``, the fingertip (a site in the MJCF).
 
-Geometry is simple on purpose: one capsule per DH segment (URDF: cylinder + sphere), a box palm.
-The distal capsule stops one radius short of the tip, so two tips whose surfaces touch have
-coincident tip points when they meet head on (what the pinch tasks measure).
+Each body's pose in its parent is the transform between the two frames; its capsule runs from
+its origin to its child's. Geometry is simple on purpose: one capsule per DH segment (URDF:
+cylinder), a box palm. The distal capsule stops one radius short of the tip, so two tips whose
+surfaces touch have coincident tip points when they meet head on (what the pinch tasks measure).
+
+The dynamics (servo gain, damping, armature, force and velocity limits) are the hand config's
+``dynamics`` section; :class:`ModelOptions` holds only geometry and the physics step. The
+simulation (:mod:`dexhand.robots.sim_scene`) compiles this same spec with a scene around it.
 """
 
 from __future__ import annotations
 
+import os
 import warnings
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from xml.sax.saxutils import quoteattr
 
-import numpy as np
-from scipy.spatial.transform import Rotation
+if not os.environ.get("DISPLAY"):
+    # MuJoCo picks its GL backend when it is first imported: headless rendering needs EGL,
+    # whichever of the sim modules a process imports first.
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
-from dexhand.robots.hand_config import ChainSpec, HandConfig
-from dexhand.robots.kinematics import dh_constant, rot_z
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from dexhand.robots.hand_config import ChainSpec, HandConfig  # noqa: E402
+from dexhand.robots.kinematics import ChainKinematics  # noqa: E402
 
 
 @dataclass(frozen=True)
 class ModelOptions:
-    """Physical parameters of the generated models (SI units)."""
+    """Geometry and physics step of the generated models (SI units); dynamics: the hand config."""
 
     link_radius: float = 0.008
     palm_half_size: tuple[float, float, float] = (0.012, 0.058, 0.0475)  # x, y, z
     density: float = 1000.0
-    joint_damping: float = 0.05
-    joint_armature: float = 0.002
-    actuator_kp: float = 3.0  # N m / rad
-    actuator_force: float = 1.5  # N m, roughly an STS3215's stall torque
-    effort: float = 1.5
-    velocity: float = 6.0  # rad/s
+    friction: tuple[float, float, float] = (1.0, 0.01, 0.001)
+    timestep: float = 0.002  # s, the largest physics step (the sim divides its tick by it)
 
 
 @dataclass(frozen=True)
@@ -55,40 +64,39 @@ class BodySpec:
     is_distal: bool = False
 
 
+def _relative(parent: np.ndarray, child: np.ndarray) -> np.ndarray:
+    """``parent^-1 . child`` for rigid transforms."""
+    out = np.eye(4)
+    rot_t = parent[:3, :3].T
+    out[:3, :3] = rot_t @ child[:3, :3]
+    out[:3, 3] = rot_t @ (child[:3, 3] - parent[:3, 3])
+    return out
+
+
 def chain_bodies(chain: ChainSpec) -> list[BodySpec]:
-    """The body tree of one chain, in parent-before-child order."""
-    rows = chain.dh
-    consts = [dh_constant(r) for r in rows]
-    bodies = [
-        BodySpec(
-            name=f"{chain.name}_base",
-            parent="palm",
-            pose=chain.base,
-            segment=(rot_z(rows[0].offset) @ consts[0])[:3, 3],
-        )
-    ]
-    parent_pose = rot_z(rows[0].offset) @ consts[0]
-    for k in range(1, 5):
+    """The body tree of one chain, in parent-before-child order (frames: the module docstring)."""
+    frames = ChainKinematics(chain).frames(np.zeros(4))  # F0..F4 in palm coordinates
+    world = [chain.base, *frames]  # base, link1..link4 (F0..F3), tip (F4)
+    names = [f"{chain.name}_base", *(f"{chain.name}_link{k}" for k in range(1, 5))]
+    names.append(f"{chain.name}_tip")
+    poses = [chain.base] + [_relative(world[i - 1], world[i]) for i in range(1, 6)]
+    bodies = []
+    for i, (name, pose) in enumerate(zip(names, poses, strict=True)):
+        k = i - 1  # joint index of link k + 1
         bodies.append(
             BodySpec(
-                name=f"{chain.name}_link{k}",
-                parent=bodies[-1].name,
-                pose=parent_pose @ rot_z(rows[k].offset),
-                joint=chain.joint_names[k - 1],
-                axis_sign=float(chain.signs[k - 1]),
-                lower=float(chain.lower[k - 1]),
-                upper=float(chain.upper[k - 1]),
-                segment=consts[k][:3, 3],
-                is_distal=k == 4,
+                name=name,
+                parent="palm" if i == 0 else names[i - 1],
+                pose=pose,
+                joint=chain.joint_names[k] if 0 <= k < 4 else None,
+                axis_sign=float(chain.signs[k]) if 0 <= k < 4 else 1.0,
+                lower=float(chain.lower[k]) if 0 <= k < 4 else 0.0,
+                upper=float(chain.upper[k]) if 0 <= k < 4 else 0.0,
+                segment=poses[i + 1][:3, 3] if i < 5 else None,
+                is_distal=i == 4,
             )
         )
-        parent_pose = consts[k]
-    bodies.append(BodySpec(name=f"{chain.name}_tip", parent=bodies[-1].name, pose=consts[4]))
     return bodies
-
-
-def _fmt(values: np.ndarray | list[float]) -> str:
-    return " ".join(f"{float(v):.12g}" for v in values)
 
 
 def _quat_wxyz(rot: np.ndarray) -> np.ndarray:
@@ -96,7 +104,7 @@ def _quat_wxyz(rot: np.ndarray) -> np.ndarray:
     return np.array([w, x, y, z])
 
 
-def _segment_fromto(body: BodySpec, radius: float) -> np.ndarray | None:
+def _segment_end(body: BodySpec, radius: float) -> np.ndarray | None:
     if body.segment is None:
         return None
     end = np.asarray(body.segment, float)
@@ -111,137 +119,158 @@ def _segment_fromto(body: BodySpec, radius: float) -> np.ndarray | None:
 # --------------------------------------------------------------------------------------- MJCF
 
 
-def build_mjcf(config: HandConfig, options: ModelOptions | None = None) -> str:
-    """MJCF of the hand: bodies, capsule geoms, limited hinge joints and position actuators.
+def build_hand_spec(config: HandConfig, options: ModelOptions | None = None) -> mujoco.MjSpec:
+    """The hand as an editable spec: bodies, capsules, limited hinges and position servos.
 
     Collision filtering: every hand geom collides with scene objects (conaffinity 1); among
     hand geoms only fingertip segments collide with each other (bit 2), so a pinch makes
     contact while curled links never lock against each other.
     """
     o = options or ModelOptions()
+    dyn = config.dynamics
+    spec = mujoco.MjSpec()
+    spec.modelname = config.name
+    spec.compiler.degree = False
+    spec.compiler.autolimits = True
+    spec.compiler.savecompiled = False  # to_xml: the spec as written, every number exact
+    spec.option.timestep = o.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    main = spec.default
+    main.joint.type = mujoco.mjtJoint.mjJNT_HINGE
+    main.joint.damping = [dyn.damping, 0.0, 0.0]  # MuJoCo's damping polynomial: linear only
+    main.joint.armature = dyn.armature
+    main.geom.density = o.density
+    main.geom.contype, main.geom.conaffinity = 1, 0
+    main.geom.friction = list(o.friction)
+    main.geom.rgba = [0.85, 0.85, 0.88, 1.0]
+    main.actuator.set_to_position(kp=dyn.kp)  # force = kp (ctrl - q), no velocity term
+    main.actuator.forcerange = [-dyn.force_limit, dyn.force_limit]
+    main.site.size = [0.003, 0.005, 0.005]
+    main.site.rgba = [1.0, 0.2, 0.2, 1.0]
+
     px, py, pz = o.palm_half_size
-    lines = [
-        f'<mujoco model="{config.name}">',
-        '  <compiler angle="radian" autolimits="true"/>',
-        '  <option timestep="0.002" integrator="implicitfast"/>',
-        "  <default>",
-        f'    <joint type="hinge" damping="{o.joint_damping}" armature="{o.joint_armature}"/>',
-        f'    <geom density="{o.density}" contype="1" conaffinity="0" friction="1 0.01 0.001"'
-        ' rgba="0.85 0.85 0.88 1"/>',
-        f'    <position kp="{o.actuator_kp}" forcerange="{-o.actuator_force} {o.actuator_force}"/>',
-        '    <site size="0.003" rgba="1 0.2 0.2 1"/>',
-        "  </default>",
-        "  <worldbody>",
-        '    <body name="palm">',
-        f'      <geom name="palm" type="box" pos="0 0 {pz}" size="{px} {py} {pz}"'
-        ' rgba="0.3 0.3 0.35 1"/>',
-        '      <site name="palm" pos="0 0 0"/>',
-    ]
-    closing: list[str] = []
-    actuators: list[str] = []
+    palm = spec.worldbody.add_body(name="palm")
+    palm.add_geom(
+        name="palm",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[0.0, 0.0, pz],
+        size=[px, py, pz],
+        rgba=[0.3, 0.3, 0.35, 1.0],
+    )
+    palm.add_site(name="palm")
     for chain in config.chains:
-        depth = 3
+        parent = palm
         for body in chain_bodies(chain):
-            pad = "  " * depth
-            pos, quat = body.pose[:3, 3], _quat_wxyz(body.pose[:3, :3])
-            lines.append(f'{pad}<body name="{body.name}" pos="{_fmt(pos)}" quat="{_fmt(quat)}">')
-            inner = pad + "  "
+            child = parent.add_body(
+                name=body.name, pos=body.pose[:3, 3], quat=_quat_wxyz(body.pose[:3, :3])
+            )
             if body.joint:
-                lines.append(
-                    f'{inner}<joint name="{body.joint}" axis="0 0 {body.axis_sign:g}"'
-                    f' range="{body.lower:.12g} {body.upper:.12g}"/>'
+                child.add_joint(
+                    name=body.joint, axis=[0.0, 0.0, body.axis_sign], range=[body.lower, body.upper]
                 )
-                actuators.append(
-                    f'    <position name="{body.joint}" joint="{body.joint}"'
-                    f' ctrlrange="{body.lower:.12g} {body.upper:.12g}"/>'
+                spec.add_actuator(
+                    name=body.joint,
+                    target=body.joint,
+                    trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                    ctrlrange=[body.lower, body.upper],
                 )
-            end = _segment_fromto(body, o.link_radius)
+            end = _segment_end(body, o.link_radius)
             if end is not None:
-                tip_bits = ' contype="3" conaffinity="2"' if body.is_distal else ""
-                lines.append(
-                    f'{inner}<geom name="{body.name}" type="capsule" size="{o.link_radius}"'
-                    f' fromto="0 0 0 {_fmt(end)}"{tip_bits}/>'
+                geom = child.add_geom(
+                    name=body.name,
+                    type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                    size=[o.link_radius, 0.0, 0.0],
+                    fromto=[0.0, 0.0, 0.0, *end],
                 )
+                if body.is_distal:
+                    geom.contype, geom.conaffinity = 3, 2
             if body.name.endswith("_tip"):
-                lines.append(f'{inner}<site name="{body.name}" pos="0 0 0"/>')
-            depth += 1
-        closing = ["  " * d + "</body>" for d in range(depth - 1, 2, -1)]
-        lines.extend(closing)
-    lines += ["    </body>", "  </worldbody>", "  <actuator>", *actuators, "  </actuator>"]
-    lines.append("</mujoco>")
-    return "\n".join(lines) + "\n"
+                child.add_site(name=body.name)
+            parent = child
+    return spec
+
+
+def build_mjcf(config: HandConfig, options: ModelOptions | None = None) -> str:
+    """MJCF of :func:`build_hand_spec` (MuJoCo's own writer; numbers saved exactly)."""
+    return build_hand_spec(config, options).to_xml()
 
 
 # --------------------------------------------------------------------------------------- URDF
 
 
-def _origin(pose: np.ndarray) -> str:
+def _num(values: np.ndarray | list[float] | float) -> str:
+    """Shortest exact decimal of each value (``repr``), space separated."""
+    return " ".join(repr(float(v)) for v in np.atleast_1d(values))
+
+
+def _origin(parent: ET.Element, pose: np.ndarray) -> None:
     with warnings.catch_warnings():  # gimbal lock is harmless: the rotation is still exact
         warnings.simplefilter("ignore", UserWarning)
         rpy = Rotation.from_matrix(pose[:3, :3]).as_euler("xyz")  # URDF: fixed-axis r, p, y
-    return f'<origin xyz="{_fmt(pose[:3, 3])}" rpy="{_fmt(rpy)}"/>'
+    ET.SubElement(parent, "origin", xyz=_num(pose[:3, 3]), rpy=_num(rpy))
 
 
-def _urdf_link(name: str, end: np.ndarray | None, o: ModelOptions) -> list[str]:
-    lines = [f"  <link name={quoteattr(name)}>"]
-    if end is not None:
-        length = float(np.linalg.norm(end))
-        mid = end / 2.0
-        # A cylinder along the segment: its z axis rotated onto the segment direction.
-        rot, _ = Rotation.align_vectors([end / length], [[0.0, 0.0, 1.0]])
-        pose = np.eye(4)
-        pose[:3, :3] = rot.as_matrix()
-        pose[:3, 3] = mid
-        mass = o.density * np.pi * o.link_radius**2 * length
-        inertia = mass * (3 * o.link_radius**2 + length**2) / 12.0
-        axial = mass * o.link_radius**2 / 2.0
-        shape = f'<cylinder radius="{o.link_radius}" length="{length:.9g}"/>'
-        lines += [
-            f'    <inertial>{_origin(pose)}<mass value="{mass:.6g}"/>'
-            f'<inertia ixx="{inertia:.6g}" iyy="{inertia:.6g}" izz="{axial:.6g}"'
-            ' ixy="0" ixz="0" iyz="0"/></inertial>',
-            f"    <visual>{_origin(pose)}<geometry>{shape}</geometry></visual>",
-            f"    <collision>{_origin(pose)}<geometry>{shape}</geometry></collision>",
-        ]
-    lines.append("  </link>")
-    return lines
+def _shape(link: ET.Element, pose: np.ndarray, tag: str, **attrs: str) -> None:
+    """``<visual>`` and ``<collision>`` of one shape at ``pose``."""
+    for kind in ("visual", "collision"):
+        node = ET.SubElement(link, kind)
+        _origin(node, pose)
+        ET.SubElement(ET.SubElement(node, "geometry"), tag, **attrs)
+
+
+def _inertial(link: ET.Element, pose: np.ndarray, mass: float, diag: tuple[float, ...]) -> None:
+    node = ET.SubElement(link, "inertial")
+    _origin(node, pose)
+    ET.SubElement(node, "mass", value=_num(mass))
+    ixx, iyy, izz = (_num(v) for v in diag)
+    ET.SubElement(node, "inertia", ixx=ixx, iyy=iyy, izz=izz, ixy="0", ixz="0", iyz="0")
+
+
+def _urdf_link(robot: ET.Element, name: str, end: np.ndarray | None, o: ModelOptions) -> None:
+    link = ET.SubElement(robot, "link", name=name)
+    if end is None:
+        return
+    length = float(np.linalg.norm(end))
+    # A cylinder along the segment: its z axis rotated onto the segment direction.
+    rot, _ = Rotation.align_vectors([end / length], [[0.0, 0.0, 1.0]])
+    pose = np.eye(4)
+    pose[:3, :3] = rot.as_matrix()
+    pose[:3, 3] = end / 2.0
+    mass = o.density * np.pi * o.link_radius**2 * length
+    inertia = mass * (3 * o.link_radius**2 + length**2) / 12.0
+    axial = mass * o.link_radius**2 / 2.0
+    _inertial(link, pose, mass, (inertia, inertia, axial))
+    _shape(link, pose, "cylinder", radius=_num(o.link_radius), length=_num(length))
 
 
 def build_urdf(config: HandConfig, options: ModelOptions | None = None) -> str:
     """URDF of the hand: the same tree as the MJCF, limits in radians."""
     o = options or ModelOptions()
+    dyn = config.dynamics
     px, py, pz = o.palm_half_size
-    box = f'<box size="{2 * px} {2 * py} {2 * pz}"/>'
-    palm_origin = f'<origin xyz="0 0 {pz}" rpy="0 0 0"/>'
-    lines = [
-        '<?xml version="1.0"?>',
-        f'<robot name="{config.name}">',
-        '  <link name="palm">',
-        f'    <inertial>{palm_origin}<mass value="0.3"/>'
-        '<inertia ixx="1e-3" iyy="1e-3" izz="1e-3" ixy="0" ixz="0" iyz="0"/></inertial>',
-        f"    <visual>{palm_origin}<geometry>{box}</geometry></visual>",
-        f"    <collision>{palm_origin}<geometry>{box}</geometry></collision>",
-        "  </link>",
-    ]
+    robot = ET.Element("robot", name=config.name)
+    palm = ET.SubElement(robot, "link", name="palm")
+    palm_pose = np.eye(4)
+    palm_pose[2, 3] = pz
+    _inertial(palm, palm_pose, 0.3, (1e-3, 1e-3, 1e-3))
+    _shape(palm, palm_pose, "box", size=_num([2 * px, 2 * py, 2 * pz]))
     for chain in config.chains:
         for body in chain_bodies(chain):
-            lines += _urdf_link(body.name, _segment_fromto(body, o.link_radius), o)
+            _urdf_link(robot, body.name, _segment_end(body, o.link_radius), o)
+            name, kind = (body.joint, "revolute") if body.joint else (f"{body.name}_fixed", "fixed")
+            joint = ET.SubElement(robot, "joint", name=name, type=kind)
+            ET.SubElement(joint, "parent", link=body.parent)
+            ET.SubElement(joint, "child", link=body.name)
+            _origin(joint, body.pose)
             if body.joint:
-                lines += [
-                    f'  <joint name="{body.joint}" type="revolute">',
-                    f'    <parent link="{body.parent}"/><child link="{body.name}"/>',
-                    f"    {_origin(body.pose)}",
-                    f'    <axis xyz="0 0 {body.axis_sign:g}"/>',
-                    f'    <limit lower="{body.lower:.12g}" upper="{body.upper:.12g}"'
-                    f' effort="{o.effort}" velocity="{o.velocity}"/>',
-                    "  </joint>",
-                ]
-            else:
-                lines += [
-                    f'  <joint name="{body.name}_fixed" type="fixed">',
-                    f'    <parent link="{body.parent}"/><child link="{body.name}"/>',
-                    f"    {_origin(body.pose)}",
-                    "  </joint>",
-                ]
-    lines.append("</robot>")
-    return "\n".join(lines) + "\n"
+                ET.SubElement(joint, "axis", xyz=_num([0.0, 0.0, body.axis_sign]))
+                ET.SubElement(
+                    joint,
+                    "limit",
+                    lower=_num(body.lower),
+                    upper=_num(body.upper),
+                    effort=_num(dyn.force_limit),
+                    velocity=_num(dyn.velocity_limit),
+                )
+    ET.indent(robot)
+    return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"

@@ -3,9 +3,9 @@
 Same observation and action keys as the servo-bus robot (``<joint>.pos`` in degrees, 16 joints
 in servo-ID order) and the same safety contract (:mod:`dexhand.robots.safety`: joint-limit
 clamp, per-tick maximum step, NaN/inf rejected before anything reaches the actuators). The
-physics model is the MJCF of :func:`dexhand.robots.model_export.build_mjcf`, turned into a
-scene here (lights, a camera, the hand's orientation, damping) so that the generator stays the
-single source of the hand.
+physics model is the hand's spec (:func:`dexhand.robots.model_export.build_hand_spec`, the
+model the MJCF export saves, with the hand config's dynamics) inside the scene of
+:mod:`dexhand.robots.sim_scene` (gravity, lights, cameras, objects).
 
 One ``send_action`` is one control tick: the position targets are set and the physics advances
 by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (``realtime``).
@@ -38,90 +38,18 @@ from lerobot.utils.decorators import (  # noqa: E402
 )
 
 from dexhand.robots.hand_config import HandConfig, load_hand_config  # noqa: E402
-from dexhand.robots.model_export import build_mjcf  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
+from dexhand.robots.sim_scene import (  # noqa: E402, F401 (re-exported for the env and configs)
+    CAMERAS,
+    DEFAULT_CAMERA,
+    GRAVITY,
+    build_scene_spec,
+)
 
-# Physics step. The control period is split into an integer number of steps no longer than this.
-MAX_TIMESTEP = 0.002
-# Gravity in palm coordinates. "palm_up": the palm normal (+x) points up, so an object can rest
-# on the palm; "fingers_up": the MJCF's own frame (world z = palm z).
-GRAVITY = {"palm_up": (-9.81, 0.0, 0.0), "fingers_up": (0.0, 0.0, -9.81), "zero": (0.0, 0.0, 0.0)}
-DEFAULT_CAMERA = "front"
-CAMERAS = (DEFAULT_CAMERA, "side")
-# Position-loop gain (N m / rad) and joint damping (N m s / rad) used in the scene. Measured on
-# a 40 degree step of all joints at 30 Hz: the generator's kp = 3 with damping 0.05 overshoots
-# by 15.7 degrees; kp = 10 with 0.35 overshoots by 0.04 degrees and is within 1 degree after 5
-# ticks. The force limit (1.5 N m, an STS3215's stall torque) is reached at 8.6 degrees of
-# error, so large steps slew at a bounded speed like a bus servo.
-SCENE_KP = 10.0
-SCENE_JOINT_DAMPING = 0.35
 # Stated tracking tolerance: a pose reached by a contact-free move and held for TRACKING_SETTLE_S
 # is followed to within this on every joint (measured 0.07-0.19 degrees, gravity palm up).
 TRACKING_TOL_DEG = 0.5
 TRACKING_SETTLE_S = 0.5
-
-
-# ------------------------------------------------------------------------------------ scene
-
-
-def build_scene_spec(
-    config: HandConfig,
-    *,
-    gravity: str = "palm_up",
-    joint_damping: float | None = SCENE_JOINT_DAMPING,
-    kp: float | None = SCENE_KP,
-    customize: Callable[[mujoco.MjSpec], None] | None = None,
-) -> mujoco.MjSpec:
-    """The hand MJCF with lights, a front camera and the chosen gravity, as an editable spec.
-
-    ``customize`` may add bodies (objects, markers) before compiling.
-    """
-    if gravity not in GRAVITY:
-        raise ValueError(f"gravity {gravity!r} is not one of {sorted(GRAVITY)}")
-    spec = mujoco.MjSpec.from_string(build_mjcf(config))
-    spec.option.gravity = GRAVITY[gravity]
-    if joint_damping is not None:
-        for joint in spec.joints:
-            joint.damping = [joint_damping, 0.0, 0.0]  # MuJoCo 3.4: damping polynomial
-    if kp is not None:
-        for actuator in spec.actuators:  # a position actuator: force = kp (ctrl - q)
-            actuator.gainprm[0] = kp
-            actuator.biasprm[1] = -kp
-    spec.visual.global_.offwidth = 640
-    spec.visual.global_.offheight = 480
-    # Without a GPU, EGL renders in software: shadows and multisampling made a 128x96 frame
-    # take 250 ms here; without them it takes 11-15 ms.
-    spec.visual.quality.offsamples = 0
-    spec.add_texture(
-        name="sky",
-        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-        rgb1=[0.55, 0.65, 0.8],
-        rgb2=[0.1, 0.12, 0.18],
-        width=256,
-        height=1536,
-    )
-    world = spec.worldbody
-    # Both cameras frame the open hand (about 0.3 m tall, thumb out to +y) with some margin.
-    # "front" looks at the palm side (from +x), image right = thumb side (+y), image up = +z.
-    world.add_camera(
-        name=DEFAULT_CAMERA, pos=[0.45, 0.05, 0.14], fovy=45.0, xyaxes=[0, 1, 0, 0, 0, 1]
-    )
-    world.add_camera(name="side", pos=[0.03, -0.42, 0.14], fovy=45.0, xyaxes=[1, 0, 0, 0, 0, 1])
-    directional = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
-    world.add_light(name="key", pos=[0.6, 0.2, 0.5], dir=[-0.7, -0.2, -0.5], type=directional)
-    world.add_light(
-        name="fill",
-        pos=[0.3, -0.4, 0.3],
-        dir=[-0.4, 0.7, -0.3],
-        type=directional,
-        diffuse=[0.4, 0.4, 0.4],
-    )
-    for light in spec.lights:
-        light.castshadow = False
-    if customize is not None:
-        customize(spec)
-    return spec
 
 
 class HandSim:
@@ -143,7 +71,9 @@ class HandSim:
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.control_hz = float(control_hz)
-        self.n_substeps = max(1, math.ceil(1.0 / (control_hz * MAX_TIMESTEP) - 1e-9))
+        # The control period in an integer number of steps no longer than the model's own.
+        max_step = self.model.opt.timestep
+        self.n_substeps = max(1, math.ceil(1.0 / (control_hz * max_step) - 1e-9))
         self.model.opt.timestep = 1.0 / (control_hz * self.n_substeps)
         m = self.model
         self.qadr = np.array([m.joint(n).qposadr[0] for n in self.names])
