@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dexhand.teleop.keypoints import thumb_tip_distances
 from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.sources import make_source
 from dexhand.teleop.synthetic_hand import (
@@ -13,7 +14,6 @@ from dexhand.teleop.synthetic_hand import (
     TRANSITION,
     SyntheticHand,
     SyntheticSource,
-    tip_distances,
 )
 
 SEEDS = range(6)
@@ -27,11 +27,11 @@ def hands():
 def test_pinches_touch_and_open_hands_stay_open(hands):
     for hand in hands:
         for gesture, finger in PINCH_FINGER.items():
-            d = tip_distances(hand.keypoints(gesture))
+            d = thumb_tip_distances(hand.keypoints(gesture))
             assert d[finger] < 0.008, (hand.seed, gesture, d[finger])
             others = [d[f] for f in ("index", "middle", "ring") if f != finger]
             assert min(others) > 0.025, (hand.seed, gesture, others)  # only that finger
-        assert min(tip_distances(hand.keypoints("open")).values()) > 0.05
+        assert min(thumb_tip_distances(hand.keypoints("open")).values()) > 0.05
 
 
 def test_fist_curls_every_finger(hands):
@@ -42,7 +42,7 @@ def test_fist_curls_every_finger(hands):
             reach_fist = np.linalg.norm(fist_kp[tip] - fist_kp[0])
             assert reach_fist < 0.65 * reach_open, (hand.seed, tip)
         # no pinch in a fist: the thumb rests on the middle phalanges, not on a fingertip
-        assert min(tip_distances(fist_kp)[f] for f in ("index", "middle", "ring")) > 0.02
+        assert min(thumb_tip_distances(fist_kp)[f] for f in ("index", "middle", "ring")) > 0.02
 
 
 def test_sizes_vary_like_human_hands(hands):
@@ -78,7 +78,7 @@ def test_sequence_labels_and_smooth_transitions():
     step = np.linalg.norm(np.diff(seq.keypoints, axis=0), axis=-1).max()
     assert step < 0.025
     palm = to_palm(seq.keypoints)
-    d = tip_distances(palm)["index"][14:28]  # open -> pinch_index
+    d = thumb_tip_distances(palm)["index"][14:28]  # open -> pinch_index
     assert d[0] > 0.05 and d[-1] < 0.008 and (np.diff(d) < 1e-9).all()
 
 

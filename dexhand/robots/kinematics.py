@@ -228,6 +228,16 @@ class HandKinematics:
         parts = zip(self.names, self.chains, self.split(q), strict=True)
         return {n: c.frames(qc) for n, c, qc in parts}
 
+    def thumb_gaps(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Thumb-tip-to-fingertip distances (m) of every non-thumb chain; q (..., 16) rad."""
+        tips = self.fingertips(q)
+        thumb = tips[..., self.names.index("thumb"), :]
+        return {
+            n: np.linalg.norm(tips[..., i, :] - thumb, axis=-1)
+            for i, n in enumerate(self.names)
+            if n != "thumb"
+        }
+
     def fingertips(self, q: np.ndarray) -> np.ndarray:
         """Fingertip positions (..., n_chains, 3) in palm coordinates, metres."""
         q = np.asarray(q, dtype=float)

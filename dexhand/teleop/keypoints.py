@@ -12,6 +12,7 @@ writes (``fps``, ``detected``, ...).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -67,3 +68,17 @@ def load_keypoints(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
     side = path.with_name(path.name + ".json")
     meta = json.loads(side.read_text()) if side.is_file() else {}
     return kp.astype(float), meta
+
+
+def thumb_tip_distances(kp: np.ndarray | list) -> dict[str, float] | dict[str, np.ndarray]:
+    """Thumb-tip-to-fingertip distances (m), for index, middle, ring and pinky.
+
+    A (21, 3) nested list takes the plain-float path (the per-frame pinch gates, where numpy's
+    overhead would dominate); an array may be batched, (..., 21, 3).
+    """
+    if isinstance(kp, list):
+        thumb = kp[THUMB_TIP]
+        return {f: math.dist(kp[TIPS[f]], thumb) for f in FINGERS}
+    kp = np.asarray(kp)
+    thumb = kp[..., THUMB_TIP, :]
+    return {f: np.linalg.norm(thumb - kp[..., TIPS[f], :], axis=-1) for f in FINGERS}

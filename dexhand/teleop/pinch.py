@@ -26,7 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, FINGERS, SIZE_PATH, THUMB_TIP, TIPS, WRIST
+from dexhand.teleop.keypoints import (
+    DIGIT_KEYPOINTS,
+    SIZE_PATH,
+    WRIST,
+    thumb_tip_distances,
+)
 
 PINCH_FINGERS = ("index", "middle", "ring")  # the pinky only competes (the robot lacks it)
 
@@ -77,9 +82,8 @@ def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[st
     """Thumb-tip-to-fingertip distances over the hand size, for all four fingers."""
     pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
     size = hand_size(pts) if size is None else size
-    thumb = pts[THUMB_TIP]
     scale = 1.0 / max(size, 1e-9)
-    return {f: math.dist(pts[TIPS[f]], thumb) * scale for f in FINGERS}
+    return {f: d * scale for f, d in thumb_tip_distances(pts).items()}
 
 
 def pinch_activations(

@@ -30,7 +30,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from dexhand.teleop.hand_pose import HandPose
-from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, FINGERS, THUMB_TIP, TIPS
+from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, FINGERS, thumb_tip_distances
 
 GESTURES: tuple[str, ...] = ("open", "fist", "pinch_index", "pinch_middle", "pinch_ring")
 PINCH_FINGER: dict[str, str] = {
@@ -257,10 +257,10 @@ class SyntheticHand:
     def _check(self) -> None:
         """Fail loudly if a sampled hand cannot make the gestures geometrically."""
         for gesture, finger in PINCH_FINGER.items():
-            d = tip_distances(self.keypoints(gesture))[finger]
+            d = thumb_tip_distances(self.keypoints(gesture))[finger]
             if d > 0.01:
                 raise RuntimeError(f"seed {self.seed}: {gesture} leaves a {d * 1000:.1f} mm gap")
-        open_d = min(tip_distances(self.keypoints("open")).values())
+        open_d = min(thumb_tip_distances(self.keypoints("open")).values())
         if open_d < 0.05:
             raise RuntimeError(f"seed {self.seed}: open hand thumb within {open_d * 1000:.0f} mm")
 
@@ -348,14 +348,6 @@ class SyntheticHand:
             poses[:, :3, :3] = base[:3, :3] @ rot
             poses[:, :3, 3] += motion * 0.04 * wave[:, 3:]
         return poses
-
-
-def tip_distances(keypoints: np.ndarray) -> dict[str, np.ndarray]:
-    """Thumb-tip-to-fingertip distances (m) for index, middle, ring, pinky; (..., 21, 3) in."""
-    kp = np.asarray(keypoints)
-    return {
-        f: np.linalg.norm(kp[..., THUMB_TIP, :] - kp[..., TIPS[f], :], axis=-1) for f in FINGERS
-    }
 
 
 class SyntheticSource:

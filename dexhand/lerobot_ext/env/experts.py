@@ -88,9 +88,8 @@ def thumb_gaps(q_deg: np.ndarray, hand: HandConfig | None = None) -> dict[str, f
     q = np.radians(np.asarray(q_deg, dtype=float))
     if q.shape != (n,):
         raise ValueError(f"expected {n} joint angles, got shape {q.shape}")
-    kin = HandKinematics(hand)
-    tips = {c.spec.name: c.frames(q[4 * i : 4 * i + 4])[4, :3, 3] for i, c in enumerate(kin.chains)}
-    return {f: float(np.linalg.norm(tips[f] - tips[THUMB])) for f in PINCH_TASKS.values()}
+    gaps = HandKinematics(hand).thumb_gaps(q)
+    return {f: float(gaps[f]) for f in PINCH_TASKS.values()}
 
 
 # Caging grasp over the cube (degrees per chain: mcp_flex, mcp_abd, pip, dip; thumb: cmc_abd,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dexhand.robots.kinematics import HandKinematics
 from dexhand.teleop.keypoints import TIPS, WRIST
 from dexhand.teleop.pinch import PINCH_FINGERS
 from dexhand.teleop.retarget.retargeter import Retargeter
@@ -31,6 +32,5 @@ def fingertip_errors_mm(
 
 def thumb_gaps_mm(q: np.ndarray, retargeter: Retargeter) -> dict[str, np.ndarray]:
     """Robot thumb-tip-to-fingertip distances (mm) for index, middle, ring; q (..., 16) rad."""
-    pts = retargeter.robot_points(q)
-    thumb = pts["thumb"][..., TIP_FRAME, :]
-    return {f: np.linalg.norm(pts[f][..., TIP_FRAME, :] - thumb, axis=-1) for f in PINCH_FINGERS}
+    gaps = HandKinematics(retargeter.hand).thumb_gaps(q)
+    return {f: 1000.0 * gaps[f] for f in PINCH_FINGERS}
