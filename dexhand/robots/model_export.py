@@ -20,22 +20,16 @@ simulation (:mod:`dexhand.robots.sim_scene`) compiles this same spec with a scen
 
 from __future__ import annotations
 
-import os
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
-if not os.environ.get("DISPLAY"):
-    # MuJoCo picks its GL backend when it is first imported: headless rendering needs EGL,
-    # whichever of the sim modules a process imports first.
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from dexhand.robots.hand_config import ChainSpec, HandConfig  # noqa: E402
 from dexhand.robots.kinematics import ChainKinematics  # noqa: E402
+from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ env see the same dynamics.
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -25,11 +24,6 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-if not os.environ.get("DISPLAY"):
-    # MuJoCo picks its GL backend when it is first imported: headless rendering needs EGL.
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from lerobot.robots import Robot, RobotConfig  # noqa: E402
 from lerobot.utils.decorators import (  # noqa: E402
@@ -38,6 +32,7 @@ from lerobot.utils.decorators import (  # noqa: E402
 )
 
 from dexhand.robots.hand_config import HandConfig, load_hand_config  # noqa: E402
+from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
 from dexhand.robots.sim_scene import (  # noqa: E402, F401 (re-exported for the env and configs)
     CAMERAS,

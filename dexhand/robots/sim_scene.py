@@ -8,18 +8,11 @@ it drops falls freely (the task suite measures how far).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
-
-if not os.environ.get("DISPLAY"):
-    # MuJoCo picks its GL backend when it is first imported: headless rendering needs EGL,
-    # whichever of the sim modules a process imports first.
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
 
 from dexhand.robots.hand_config import HandConfig  # noqa: E402
 from dexhand.robots.model_export import build_hand_spec  # noqa: E402
+from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 
 # Gravity in palm coordinates. "palm_up": the palm normal (+x) points up, so an object can rest
 # on the palm; "fingers_up": the MJCF's own frame (world z = palm z).

@@ -13,16 +13,10 @@ present position by default, joint limits, NaN/inf rejected). Episodes time out 
 
 from __future__ import annotations
 
-import os
-
-if not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; an explicit choice wins
-
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 from gymnasium.envs.registration import register, registry  # noqa: E402
@@ -38,6 +32,7 @@ from dexhand.lerobot_ext.tasks import (  # noqa: E402
     get_task,
 )
 from dexhand.robots.hand_config import load_hand_config  # noqa: E402
+from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import check_finite, safe_command, validate_options  # noqa: E402
 from dexhand.robots.sim_robot import DEFAULT_CAMERA, HandSim, build_scene_spec  # noqa: E402
 from dexhand.robots.sim_scene import CUBE, CUBE_X, CUBE_Z, add_cube  # noqa: E402
