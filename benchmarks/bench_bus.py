@@ -90,10 +90,10 @@ def bench_protocol(protocol: str, cal_dir: Path) -> dict:
     from lerobot.motors.dynamixel import DynamixelMotorsBus
     from lerobot.motors.feetech import FeetechMotorsBus
 
-    from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
-    from dexhand.robots.hand_config import load_hand_config
-    from dexhand.robots.servo_bus import make_bus
-    from dexhand.robots.servo_protocol import FEETECH_PROTOCOL
+    from dexhand.robots.bus.checked_bus import make_bus
+    from dexhand.robots.bus.protocol import FEETECH_PROTOCOL
+    from dexhand.robots.model.hand_config import load_hand_config
+    from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
 
     hand = load_hand_config()
     model = hand.servos[protocol].model

@@ -6,9 +6,9 @@ import time
 
 import numpy as np
 
-from dexhand.robots.hand_config import load_hand_config
-from dexhand.robots.kinematics import HandKinematics
-from dexhand.robots.workspace import WorkspaceParams, analyze
+from dexhand.robots.analysis.workspace import WorkspaceParams, analyze
+from dexhand.robots.model.hand_config import load_hand_config
+from dexhand.robots.model.kinematics import HandKinematics
 
 
 def _rate(fn, batch: int, min_time: float = 0.3) -> float:

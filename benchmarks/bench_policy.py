@@ -19,7 +19,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
 from dexhand.policies.configuration_dexbc import DexBCConfig
 from dexhand.policies.modeling_dexbc import DexBCPolicy
-from dexhand.robots.hand_config import load_hand_config
+from dexhand.robots.model.hand_config import load_hand_config
 
 TASKS = list(PINCH_TASK_NAMES)
 N_JOINTS = len(load_hand_config().joint_names)

@@ -30,7 +30,7 @@ def _rate(fn: Callable[[], None], seconds: float = 1.5, min_calls: int = 20) -> 
 
 
 def _robot_numbers() -> dict:
-    from dexhand.robots.sim_robot import DexHandSim, DexHandSimConfig
+    from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:

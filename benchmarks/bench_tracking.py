@@ -111,7 +111,7 @@ def bench_loop(source: str, frames: int | None = None, **teleop_options: Any) ->
     from lerobot.scripts.lerobot_teleoperate import teleop_loop
 
     import dexhand.lerobot_ext.registrations as registrations
-    from dexhand.robots.sim_robot import DexHandSimConfig
+    from dexhand.robots.sim.sim_robot import DexHandSimConfig
     from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig, SourceEnded
 
     registrations.register_all()

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dexhand.robots.servo_emulator import ServoEmulator
-from dexhand.robots.servo_protocol import PROTOCOLS
+from dexhand.robots.bus.emulator import ServoEmulator
+from dexhand.robots.bus.protocol import PROTOCOLS
 
 FAST_TIMEOUT_MS = 20.0  # short packet timeout keeps fault tests quick (loaded CI: not less)
 
@@ -46,7 +46,7 @@ def write_true_calibration(emu: ServoEmulator, directory: Path, robot_id: str) -
 @pytest.fixture
 def robot_factory(tmp_path: Path):
     """``make(emu, **config)`` -> a DexHand on the emulator, with its true calibration."""
-    from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
+    from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
 
     robots = []
 

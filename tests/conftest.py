@@ -17,7 +17,7 @@ HAND_VIDEO = SHARED_DATA / "human_hand_video.mp4"
 
 @pytest.fixture(scope="session")
 def hand_config():
-    from dexhand.robots.hand_config import load_hand_config
+    from dexhand.robots.model.hand_config import load_hand_config
 
     return load_hand_config()
 

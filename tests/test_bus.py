@@ -17,7 +17,7 @@ from bus_fixtures import FAST_TIMEOUT_MS, emulator_factory, protocol, random_pos
 from lerobot.motors import Motor, MotorNormMode
 from lerobot.motors.feetech import FeetechMotorsBus
 
-from dexhand.robots.servo_bus import (
+from dexhand.robots.bus.checked_bus import (
     BadReplyError,
     BusError,
     BusOptions,
@@ -27,7 +27,7 @@ from dexhand.robots.servo_bus import (
     ServoStatusError,
     make_bus,
 )
-from dexhand.robots.servo_emulator import FaultSpec
+from dexhand.robots.bus.emulator import FaultSpec
 
 
 def motors_for(emu) -> dict[str, Motor]:

@@ -14,8 +14,8 @@ import pytest
 from bus_fixtures import emulator_factory  # noqa: F401
 from lerobot.motors import Motor, MotorNormMode
 
-from dexhand.robots.servo_bus import BusOptions, ServoStatusError, make_bus
-from dexhand.robots.servo_emulator import FaultSpec, ServoEmulator
+from dexhand.robots.bus.checked_bus import BusOptions, ServoStatusError, make_bus
+from dexhand.robots.bus.emulator import FaultSpec, ServoEmulator
 
 
 def _bus(emu):

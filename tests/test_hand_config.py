@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from dexhand.robots.hand_config import (
+from dexhand.robots.model.hand_config import (
     HandConfigError,
     default_config_path,
     load_hand_config,

@@ -15,9 +15,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dexhand.robots.hand_config import load_hand_config
-from dexhand.robots.kinematics import ChainKinematics, HandKinematics
-from dexhand.robots.model_export import build_mjcf, build_urdf
+from dexhand.robots.model.export import build_mjcf, build_urdf
+from dexhand.robots.model.hand_config import load_hand_config
+from dexhand.robots.model.kinematics import ChainKinematics, HandKinematics
 
 TIPS = ("index_tip", "middle_tip", "ring_tip", "thumb_tip")
 

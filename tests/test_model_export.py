@@ -11,10 +11,10 @@ import pytest
 import yaml
 
 from dexhand.lerobot_ext.cli import main
-from dexhand.robots.hand_config import HandConfigError, default_config_path, parse_hand_config
-from dexhand.robots.model_export import build_mjcf, build_urdf
-from dexhand.robots.sim_robot import DexHandSim, DexHandSimConfig
-from dexhand.robots.sim_scene import add_cube, build_scene_spec
+from dexhand.robots.model.export import build_mjcf, build_urdf
+from dexhand.robots.model.hand_config import HandConfigError, default_config_path, parse_hand_config
+from dexhand.robots.sim.scene import add_cube, build_scene_spec
+from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
 
 def test_urdf_names_and_limits_equal_config(hand_config, tmp_path):
@@ -40,7 +40,7 @@ def test_urdf_names_and_limits_equal_config(hand_config, tmp_path):
 def _pin_order(model, values):
     out = np.zeros(model.nq)
     names = list(model.names)
-    from dexhand.robots.hand_config import load_hand_config
+    from dexhand.robots.model.hand_config import load_hand_config
 
     for name, v in zip(load_hand_config().joint_names, values, strict=True):
         out[model.joints[names.index(name)].idx_q] = v

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from dexhand.robots.kinematics import ChainKinematics, LeanChain
+from dexhand.robots.model.kinematics import ChainKinematics, LeanChain
 from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.pinch import PinchThresholds, pinch_activations
 from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config

@@ -22,15 +22,15 @@ from bus_fixtures import (  # noqa: F401
     write_true_calibration,
 )
 
-from dexhand.robots.calibration import CalibrationError
-from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
-from dexhand.robots.servo_bus import (
+from dexhand.robots.bus.checked_bus import (
     BadReplyError,
     NoReplyError,
     PortLostError,
     ServoStatusError,
 )
-from dexhand.robots.servo_emulator import FAULT_KINDS, FaultSpec
+from dexhand.robots.bus.emulator import FAULT_KINDS, FaultSpec
+from dexhand.robots.real.calibration import CalibrationError
+from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
 
 
 def positions(obs: dict, robot) -> np.ndarray:

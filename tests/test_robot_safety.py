@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 from bus_fixtures import emulator_factory, protocol, robot_factory, tick_deg  # noqa: F401
 
-from dexhand.robots.dexhand_robot import DexHand, DexHandConfig
-from dexhand.robots.servo_emulator import ServoEmulator
+from dexhand.robots.bus.emulator import ServoEmulator
+from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
 
 FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
 THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]

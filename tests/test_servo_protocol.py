@@ -6,8 +6,8 @@ import pytest
 from bus_fixtures import FAST_TIMEOUT_MS, emulator_factory  # noqa: F401
 from lerobot.motors import Motor, MotorNormMode
 
-from dexhand.robots.servo_bus import BusOptions, ServoStatusError, make_bus
-from dexhand.robots.servo_emulator import FaultSpec
+from dexhand.robots.bus.checked_bus import BusOptions, ServoStatusError, make_bus
+from dexhand.robots.bus.emulator import FaultSpec
 
 # Written from the manuals (not imported): Feetech status byte, Dynamixel Hardware_Error_Status.
 FEETECH_BITS = {"voltage", "angle_sensor", "overheat", "overcurrent", "overload"}

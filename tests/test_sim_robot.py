@@ -14,7 +14,7 @@ from lerobot.robots.utils import make_robot_from_config
 from lerobot.utils.errors import DeviceNotConnectedError
 
 from dexhand.robots.safety import safe_command
-from dexhand.robots.sim_robot import DexHandSim, DexHandSimConfig
+from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
 # The stated tracking tolerance (README, sim_robot.TRACKING_TOL_DEG): a pose reached by a
 # contact-free move and held 0.5 s is followed to within 0.5 degrees on every joint. Written

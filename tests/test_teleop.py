@@ -48,7 +48,7 @@ def fist_clip() -> np.ndarray:
 
 
 def test_actions_are_the_robots_keys_in_limits_and_finite(hand_config):
-    from dexhand.robots.sim_robot import DexHandSim, DexHandSimConfig
+    from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
     teleop = _teleop(source="synthetic:1", dropout=0.2)
     expected = [f"{n}.pos" for n in hand_config.joint_names]

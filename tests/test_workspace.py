@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-import dexhand.robots.workspace as workspace
+import dexhand.robots.analysis.workspace as workspace
 from dexhand.lerobot_ext.cli import main
-from dexhand.robots.hand_config import load_hand_config
-from dexhand.robots.workspace import (
+from dexhand.robots.analysis.workspace import (
     WorkspaceParams,
     alpha_shape,
     analyze,
     thumb_sensitivity,
     voxel_occupancy,
 )
+from dexhand.robots.model.hand_config import load_hand_config
 
 # The README's table (10^6 samples, seed 0, convention table): convex-hull volume (cm^3),
 # Q_L of the hull, voxel volume (cm^3, 5 mm) and void fraction, per chain.

@@ -16,7 +16,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from dexhand.lerobot_ext.tasks import PINCH_TASKS, THUMB
-from dexhand.robots.hand_config import load_hand_config
+from dexhand.robots.model.hand_config import load_hand_config
 
 TOY_TASKS: tuple[str, ...] = tuple(PINCH_TASKS)
 

@@ -5,8 +5,8 @@ import importlib
 # Modules whose import runs a ``@XConfig.register_subclass`` decorator. A failing import
 # raises: a half-registered plugin would make lerobot's CLIs reject our types confusingly.
 REGISTERING_MODULES = (
-    "dexhand.robots.dexhand_robot",
-    "dexhand.robots.sim_robot",
+    "dexhand.robots.real.dexhand_robot",
+    "dexhand.robots.sim.sim_robot",
     "dexhand.teleop.config_gesture_teleop",
     "dexhand.lerobot_ext.env",
     "dexhand.policies.configuration_dexbc",

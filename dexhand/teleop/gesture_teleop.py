@@ -23,7 +23,7 @@ import numpy as np
 from lerobot.teleoperators import Teleoperator
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
-from dexhand.robots.hand_config import load_hand_config
+from dexhand.robots.model.hand_config import load_hand_config
 from dexhand.teleop.config_gesture_teleop import DexHandGestureConfig
 from dexhand.teleop.filters import make_filter
 from dexhand.teleop.hand_pose import HandPose, HandPoseSource

@@ -8,9 +8,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from dexhand.robots.hand_config import load_hand_config
-from dexhand.robots.workspace import WorkspaceParams, analysis_chains, analyze
-from dexhand.robots.workspace_report import write_reports
+from dexhand.robots.analysis.report import write_reports
+from dexhand.robots.analysis.workspace import WorkspaceParams, analysis_chains, analyze
+from dexhand.robots.model.hand_config import load_hand_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:

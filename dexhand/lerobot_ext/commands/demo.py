@@ -30,9 +30,9 @@ from tqdm import tqdm
 from dexhand.lerobot_ext.commands.pipeline_common import offline_defaults, resolve_dataset
 from dexhand.lerobot_ext.tasks import FPS
 from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES as PINCH_TASKS
-from dexhand.robots.hand_config import load_hand_config
-from dexhand.robots.workspace import WorkspaceParams, analysis_chains, analyze
-from dexhand.robots.workspace_report import write_reports
+from dexhand.robots.analysis.report import write_reports
+from dexhand.robots.analysis.workspace import WorkspaceParams, analysis_chains, analyze
+from dexhand.robots.model.hand_config import load_hand_config
 
 VIDEO_TASK = PINCH_TASKS[0]  # the task of the rendered rollout
 # The synthetic human: a short open hand, then the pinch, held to the end of the episode.

@@ -16,8 +16,8 @@ import sys
 import threading
 from pathlib import Path
 
-from dexhand.robots.servo_emulator import FAULT_KINDS, FaultSpec, ServoEmulator
-from dexhand.robots.servo_protocol import PROTOCOLS
+from dexhand.robots.bus.emulator import FAULT_KINDS, FaultSpec, ServoEmulator
+from dexhand.robots.bus.protocol import PROTOCOLS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         faults = build_faults(args)
         hand = None
         if args.hand_config is not None:
-            from dexhand.robots.hand_config import load_hand_config
+            from dexhand.robots.model.hand_config import load_hand_config
 
             hand = load_hand_config(args.hand_config)
         emu = ServoEmulator(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dexhand.robots.hand_config import load_hand_config
-from dexhand.robots.model_export import build_mjcf, build_urdf
+from dexhand.robots.model.export import build_mjcf, build_urdf
+from dexhand.robots.model.hand_config import load_hand_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:

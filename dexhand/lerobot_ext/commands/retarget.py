@@ -64,7 +64,7 @@ def retarget_sequence(
 
 
 def run(args: argparse.Namespace) -> int:
-    from dexhand.robots.hand_config import load_hand_config
+    from dexhand.robots.model.hand_config import load_hand_config
     from dexhand.teleop.keypoints import load_keypoints
     from dexhand.teleop.retarget.config import load_retarget_config
     from dexhand.teleop.retarget.retargeter import Retargeter

@@ -12,9 +12,9 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from dexhand.lerobot_ext.env.hand_env import ENV_STATE_DIM, gym_id
 from dexhand.lerobot_ext.tasks import EPISODE_STEPS, FPS, TASKS, check_task
-from dexhand.robots.hand_config import load_hand_config
+from dexhand.robots.model.hand_config import load_hand_config
 from dexhand.robots.safety import validate_options
-from dexhand.robots.sim_robot import DEFAULT_CAMERA
+from dexhand.robots.sim.sim_robot import DEFAULT_CAMERA
 
 # The module lerobot imports when a gym id is missing (EnvConfig.create_envs): importing it
 # registers DexHand/<task>-v0 for every task.

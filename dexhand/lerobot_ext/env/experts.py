@@ -14,8 +14,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from dexhand.lerobot_ext.tasks import EPISODE_STEPS, PINCH_TASKS, THUMB, get_task
-from dexhand.robots.hand_config import HandConfig, load_hand_config
-from dexhand.robots.kinematics import HandKinematics
+from dexhand.robots.model.hand_config import HandConfig, load_hand_config
+from dexhand.robots.model.kinematics import HandKinematics
 
 
 @lru_cache(maxsize=16)

@@ -31,11 +31,11 @@ from dexhand.lerobot_ext.tasks import (  # noqa: E402
     THUMB,
     get_task,
 )
-from dexhand.robots.hand_config import load_hand_config  # noqa: E402
+from dexhand.robots.model.hand_config import load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import check_finite, safe_command, validate_options  # noqa: E402
-from dexhand.robots.sim_robot import DEFAULT_CAMERA, HandSim, build_scene_spec  # noqa: E402
-from dexhand.robots.sim_scene import CUBE, CUBE_X, CUBE_Z, add_cube  # noqa: E402
+from dexhand.robots.sim.scene import CUBE, CUBE_X, CUBE_Z, add_cube  # noqa: E402
+from dexhand.robots.sim.sim_robot import DEFAULT_CAMERA, HandSim, build_scene_spec  # noqa: E402
 
 GYM_NAMESPACE = "DexHand"
 ENV_STATE_DIM = 24

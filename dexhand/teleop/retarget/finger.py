@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dexhand.robots.kinematics import LeanChain
+from dexhand.robots.model.kinematics import LeanChain
 from dexhand.teleop.retarget.config import RetargetConfig
 from dexhand.teleop.retarget.solver import GroupProblem
 from dexhand.teleop.retarget.terms import Term

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dexhand.robots.kinematics import HandKinematics
+from dexhand.robots.model.kinematics import HandKinematics
 from dexhand.teleop.keypoints import TIPS, WRIST
 from dexhand.teleop.pinch import PINCH_FINGERS
 from dexhand.teleop.retarget.retargeter import Retargeter

@@ -27,7 +27,7 @@ DoF). The package's modules, one job each:
 - this module: the facade (hand size and alpha, pinch activations, the groups of a frame);
 - :mod:`.metrics`: fingertip errors and thumb gaps for benchmarks and tests.
 
-The FK is :class:`dexhand.robots.kinematics.LeanChain` (one configuration in plain floats)
+The FK is :class:`dexhand.robots.model.kinematics.LeanChain` (one configuration in plain floats)
 and the palm frame :func:`dexhand.teleop.palm_frame.to_palm`.
 
 Speed (about 0.4 ms per frame on an idle core; see benchmarks/bench_retarget.py): most solves
@@ -48,8 +48,8 @@ from typing import Any
 
 import numpy as np
 
-from dexhand.robots.hand_config import HandConfig, load_hand_config
-from dexhand.robots.kinematics import ChainKinematics, LeanChain
+from dexhand.robots.model.hand_config import HandConfig, load_hand_config
+from dexhand.robots.model.kinematics import ChainKinematics, LeanChain
 from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.pinch import PINCH_FINGERS, hand_size, pinch_activations
 from dexhand.teleop.retarget.config import CHAINS, RetargetConfig, load_retarget_config

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dexhand.robots.kinematics import ChainKinematics
+from dexhand.robots.model.kinematics import ChainKinematics
 from dexhand.teleop.retarget.config import PHALANX, RetargetConfig
 from dexhand.teleop.retarget.terms import MM, TIP_FRAME
 

@@ -17,7 +17,7 @@ from operator import sub
 import nlopt
 import numpy as np
 
-from dexhand.robots.kinematics import LeanChain
+from dexhand.robots.model.kinematics import LeanChain
 from dexhand.teleop.retarget.config import RetargetConfig
 from dexhand.teleop.retarget.terms import Term, add_gauss_newton, add_terms
 

@@ -2,8 +2,8 @@
 
 Joint angles are degrees in the hand's convention (``configs/hand``), in servo-ID order, under
 the keys ``<joint>.pos``. The bus is lerobot's own, with checked transactions
-(:mod:`dexhand.robots.servo_bus`); ticks are mapped to degrees by DexHand's calibration
-(:mod:`dexhand.robots.calibration`), not by lerobot's normalisation, whose degree mode ignores
+(:mod:`dexhand.robots.bus.checked_bus`); ticks are mapped to degrees by DexHand's calibration
+(:mod:`dexhand.robots.real.calibration`), not by lerobot's normalisation, whose degree mode ignores
 the drive direction and centres every joint on its range instead of its zero.
 
 Safety, in ``send_action``: the contract of :mod:`dexhand.robots.safety` (joint limits,
@@ -29,7 +29,16 @@ from lerobot.robots import Robot, RobotConfig
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 from lerobot.utils.utils import enter_pressed, move_cursor_up
 
-from dexhand.robots.calibration import (
+from dexhand.robots.bus.checked_bus import (
+    BusOptions,
+    CheckedDynamixelBus,
+    CheckedFeetechBus,
+    PortLostError,
+    make_bus,
+)
+from dexhand.robots.bus.protocol import PROTOCOLS, ticks_per_degree
+from dexhand.robots.model.hand_config import HandConfig, load_hand_config
+from dexhand.robots.real.calibration import (
     CalibrationError,
     JointMap,
     calibration_from_poses,
@@ -39,16 +48,7 @@ from dexhand.robots.calibration import (
     save_calibration,
     validate_calibration,
 )
-from dexhand.robots.hand_config import HandConfig, load_hand_config
 from dexhand.robots.safety import action_targets, step_window, validate_options
-from dexhand.robots.servo_bus import (
-    BusOptions,
-    CheckedDynamixelBus,
-    CheckedFeetechBus,
-    PortLostError,
-    make_bus,
-)
-from dexhand.robots.servo_protocol import PROTOCOLS, ticks_per_degree
 
 logger = logging.getLogger(__name__)
 
@@ -74,7 +74,7 @@ class DexHandConfig(RobotConfig):
     calibration_file: Path | None = None
     # How far a calibrated range may fall short of a joint limit (degrees).
     calibration_tolerance_deg: float = 5.0
-    # Bus robustness (see dexhand.robots.servo_bus).
+    # Bus robustness (see dexhand.robots.bus.checked_bus).
     packet_timeout_ms: float = 50.0
     retries: int = 3
     on_servo_error: str = "raise"

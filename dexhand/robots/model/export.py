@@ -1,6 +1,6 @@
 """The hand as a MuJoCo ``MjSpec`` (saved as MJCF) and as a URDF, built from the hand description.
 
-One body tree per chain, whose frames are the frames of :mod:`dexhand.robots.kinematics` at
+One body tree per chain, whose frames are the frames of :mod:`dexhand.robots.model.kinematics` at
 q = 0, so the models hold no kinematics of their own:
 
 * ``{chain}_base``: the chain's DH base frame, fixed to ``palm``;
@@ -15,7 +15,7 @@ surfaces touch have coincident tip points when they meet head on (what the pinch
 
 The dynamics (servo gain, damping, armature, force and velocity limits) are the hand config's
 ``dynamics`` section; :class:`ModelOptions` holds only geometry and the physics step. The
-simulation (:mod:`dexhand.robots.sim_scene`) compiles this same spec with a scene around it.
+simulation (:mod:`dexhand.robots.sim.scene`) compiles this same spec with a scene around it.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from dexhand.robots.hand_config import ChainSpec, HandConfig  # noqa: E402
-from dexhand.robots.kinematics import ChainKinematics  # noqa: E402
+from dexhand.robots.model.hand_config import ChainSpec, HandConfig  # noqa: E402
+from dexhand.robots.model.kinematics import ChainKinematics  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 
 

@@ -3,9 +3,9 @@
 Same observation and action keys as the servo-bus robot (``<joint>.pos`` in degrees, 16 joints
 in servo-ID order) and the same safety contract (:mod:`dexhand.robots.safety`: joint-limit
 clamp, per-tick maximum step, NaN/inf rejected before anything reaches the actuators). The
-physics model is the hand's spec (:func:`dexhand.robots.model_export.build_hand_spec`, the
+physics model is the hand's spec (:func:`dexhand.robots.model.export.build_hand_spec`, the
 model the MJCF export saves, with the hand config's dynamics) inside the scene of
-:mod:`dexhand.robots.sim_scene` (gravity, lights, cameras, objects).
+:mod:`dexhand.robots.sim.scene` (gravity, lights, cameras, objects).
 
 One ``send_action`` is one control tick: the position targets are set and the physics advances
 by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (``realtime``).
@@ -31,10 +31,10 @@ from lerobot.utils.decorators import (  # noqa: E402
     check_if_not_connected,
 )
 
-from dexhand.robots.hand_config import HandConfig, load_hand_config  # noqa: E402
+from dexhand.robots.model.hand_config import HandConfig, load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
-from dexhand.robots.sim_scene import (  # noqa: E402, F401 (re-exported for the env and configs)
+from dexhand.robots.sim.scene import (  # noqa: E402, F401 (re-exported for the env and configs)
     CAMERAS,
     DEFAULT_CAMERA,
     GRAVITY,

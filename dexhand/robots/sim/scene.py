@@ -1,6 +1,6 @@
 """What a simulated scene adds around the hand: gravity, lights, cameras and objects.
 
-The hand itself, with its dynamics, is :func:`dexhand.robots.model_export.build_hand_spec` (the
+The hand itself, with its dynamics, is :func:`dexhand.robots.model.export.build_hand_spec` (the
 spec the MJCF export saves); this module only adds what a scene adds, like MuJoCo Menagerie's
 ``scene.xml`` around a ``hand.xml``. There is no floor: the hand is fixed in space, and a cube
 it drops falls freely (the task suite measures how far).
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from dexhand.robots.hand_config import HandConfig  # noqa: E402
-from dexhand.robots.model_export import build_hand_spec  # noqa: E402
+from dexhand.robots.model.export import build_hand_spec  # noqa: E402
+from dexhand.robots.model.hand_config import HandConfig  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 
 # Gravity in palm coordinates. "palm_up": the palm normal (+x) points up, so an object can rest

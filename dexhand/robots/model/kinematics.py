@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dexhand.robots.hand_config import ChainSpec, DHRow, HandConfig
+from dexhand.robots.model.hand_config import ChainSpec, DHRow, HandConfig
 
 
 def rot_z(theta: float) -> np.ndarray:

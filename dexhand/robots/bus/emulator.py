@@ -29,7 +29,7 @@ import numpy as np
 from lerobot.motors.dynamixel import tables as dxl_tables
 from lerobot.motors.feetech import tables as ft_tables
 
-from dexhand.robots.servo_protocol import (
+from dexhand.robots.bus.protocol import (
     BROADCAST,
     DXL_ALERT,
     DXL_ERR_ACCESS,
@@ -334,7 +334,7 @@ class ServoEmulator:
         if protocol not in PROTOCOLS:
             raise ValueError(f"unknown protocol {protocol!r}; choose from {', '.join(PROTOCOLS)}")
         if hand is None:
-            from dexhand.robots.hand_config import load_hand_config
+            from dexhand.robots.model.hand_config import load_hand_config
 
             hand = load_hand_config()
         self.protocol = protocol

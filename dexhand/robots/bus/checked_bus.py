@@ -32,7 +32,7 @@ from lerobot.motors.dynamixel import DynamixelMotorsBus
 from lerobot.motors.feetech import FeetechMotorsBus
 
 from dexhand.lerobot_ext import compat
-from dexhand.robots.servo_protocol import (
+from dexhand.robots.bus.protocol import (
     DXL_ALERT,
     DYNAMIXEL_ERRORS,
     DYNAMIXEL_HW_ERROR_BITS,

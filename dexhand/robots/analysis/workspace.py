@@ -23,8 +23,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, Delaunay
 
-from dexhand.robots.hand_config import ChainSpec, HandConfig
-from dexhand.robots.kinematics import ChainKinematics
+from dexhand.robots.model.hand_config import ChainSpec, HandConfig
+from dexhand.robots.model.kinematics import ChainKinematics
 
 # The paper's printed values (cm^3, cm).
 PAPER = {

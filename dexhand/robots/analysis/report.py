@@ -7,9 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dexhand.robots.hand_config import HandConfig
-from dexhand.robots.kinematics import ChainKinematics
-from dexhand.robots.workspace import PAPER, ChainWorkspace, WorkspaceParams, thumb_sensitivity
+from dexhand.robots.analysis.workspace import (
+    PAPER,
+    ChainWorkspace,
+    WorkspaceParams,
+    thumb_sensitivity,
+)
+from dexhand.robots.model.hand_config import HandConfig
+from dexhand.robots.model.kinematics import ChainKinematics
 
 LABELS = {"finger": "finger", "thumb": "thumb", "c_hand_finger": "C-Hand finger*"}
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from lerobot.motors import MotorCalibration
 
-from dexhand.robots.hand_config import HandConfig
+from dexhand.robots.model.hand_config import HandConfig
 
 FIELDS = ("id", "drive_mode", "homing_offset", "range_min", "range_max")
 MIN_POSE_MOVE_DEG = 3.0  # the positive pose must move each joint at least this far

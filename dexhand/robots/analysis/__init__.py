@@ -1,0 +1,1 @@
+"""The paper's kinematic analysis: Monte-Carlo workspaces, volumes, SLI, voids, and reports."""

@@ -1,0 +1,1 @@
+"""The hand model: the validated hand description, forward kinematics, URDF/MJCF export."""
