@@ -90,7 +90,7 @@ def bench_protocol(protocol: str, cal_dir: Path) -> dict:
     from lerobot.motors.dynamixel import DynamixelMotorsBus
     from lerobot.motors.feetech import FeetechMotorsBus
 
-    from dexhand.robots.bus.checked_bus import make_bus
+    from dexhand.robots.bus.factory import make_bus
     from dexhand.robots.bus.protocol import FEETECH_PROTOCOL
     from dexhand.robots.model.hand_config import load_hand_config
     from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig

@@ -17,17 +17,17 @@ from bus_fixtures import FAST_TIMEOUT_MS, emulator_factory, protocol, random_pos
 from lerobot.motors import Motor, MotorNormMode
 from lerobot.motors.feetech import FeetechMotorsBus
 
-from dexhand.robots.bus.checked_bus import (
+from dexhand.robots.bus.checked_bus import BusOptions
+from dexhand.robots.bus.emulator import FaultSpec
+from dexhand.robots.bus.errors import (
     BadReplyError,
     BusError,
-    BusOptions,
     MissingMotorsError,
     NoReplyError,
     PortLostError,
     ServoStatusError,
-    make_bus,
 )
-from dexhand.robots.bus.emulator import FaultSpec
+from dexhand.robots.bus.factory import make_bus
 
 
 def motors_for(emu) -> dict[str, Motor]:

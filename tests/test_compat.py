@@ -19,7 +19,8 @@ def test_bus_overrides_are_real_overrides():
     """Each listed hook exists on lerobot's MotorsBus and our checked bus replaces it."""
     from lerobot.motors.motors_bus import MotorsBus
 
-    from dexhand.robots.bus.checked_bus import CheckedDynamixelBus, CheckedFeetechBus
+    from dexhand.robots.bus.dynamixel import CheckedDynamixelBus
+    from dexhand.robots.bus.feetech import CheckedFeetechBus
 
     for name in compat.BUS_OVERRIDES:
         base = inspect.signature(getattr(MotorsBus, name))

@@ -14,8 +14,10 @@ import pytest
 from bus_fixtures import emulator_factory  # noqa: F401
 from lerobot.motors import Motor, MotorNormMode
 
-from dexhand.robots.bus.checked_bus import BusOptions, ServoStatusError, make_bus
+from dexhand.robots.bus.checked_bus import BusOptions
 from dexhand.robots.bus.emulator import FaultSpec, ServoEmulator
+from dexhand.robots.bus.errors import ServoStatusError
+from dexhand.robots.bus.factory import make_bus
 
 
 def _bus(emu):

@@ -22,13 +22,13 @@ from bus_fixtures import (  # noqa: F401
     write_true_calibration,
 )
 
-from dexhand.robots.bus.checked_bus import (
+from dexhand.robots.bus.emulator import FAULT_KINDS, FaultSpec
+from dexhand.robots.bus.errors import (
     BadReplyError,
     NoReplyError,
     PortLostError,
     ServoStatusError,
 )
-from dexhand.robots.bus.emulator import FAULT_KINDS, FaultSpec
 from dexhand.robots.real.calibration import CalibrationError
 from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
 

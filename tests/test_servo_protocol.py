@@ -6,8 +6,10 @@ import pytest
 from bus_fixtures import FAST_TIMEOUT_MS, emulator_factory  # noqa: F401
 from lerobot.motors import Motor, MotorNormMode
 
-from dexhand.robots.bus.checked_bus import BusOptions, ServoStatusError, make_bus
+from dexhand.robots.bus.checked_bus import BusOptions
 from dexhand.robots.bus.emulator import FaultSpec
+from dexhand.robots.bus.errors import ServoStatusError
+from dexhand.robots.bus.factory import make_bus
 
 # Written from the manuals (not imported): Feetech status byte, Dynamixel Hardware_Error_Status.
 FEETECH_BITS = {"voltage", "angle_sensor", "overheat", "overcurrent", "overload"}

@@ -16,7 +16,7 @@ from typing import Any
 
 LEROBOT_VERSION = "0.6.1"
 
-# MotorsBus template methods that dexhand.robots.bus.checked_bus overrides, with why (the checked
+# MotorsBus template methods that dexhand.robots.bus.lerobot_hooks overrides, with why (the checked
 # bus verifies every reply and maps SDK failures onto the project's errors at these points).
 BUS_OVERRIDES: dict[str, str] = {
     "_connect": "open the port, set the baud rate and check the servos with our own errors",

@@ -1,8 +1,8 @@
-"""lerobot's Feetech and Dynamixel buses, made to never return stale or mismatched data.
+"""Checked transactions, so that lerobot's Feetech and Dynamixel buses never return stale data.
 
 Measured (SPEC §5): when a reply arrives after the packet timeout, its bytes stay in the input
 buffer and lerobot's bus hands them to the *next* request as if they were its answer. The
-subclasses here keep lerobot's classes (calibration helpers, setup-motors, tables) and replace
+checked buses keep lerobot's classes (calibration helpers, setup-motors, tables) and replace
 only the five transaction methods (``ping``, ``_read``, ``_write``, ``_sync_read``,
 ``_sync_write``) with checked ones:
 
@@ -16,6 +16,11 @@ only the five transaction methods (``ping``, ``_read``, ``_write``, ``_sync_read
 * the Feetech SDK's module-global byte order is re-asserted before every transaction, so buses
   of different protocols can live in one process;
 * bytes are encoded and decoded here with an explicit byte order.
+
+The exceptions are in :mod:`dexhand.robots.bus.errors`, lerobot's template methods routed through
+these transactions in :mod:`dexhand.robots.bus.lerobot_hooks`, the two protocol families in
+:mod:`dexhand.robots.bus.feetech` and :mod:`dexhand.robots.bus.dynamixel`, and ``make_bus`` in
+:mod:`dexhand.robots.bus.factory`.
 """
 
 from __future__ import annotations
@@ -27,69 +32,21 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 import serial
-from lerobot.motors import Motor, MotorCalibration
-from lerobot.motors.dynamixel import DynamixelMotorsBus
-from lerobot.motors.feetech import FeetechMotorsBus
 
 from dexhand.lerobot_ext import compat
-from dexhand.robots.bus.protocol import (
-    DXL_ALERT,
-    DYNAMIXEL_ERRORS,
-    DYNAMIXEL_HW_ERROR_BITS,
-    FEETECH_ERROR_BITS,
-    FEETECH_PROTOCOL,
-    PING,
-    PROTOCOLS,
-    READ,
-    WRITE,
-    bit_names,
+from dexhand.robots.bus.errors import (
+    AttemptFailed,
+    BadReplyError,
+    BusError,
+    NoReplyError,
+    PortLostError,
+    ServoStatusError,
 )
+from dexhand.robots.bus.protocol import READ, WRITE
 
 logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
-
-
-class BusError(ConnectionError):
-    """A transaction that failed after all retries; the message names motor and register."""
-
-
-class NoReplyError(BusError):
-    """A motor never answered (dropped, late beyond the timeout, or absent)."""
-
-
-class BadReplyError(BusError):
-    """Replies kept arriving corrupted, truncated, from the wrong motor or out of step."""
-
-
-class PortLostError(BusError):
-    """The serial port itself failed (cable pulled, adapter reset)."""
-
-
-class MissingMotorsError(BusError):
-    """Some configured motors did not answer at connect."""
-
-    def __init__(self, message: str, missing: list[int]):
-        super().__init__(message)
-        self.missing = missing
-
-
-class ServoStatusError(RuntimeError):
-    """A servo answered but flags a fault (overload, overheat, voltage, ...)."""
-
-    def __init__(self, message: str, motor_id: int, flags: list[str]):
-        super().__init__(message)
-        self.motor_id = motor_id
-        self.flags = flags
-
-
-class _AttemptFailed(Exception):
-    """One failed attempt (internal): ``kind`` is 'timeout' or 'bad'."""
-
-    def __init__(self, kind: str, reason: str):
-        super().__init__(reason)
-        self.kind = kind
-        self.reason = reason
 
 
 @dataclass
@@ -250,11 +207,11 @@ class CheckedBusMixin:
         if self._dirty and self.options.guard_ms > 0:
             time.sleep(self.options.guard_ms / 1000.0)
         if ser.in_waiting:
-            raise _AttemptFailed("bad", f"{ser.in_waiting} unexpected bytes after the reply")
+            raise AttemptFailed("bad", f"{ser.in_waiting} unexpected bytes after the reply")
 
     def _transact(self, attempt: Callable[[], T], what: str, motor_ids: list[int]) -> T:
         opts = self.options
-        last: _AttemptFailed | None = None
+        last: AttemptFailed | None = None
         self.stats.transactions += 1
         for n_try in range(1 + opts.retries):
             if n_try:
@@ -264,7 +221,7 @@ class CheckedBusMixin:
                 self._prepare()
                 result = attempt()
                 self._check_trailing(self.port_handler.ser)
-            except _AttemptFailed as err:
+            except AttemptFailed as err:
                 self._dirty = True
                 last = err
                 if err.kind == "timeout":
@@ -300,15 +257,15 @@ class CheckedBusMixin:
         label = self._motor_label(motor_id)
         if comm != self._comm_success:
             if not rx:
-                raise _AttemptFailed("timeout", f"no reply from {label}")
-            raise _AttemptFailed("bad", f"corrupted or truncated reply from {label}")
+                raise AttemptFailed("timeout", f"no reply from {label}")
+            raise AttemptFailed("bad", f"corrupted or truncated reply from {label}")
         rid, error, params = self._parse(rx)
         if rid != motor_id:
             if rid in later:
-                raise _AttemptFailed("timeout", f"no reply from {label} (motor {rid} answered)")
-            raise _AttemptFailed("bad", f"reply from motor {rid} where {label} was expected")
+                raise AttemptFailed("timeout", f"no reply from {label} (motor {rid} answered)")
+            raise AttemptFailed("bad", f"reply from motor {rid} where {label} was expected")
         if len(params) != n_params:
-            raise _AttemptFailed(
+            raise AttemptFailed(
                 "bad", f"reply from {label} has {len(params)} data bytes, expected {n_params}"
             )
         return error, params
@@ -395,260 +352,4 @@ class CheckedBusMixin:
 
     def _send(self, comm: int) -> None:
         if comm != self._comm_success:
-            raise _AttemptFailed(
-                "bad", f"could not send: {self.packet_handler.getTxRxResult(comm)}"
-            )
-
-    # -- lerobot's transaction methods, rerouted ------------------------------------------------
-    def _read(
-        self,
-        address: int,
-        length: int,
-        motor_id: int,
-        *,
-        num_retry: int = 0,
-        raise_on_error: bool = True,
-        err_msg: str = "",
-    ) -> tuple[int, int, int]:
-        try:
-            data = self.read_block(motor_id, address, length, err_msg)
-        except (BusError, ServoStatusError):
-            if raise_on_error:
-                raise
-            return 0, -1, 0
-        return self._from_bytes(data), self._comm_success, 0
-
-    def _write(
-        self,
-        addr: int,
-        length: int,
-        motor_id: int,
-        value: int,
-        *,
-        num_retry: int = 0,
-        raise_on_error: bool = True,
-        err_msg: str = "",
-    ) -> tuple[int, int]:
-        try:
-            self.write_block(motor_id, addr, self._to_bytes(value, length), err_msg)
-        except (BusError, ServoStatusError):
-            if raise_on_error:
-                raise
-            return -1, 0
-        return self._comm_success, 0
-
-    def _sync_read(
-        self,
-        addr: int,
-        length: int,
-        motor_ids: list[int],
-        *,
-        num_retry: int = 0,
-        raise_on_error: bool = True,
-        err_msg: str = "",
-    ) -> tuple[dict[int, int], int]:
-        blocks = self.sync_read_block(motor_ids, addr, length, err_msg)
-        return {id_: self._from_bytes(b) for id_, b in blocks.items()}, self._comm_success
-
-    def _sync_write(
-        self,
-        addr: int,
-        length: int,
-        ids_values: dict[int, int],
-        num_retry: int = 0,
-        raise_on_error: bool = True,
-        err_msg: str = "",
-    ) -> int:
-        self.sync_write_block(
-            addr, length, {i: self._to_bytes(v, length) for i, v in ids_values.items()}
-        )
-        return self._comm_success
-
-    def _connect(self, handshake: bool = True) -> None:
-        """Open the port (errors name it), then the handshake, whose errors stay unwrapped."""
-        try:
-            if not self.port_handler.openPort():
-                raise OSError("the SDK could not open it")
-        except (OSError, serial.SerialException) as err:
-            raise ConnectionError(
-                f"could not open serial port '{self.port}': {err} (is it the right port? "
-                "`lerobot-find-port` lists them; `dexhand emulate` prints an emulated one)"
-            ) from err
-        if handshake:
-            self._handshake()
-
-    def ping(self, motor, num_retry: int = 0, raise_on_error: bool = False) -> int | None:
-        """Model number of one motor, or None when it does not answer."""
-        id_ = self._get_motor_id(motor)
-        try:
-            return self._ping_model(id_)
-        except (BusError, ServoStatusError):
-            if raise_on_error:
-                raise
-            return None
-
-    def _ping_model(self, motor_id: int) -> int:
-        raise NotImplementedError
-
-    def _assert_motors_exist(self) -> None:
-        """Ping every configured motor; one error lists all missing or wrong ones."""
-        expected = {m.id: self.model_number_table[m.model] for m in self.motors.values()}
-        found = {}
-        for id_ in self.ids:
-            model_nb = self.ping(id_)
-            if model_nb is not None:
-                found[id_] = model_nb
-        missing = [id_ for id_ in self.ids if id_ not in found]
-        wrong = {i: (expected[i], n) for i, n in found.items() if expected[i] != n}
-        if not missing and not wrong:
-            return
-        lines = [f"motor check failed on port '{self.port}':"]
-        if missing:
-            labels = ", ".join(self._motor_label(i) for i in missing)
-            lines.append(f"missing motor IDs {missing}: {labels} did not answer a ping")
-        for i, (exp, got) in wrong.items():
-            lines.append(f"{self._motor_label(i)}: model number {got}, expected {exp}")
-        raise MissingMotorsError("\n".join(lines), missing)
-
-
-class CheckedFeetechBus(CheckedBusMixin, FeetechMotorsBus):
-    """FeetechMotorsBus (STS: protocol 0, SCS: protocol 1) with checked transactions."""
-
-    def __init__(
-        self,
-        port: str,
-        motors: dict[str, Motor],
-        calibration: dict[str, MotorCalibration] | None = None,
-        protocol_version: int = 0,
-        options: BusOptions | None = None,
-    ):
-        super().__init__(port, motors, calibration, protocol_version)
-        self._big_endian = protocol_version == 1
-        self.has_sync_read = protocol_version == 0
-        self._init_checks(options)
-
-    def _assert_byte_order(self) -> None:
-        import scservo_sdk as scs
-
-        scs.SCS_SETEND(self.protocol_version)
-
-    def _rx_packet(self) -> tuple[list[int], int]:
-        return self.packet_handler.rxPacket(self.port_handler)
-
-    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
-        return rx[2], rx[4], bytes(rx[5 : 5 + rx[3] - 2])
-
-    def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
-        return [addr] if length is None else [addr, length]
-
-    def _tx_instruction(self, motor_id: int, inst: int, params: list[int]) -> int:
-        packet = [0, 0, motor_id, len(params) + 2, inst, *params, 0]
-        return self.packet_handler.txPacket(self.port_handler, packet)
-
-    def _status_flags(self, motor_id: int, error: int) -> list[str]:
-        flags = bit_names(error, FEETECH_ERROR_BITS)
-        return flags or [f"error byte 0x{error:02x}"]
-
-    def _ping_model(self, motor_id: int) -> int:
-        what = f"ping {self._motor_label(motor_id)}"
-
-        def attempt() -> int:
-            self._send(self._tx_instruction(motor_id, PING, []))
-            self.port_handler.setPacketTimeout(6)
-            return self._receive(motor_id, 0)[0]
-
-        self._handle_status(motor_id, self._transact(attempt, what, [motor_id]), what)
-        return self._from_bytes(self.read_block(motor_id, 3, 2, f"read model number of {what[5:]}"))
-
-    def read_calibration(self) -> dict[str, MotorCalibration]:
-        if self.protocol_version == 0:
-            return super().read_calibration()
-        cal = {}  # SCS: no Homing_Offset register, the offset lives in software
-        for motor, m in self.motors.items():
-            lo = self.read("Min_Position_Limit", motor, normalize=False)
-            hi = self.read("Max_Position_Limit", motor, normalize=False)
-            cal[motor] = MotorCalibration(m.id, 0, 0, int(lo), int(hi))
-        return cal
-
-
-class CheckedDynamixelBus(CheckedBusMixin, DynamixelMotorsBus):
-    """DynamixelMotorsBus (protocol 2.0) with checked transactions."""
-
-    def __init__(
-        self,
-        port: str,
-        motors: dict[str, Motor],
-        calibration: dict[str, MotorCalibration] | None = None,
-        options: BusOptions | None = None,
-    ):
-        super().__init__(port, motors, calibration)
-        self._init_checks(options)
-
-    def _rx_packet(self) -> tuple[list[int], int]:
-        return self.packet_handler.rxPacket(self.port_handler, False)
-
-    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
-        n = (rx[5] | rx[6] << 8) - 4
-        return rx[4], rx[8], bytes(rx[9 : 9 + n])
-
-    def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
-        out = [addr & 0xFF, addr >> 8]
-        return out if length is None else out + [length & 0xFF, length >> 8]
-
-    def _tx_instruction(self, motor_id: int, inst: int, params: list[int]) -> int:
-        n = len(params) + 3
-        packet = [0, 0, 0, 0, motor_id, n & 0xFF, n >> 8, inst, *params, 0, 0]
-        return self.packet_handler.txPacket(self.port_handler, packet)
-
-    def _status_flags(self, motor_id: int, error: int) -> list[str]:
-        flags = []
-        number = error & 0x7F
-        if number:
-            flags.append(DYNAMIXEL_ERRORS.get(number, f"error {number}"))
-        if error & DXL_ALERT:
-            addr, _ = self.model_ctrl_table[self._id_to_model(motor_id)]["Hardware_Error_Status"]
-            try:
-                hw = self._transact(
-                    lambda: self._read_hw_status(motor_id, addr),
-                    f"read Hardware_Error_Status of {self._motor_label(motor_id)}",
-                    [motor_id],
-                )
-            except BusError:
-                hw = 0
-            flags += bit_names(hw, DYNAMIXEL_HW_ERROR_BITS)
-            if not hw:
-                flags.append("hardware alert")
-        return flags
-
-    def _read_hw_status(self, motor_id: int, addr: int) -> int:
-        self._send(self._tx_instruction(motor_id, READ, self._addr_params(addr, 1)))
-        self.port_handler.setPacketTimeout(12)
-        return self._receive(motor_id, 1)[1][0]
-
-    def _ping_model(self, motor_id: int) -> int:
-        what = f"ping {self._motor_label(motor_id)}"
-
-        def attempt() -> tuple[int, bytes]:
-            self._send(self._tx_instruction(motor_id, PING, []))
-            self.port_handler.setPacketTimeout(14)
-            return self._receive(motor_id, 3)
-
-        error, params = self._transact(attempt, what, [motor_id])
-        self._handle_status(motor_id, error, what)
-        return params[0] | params[1] << 8
-
-
-def make_bus(
-    protocol: str,
-    port: str,
-    motors: dict[str, Motor],
-    options: BusOptions | None = None,
-) -> CheckedFeetechBus | CheckedDynamixelBus:
-    """The checked bus for ``protocol`` ('feetech-sts', 'feetech-scs' or 'dynamixel')."""
-    if protocol in FEETECH_PROTOCOL:
-        return CheckedFeetechBus(
-            port, motors, protocol_version=FEETECH_PROTOCOL[protocol], options=options
-        )
-    if protocol == "dynamixel":
-        return CheckedDynamixelBus(port, motors, options=options)
-    raise ValueError(f"unknown bus protocol {protocol!r}; choose from {', '.join(PROTOCOLS)}")
+            raise AttemptFailed("bad", f"could not send: {self.packet_handler.getTxRxResult(comm)}")

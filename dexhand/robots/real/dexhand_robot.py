@@ -29,13 +29,11 @@ from lerobot.robots import Robot, RobotConfig
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 from lerobot.utils.utils import enter_pressed, move_cursor_up
 
-from dexhand.robots.bus.checked_bus import (
-    BusOptions,
-    CheckedDynamixelBus,
-    CheckedFeetechBus,
-    PortLostError,
-    make_bus,
-)
+from dexhand.robots.bus.checked_bus import BusOptions
+from dexhand.robots.bus.dynamixel import CheckedDynamixelBus
+from dexhand.robots.bus.errors import PortLostError
+from dexhand.robots.bus.factory import make_bus
+from dexhand.robots.bus.feetech import CheckedFeetechBus
 from dexhand.robots.bus.protocol import PROTOCOLS, ticks_per_degree
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.real.calibration import (

@@ -1,0 +1,45 @@
+"""The checked bus's exceptions: no reply, bad reply, lost port, missing or faulted servo."""
+
+from __future__ import annotations
+
+
+class BusError(ConnectionError):
+    """A transaction that failed after all retries; the message names motor and register."""
+
+
+class NoReplyError(BusError):
+    """A motor never answered (dropped, late beyond the timeout, or absent)."""
+
+
+class BadReplyError(BusError):
+    """Replies kept arriving corrupted, truncated, from the wrong motor or out of step."""
+
+
+class PortLostError(BusError):
+    """The serial port itself failed (cable pulled, adapter reset)."""
+
+
+class MissingMotorsError(BusError):
+    """Some configured motors did not answer at connect."""
+
+    def __init__(self, message: str, missing: list[int]):
+        super().__init__(message)
+        self.missing = missing
+
+
+class ServoStatusError(RuntimeError):
+    """A servo answered but flags a fault (overload, overheat, voltage, ...)."""
+
+    def __init__(self, message: str, motor_id: int, flags: list[str]):
+        super().__init__(message)
+        self.motor_id = motor_id
+        self.flags = flags
+
+
+class AttemptFailed(Exception):
+    """One failed attempt (internal to the checked bus): ``kind`` is 'timeout' or 'bad'."""
+
+    def __init__(self, kind: str, reason: str):
+        super().__init__(reason)
+        self.kind = kind
+        self.reason = reason
