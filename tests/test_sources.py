@@ -9,17 +9,11 @@ import threading
 import numpy as np
 import pytest
 
+from dexhand.teleop.frames import OpenCVCameraFrames, VideoFileFrames
 from dexhand.teleop.hand_pose import HandPose
 from dexhand.teleop.keypoints import TIPS, load_keypoints
 from dexhand.teleop.palm_frame import palm_size, to_palm
-from dexhand.teleop.sources import (
-    KeypointsFileSource,
-    MediaPipeSource,
-    OpenCVCameraFrames,
-    ThreadedSource,
-    VideoFileFrames,
-    make_source,
-)
+from dexhand.teleop.sources import KeypointsFileSource, MediaPipeSource, ThreadedSource, make_source
 
 
 class ListFrames:

@@ -7,14 +7,8 @@ import pytest
 
 from dexhand.teleop.keypoints import thumb_tip_distances
 from dexhand.teleop.palm_frame import to_palm
-from dexhand.teleop.sources import make_source
-from dexhand.teleop.synthetic_hand import (
-    GESTURES,
-    PINCH_FINGER,
-    TRANSITION,
-    SyntheticHand,
-    SyntheticSource,
-)
+from dexhand.teleop.sources import SyntheticSource, make_source
+from dexhand.teleop.synthetic_hand import GESTURES, PINCH_FINGER, TRANSITION, SyntheticHand
 
 SEEDS = range(6)
 

@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 
 from lerobot.teleoperators import TeleoperatorConfig
 
+from dexhand.teleop.hand_pose import check_hand
+
 SOURCES_HELP = (
     "synthetic[:SEED] | webcam[:INDEX] | realsense[:SERIAL] | video:PATH | keypoints:PATH"
 )
@@ -70,8 +72,7 @@ class DexHandGestureConfig(TeleoperatorConfig):
     source_options: dict[str, bool | int | float | str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.hand not in ("right", "left"):
-            raise ValueError(f"teleop.hand must be 'right' or 'left', got {self.hand!r}")
+        check_hand(self.hand, "teleop.hand")
         if self.model_complexity not in (0, 1):
             raise ValueError(f"teleop.model_complexity must be 0 or 1, got {self.model_complexity}")
         for name in ("hold_s", "ease_s", "reacquire_s"):

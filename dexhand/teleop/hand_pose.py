@@ -10,6 +10,13 @@ import numpy as np
 Handedness = Literal["right", "left"]
 
 
+def check_hand(hand: str, name: str = "hand") -> Handedness:
+    """``hand`` if it is "right" or "left", else a ValueError naming the option ``name``."""
+    if hand not in ("right", "left"):
+        raise ValueError(f"{name} must be 'right' or 'left', got {hand!r}")
+    return hand  # type: ignore[return-value]
+
+
 @dataclass
 class HandPose:
     """One frame of a tracked human hand.

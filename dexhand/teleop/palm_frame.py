@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from dexhand.teleop.hand_pose import check_hand
 from dexhand.teleop.keypoints import INDEX_MCP, MIDDLE_MCP, N_KEYPOINTS, PINKY_MCP, WRIST
 
 _FRAME_POINTS = [WRIST, INDEX_MCP, MIDDLE_MCP, PINKY_MCP]
@@ -38,8 +39,7 @@ def _check(keypoints: np.ndarray, hand: str) -> np.ndarray:
     kp = np.asarray(keypoints, dtype=float)
     if kp.shape[-2:] != (N_KEYPOINTS, 3):
         raise ValueError(f"keypoints must have shape (..., 21, 3), got {kp.shape}")
-    if hand not in ("right", "left"):
-        raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
+    check_hand(hand)
     return kp
 
 

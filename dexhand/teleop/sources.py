@@ -3,7 +3,7 @@
 Public API (stable):
 
 - ``make_source(spec, hand="right", **options) -> HandPoseSource``, ``spec`` one of:
-  ``synthetic`` / ``synthetic:SEED`` (:class:`~dexhand.teleop.synthetic_hand.SyntheticSource`),
+  ``synthetic`` / ``synthetic:SEED`` (:class:`SyntheticSource`),
   ``webcam`` / ``webcam:INDEX`` / ``webcam:/dev/videoN`` (LeRobot ``OpenCVCamera`` + MediaPipe),
   ``realsense`` / ``realsense:SERIAL`` (LeRobot ``RealSenseCamera`` RGB + MediaPipe; needs
   ``pyrealsense2``), ``video:PATH`` (a video file + MediaPipe), ``keypoints:PATH.npy``
@@ -12,9 +12,12 @@ Public API (stable):
   ``loop``, ``seed``); unknown options raise ``TypeError``.
 - ``MediaPipeSource(frames, hand="right", model_complexity=1, mirrored=False, ...)``: runs
   ``mp.solutions.hands`` (bundled model, offline) on RGB frames from any ``FrameReader``
-  (``VideoFileFrames``, ``OpenCVCameraFrames``, ``RealSenseFrames``) and yields metric world
+  (:mod:`dexhand.teleop.frames`: ``VideoFileFrames``, ``OpenCVCameraFrames``,
+  ``RealSenseFrames``) and yields metric world
   keypoints (``multi_hand_world_landmarks``, metres, origin near the hand's centre).
 - ``KeypointsFileSource(path, hand="right", fps=None, loop=False)``.
+- ``SyntheticSource(seed=0, hand="right", dropout=0.0, ...)``: streams a seeded
+  :class:`~dexhand.teleop.synthetic_hand.SyntheticHand` (the demo's default source).
 - ``ThreadedSource(source, drop_old=False)``: runs any source's capture + tracking in a
   background thread (the teleoperator uses it for camera and video sources).
 
@@ -33,185 +36,19 @@ protocol: anything with ``connect``/``read``/``close`` yielding ``HandPose`` wor
 
 from __future__ import annotations
 
-import contextlib
-import queue
-import threading
 import time
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from dexhand.teleop.hand_pose import HandPose, HandPoseSource
+from dexhand.teleop.frames import FrameReader, OpenCVCameraFrames, RealSenseFrames, VideoFileFrames
+from dexhand.teleop.hand_pose import HandPose, HandPoseSource, check_hand
 from dexhand.teleop.keypoints import N_KEYPOINTS, load_keypoints
-from dexhand.teleop.synthetic_hand import SyntheticSource
+from dexhand.teleop.streaming import Producer, pace
+from dexhand.teleop.synthetic_hand import SyntheticHand, SyntheticSequence
 
 _NAN_KP = np.full((N_KEYPOINTS, 3), np.nan)
-
-
-def _check_hand(hand: str) -> str:
-    if hand not in ("right", "left"):
-        raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
-    return hand
-
-
-# -- frame readers ----------------------------------------------------------------------------
-class FrameReader(Protocol):
-    """RGB frames (H, W, 3) uint8; ``read`` returns None at the end of the stream."""
-
-    fps: float
-
-    def open(self) -> None: ...
-
-    def read(self) -> np.ndarray | None: ...
-
-    def close(self) -> None: ...
-
-
-class VideoFileFrames:
-    """Frames of a video file through OpenCV, decoded ahead in a thread (``prefetch``).
-
-    ``realtime`` paces frames at the file's frame rate, like a live camera would.
-    """
-
-    def __init__(self, path: str | Path, realtime: bool = False, prefetch: int = 4) -> None:
-        self.path = Path(path)
-        self.realtime = realtime
-        self.prefetch = prefetch
-        self.fps = 30.0
-        self.frame_count = 0
-        self._cap: Any = None
-        self._queue: queue.Queue[np.ndarray | None] | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._n = 0
-        self._t0 = 0.0
-
-    def open(self) -> None:
-        import cv2
-
-        if not self.path.is_file():
-            raise FileNotFoundError(f"video file not found: {self.path}")
-        self._cap = cv2.VideoCapture(str(self.path))
-        if not self._cap.isOpened():
-            raise RuntimeError(f"OpenCV cannot open video {self.path}")
-        self.fps = float(self._cap.get(cv2.CAP_PROP_FPS)) or 30.0
-        self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        self._n, self._t0 = 0, time.monotonic()
-        if self.prefetch > 0:
-            self._stop.clear()
-            self._queue = queue.Queue(maxsize=self.prefetch)
-            self._thread = threading.Thread(target=self._decode_loop, daemon=True)
-            self._thread.start()
-
-    def _decode_one(self) -> np.ndarray | None:
-        import cv2
-
-        ok, bgr = self._cap.read()
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if ok else None
-
-    def _decode_loop(self) -> None:
-        assert self._queue is not None
-        while not self._stop.is_set():
-            frame = self._decode_one()
-            while not self._stop.is_set():
-                try:
-                    self._queue.put(frame, timeout=0.1)
-                    break
-                except queue.Full:
-                    continue
-            if frame is None:
-                return
-
-    def read(self) -> np.ndarray | None:
-        if self._cap is None:
-            raise RuntimeError("VideoFileFrames.read() before open()")
-        frame = self._queue.get() if self._queue is not None else self._decode_one()
-        if frame is None:
-            return None
-        if self.realtime:
-            wait = self._t0 + self._n / self.fps - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-        self._n += 1
-        return frame
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
-
-
-class _LeRobotCameraFrames:
-    """Frames from a connected LeRobot camera (``self.camera``), RGB."""
-
-    camera: Any
-    fps: float
-
-    def open(self) -> None:
-        self.camera.connect()
-        self.fps = float(self.camera.fps or self.fps)
-
-    def read(self) -> np.ndarray | None:
-        return self.camera.read()
-
-    def close(self) -> None:
-        if self.camera.is_connected:
-            self.camera.disconnect()
-
-
-class OpenCVCameraFrames(_LeRobotCameraFrames):
-    """A webcam through LeRobot's ``OpenCVCamera`` (RGB)."""
-
-    def __init__(
-        self,
-        index: int | Path = 0,
-        width: int | None = None,
-        height: int | None = None,
-        fps: float | None = None,
-    ) -> None:
-        from lerobot.cameras.opencv import OpenCVCamera, OpenCVCameraConfig
-
-        # A video file has no exposure to settle, and lerobot's unpaced read thread reaches
-        # the end of a short file during the default 1 s warm-up (and then stops).
-        warmup_s = 0 if isinstance(index, Path) or not str(index).isdigit() else 1
-        cfg = OpenCVCameraConfig(
-            index_or_path=index, width=width, height=height, fps=fps, warmup_s=warmup_s
-        )
-        self.camera = OpenCVCamera(cfg)
-        self.fps = float(fps or 30.0)
-
-
-class RealSenseFrames(_LeRobotCameraFrames):
-    """The RGB stream of an Intel RealSense (the paper's D455) through LeRobot."""
-
-    def __init__(
-        self,
-        serial_or_name: str,
-        width: int | None = None,
-        height: int | None = None,
-        fps: float | None = None,
-    ) -> None:
-        from lerobot.utils.import_utils import _pyrealsense2_available
-
-        if not _pyrealsense2_available:
-            raise RuntimeError("the realsense source needs pyrealsense2 (pip install pyrealsense2)")
-        from lerobot.cameras.realsense import RealSenseCamera, RealSenseCameraConfig
-
-        if not serial_or_name:  # the first camera found
-            found = RealSenseCamera.find_cameras()
-            if not found:
-                raise RuntimeError("no RealSense camera found")
-            serial_or_name = str(found[0]["id"])
-        cfg = RealSenseCameraConfig(
-            serial_number_or_name=serial_or_name, width=width, height=height, fps=fps
-        )
-        self.camera = RealSenseCamera(cfg)
-        self.fps = float(fps or 30.0)
 
 
 # -- MediaPipe --------------------------------------------------------------------------------
@@ -232,7 +69,7 @@ class MediaPipeSource:
         if model_complexity not in (0, 1):
             raise ValueError(f"model_complexity must be 0 or 1, got {model_complexity}")
         self.frames = frames
-        self.hand = _check_hand(hand)
+        self.hand = check_hand(hand)
         self.mirrored = mirrored
         self._options = dict(
             static_image_mode=not video_mode,
@@ -320,7 +157,7 @@ class KeypointsFileSource:
         realtime: bool = False,
     ) -> None:
         self.path = Path(path)
-        self.hand = _check_hand(hand)
+        self.hand = check_hand(hand)
         self._fps = fps
         self.loop = loop
         self.realtime = realtime
@@ -342,9 +179,7 @@ class KeypointsFileSource:
         if self._i >= n and not (self.loop and n):
             return None
         if self.realtime:
-            wait = self._t0 + self._i / self.fps - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
+            pace(self._t0, self._i, self.fps)
         kp = self.keypoints[self._i % n].copy()
         stamp = self._i / self.fps
         self._i += 1
@@ -354,6 +189,75 @@ class KeypointsFileSource:
 
     def close(self) -> None:
         self.keypoints = None
+
+
+# -- synthetic hand ---------------------------------------------------------------------------
+# SyntheticHand.sequence options a SyntheticSource passes on, and the source's own defaults:
+# a slowly wobbling hand with 1 mm keypoint noise (the sequence's own are a still, exact hand).
+_SEQUENCE_OPTIONS = ("fps", "hold_s", "transition_s", "camera", "motion", "noise_m")
+_SOURCE_SEQUENCE = {"fps": 30.0, "motion": 0.3, "noise_m": 0.001}
+
+
+class SyntheticSource:
+    """Endless seeded gesture stream of a :class:`SyntheticHand` (keypoints in a camera frame).
+
+    ``sequence`` options (``fps``, ``hold_s``, ``transition_s``, ``camera``, ``motion``,
+    ``noise_m``) go to :meth:`SyntheticHand.sequence`. ``dropout`` is the probability that a
+    frame is reported as not detected (NaN keypoints), to exercise lost-tracking handling;
+    ``realtime`` paces ``read`` at ``fps``. ``label`` is the ground-truth gesture of the last
+    frame read.
+    """
+
+    def __init__(
+        self,
+        seed: int = 0,
+        hand: str = "right",
+        dropout: float = 0.0,
+        realtime: bool = False,
+        gestures: list[str] | None = None,
+        **sequence: Any,
+    ) -> None:
+        unknown = sorted(set(sequence) - set(_SEQUENCE_OPTIONS))
+        if unknown:
+            raise TypeError(f"SyntheticSource() got unexpected keyword arguments {unknown}")
+        self.hand_model = SyntheticHand(seed=seed, hand=hand)
+        self.hand = hand
+        self._kw = {**_SOURCE_SEQUENCE, **sequence}
+        self.fps = self._kw["fps"]
+        self.dropout = dropout
+        self.realtime = realtime
+        self.gestures = gestures
+        self.label: str | None = None
+        self._seq: SyntheticSequence | None = None
+        self._i = 0
+        self._frame = 0
+        self._t0 = 0.0
+
+    def connect(self) -> None:
+        order = self.hand_model.schedule(self.gestures, cycles=4)
+        order.append(order[0])  # ends where it starts, so looping is seamless
+        self._seq = self.hand_model.sequence(order, **self._kw)
+        self._i = self._frame = 0
+        self._t0 = time.monotonic()
+
+    def read(self) -> HandPose | None:
+        if self._seq is None:
+            self.connect()
+        assert self._seq is not None
+        if self._i >= len(self._seq):  # loop the rendered cycles: deterministic
+            self._i = 0
+        if self.realtime:
+            pace(self._t0, self._frame, self.fps)
+        kp, self.label = self._seq.keypoints[self._i].copy(), self._seq.labels[self._i]
+        stamp = self._frame / self.fps
+        self._i += 1
+        self._frame += 1
+        if self.dropout > 0 and self.hand_model.rng.random() < self.dropout:
+            return HandPose(_NAN_KP.copy(), self.hand, 0.0, stamp, detected=False)
+        return HandPose(kp, self.hand, 1.0, stamp, timings_ms={"tracking": 0.0})
+
+    def close(self) -> None:
+        self._seq = None
 
 
 # -- background tracking ---------------------------------------------------------------------
@@ -371,9 +275,7 @@ class ThreadedSource:
         self.source = source
         self.drop_old = drop_old
         self.depth = 1 if drop_old else max(1, depth)
-        self._queue: queue.Queue[Any] | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._producer: Producer | None = None
         self._ended = False
 
     def __getattr__(self, name: str) -> Any:  # fps, last_label, hand, ... of the wrapped source
@@ -383,53 +285,27 @@ class ThreadedSource:
 
     def connect(self) -> None:
         self.source.connect()
-        self._stop.clear()
         self._ended = False
-        self._queue = queue.Queue(maxsize=self.depth)
-        self._thread = threading.Thread(target=self._loop, name="hand-tracking", daemon=True)
-        self._thread.start()
-
-    def _put(self, item: Any) -> bool:
-        assert self._queue is not None
-        while not self._stop.is_set():
-            if self.drop_old:
-                with contextlib.suppress(queue.Empty):
-                    self._queue.get_nowait()  # keep only the newest
-            try:
-                self._queue.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def _loop(self) -> None:
-        try:
-            while not self._stop.is_set():
-                pose = self.source.read()
-                if not self._put(pose) or pose is None:
-                    return
-        except BaseException as err:  # handed to the consumer, not lost in the thread
-            self._put(err)
+        self._producer = Producer(self.source.read, self.depth, self.drop_old, "hand-tracking")
 
     def read(self) -> HandPose | None:
-        if self._queue is None:
+        if self._producer is None:
             self.connect()
+        assert self._producer is not None
         if self._ended:
             return None
-        item = self._queue.get()
-        if isinstance(item, BaseException):
+        try:
+            pose = self._producer.get()
+        except BaseException:
             self._ended = True
-            raise item
-        if item is None:
-            self._ended = True
-        return item
+            raise
+        self._ended = pose is None
+        return pose
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-        self._queue = None
+        if self._producer is not None:
+            self._producer.stop(timeout=5.0)
+            self._producer = None
         self.source.close()
 
 
@@ -441,7 +317,7 @@ SPEC_HELP = ("synthetic[:SEED], webcam[:INDEX|DEVICE], realsense[:SERIAL], video
 
 def make_source(spec: str, hand: str = "right", **options: Any) -> HandPoseSource:
     """Build a hand-pose source from a spec string (see the module docstring)."""
-    _check_hand(hand)
+    check_hand(hand)
     kind, _, arg = str(spec).strip().partition(":")
     kind = kind.lower()
     if kind == "synthetic":

@@ -11,9 +11,8 @@ Public API (stable; the retargeter, teleoperator, demo and tests rely on it):
   +z toward the middle MCP, +y toward the thumb for a right hand, +x out of the palm; a left
   hand is the mirror image), ``.sequence(...) -> SyntheticSequence`` (keypoints in a camera
   frame, per-frame ground-truth labels, timestamps and the rigid transform used).
-- ``SyntheticSource``: a :class:`~dexhand.teleop.hand_pose.HandPoseSource` that streams an
-  endless, seeded gesture sequence (the demo's default source); ``.label`` is the ground-truth
-  gesture of the last frame read.
+- Streaming it as a hand-pose source (``make_source("synthetic")``, the demo's default) is
+  :class:`~dexhand.teleop.sources.SyntheticSource`'s job.
 
 Geometry is real: in a pinch the thumb tip is ``pinch_gap`` (default 4 mm) from the target
 fingertip, found by a small inverse-kinematics solve of the thumb and the target finger's curl;
@@ -22,14 +21,13 @@ in the open hand every thumb-to-fingertip distance is > 5 cm (checked at constru
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from dexhand.teleop.hand_pose import HandPose
+from dexhand.teleop.hand_pose import check_hand
 from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, FINGERS, thumb_tip_distances
 
 GESTURES: tuple[str, ...] = ("open", "fist", "pinch_index", "pinch_middle", "pinch_ring")
@@ -188,10 +186,8 @@ class SyntheticHand:
         scale: float | None = None,
         pinch_gap: float = 0.004,
     ) -> None:
-        if hand not in ("right", "left"):
-            raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
         self.seed = seed
-        self.hand = hand
+        self.hand = check_hand(hand)
         self.pinch_gap = pinch_gap
         self.rng = np.random.default_rng(seed)
         self.shape = HandShape.sample(self.rng, scale)
@@ -348,67 +344,3 @@ class SyntheticHand:
             poses[:, :3, :3] = base[:3, :3] @ rot
             poses[:, :3, 3] += motion * 0.04 * wave[:, 3:]
         return poses
-
-
-class SyntheticSource:
-    """Endless seeded gesture stream as a HandPoseSource (keypoints in a camera frame).
-
-    ``dropout`` is the probability that a frame is reported as not detected (NaN keypoints),
-    to exercise lost-tracking handling; ``realtime`` paces ``read`` at ``fps``.
-    """
-
-    def __init__(
-        self,
-        seed: int = 0,
-        hand: str = "right",
-        fps: float = 30.0,
-        hold_s: float = 1.0,
-        transition_s: float = 0.5,
-        camera: str = "random",
-        motion: float = 0.3,
-        noise_m: float = 0.001,
-        dropout: float = 0.0,
-        realtime: bool = False,
-        gestures: list[str] | None = None,
-    ) -> None:
-        self.hand_model = SyntheticHand(seed=seed, hand=hand)
-        self.hand = hand
-        self.fps = fps
-        self._kw = dict(fps=fps, hold_s=hold_s, transition_s=transition_s, camera=camera,
-                        motion=motion, noise_m=noise_m)  # fmt: skip
-        self.dropout = dropout
-        self.realtime = realtime
-        self.gestures = gestures
-        self.label: str | None = None
-        self._seq: SyntheticSequence | None = None
-        self._i = 0
-        self._frame = 0
-        self._t0 = 0.0
-
-    def connect(self) -> None:
-        order = self.hand_model.schedule(self.gestures, cycles=4)
-        order.append(order[0])  # ends where it starts, so looping is seamless
-        self._seq = self.hand_model.sequence(order, **self._kw)
-        self._i = self._frame = 0
-        self._t0 = time.monotonic()
-
-    def read(self) -> HandPose | None:
-        if self._seq is None:
-            self.connect()
-        assert self._seq is not None
-        if self._i >= len(self._seq):  # loop the rendered cycles: deterministic
-            self._i = 0
-        if self.realtime:
-            wait = self._t0 + self._frame / self.fps - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-        kp, self.label = self._seq.keypoints[self._i].copy(), self._seq.labels[self._i]
-        stamp = self._frame / self.fps
-        self._i += 1
-        self._frame += 1
-        if self.dropout > 0 and self.hand_model.rng.random() < self.dropout:
-            return HandPose(np.full((21, 3), np.nan), self.hand, 0.0, stamp, detected=False)
-        return HandPose(kp, self.hand, 1.0, stamp, timings_ms={"tracking": 0.0})
-
-    def close(self) -> None:
-        self._seq = None

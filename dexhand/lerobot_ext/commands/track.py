@@ -45,7 +45,8 @@ def track_video(
     """Run MediaPipe over a video; returns keypoints (T, 21, 3) and the metadata dict."""
     from tqdm import tqdm
 
-    from dexhand.teleop.sources import MediaPipeSource, VideoFileFrames
+    from dexhand.teleop.frames import VideoFileFrames
+    from dexhand.teleop.sources import MediaPipeSource
 
     frames = VideoFileFrames(video)
     source = MediaPipeSource(frames, hand=hand, model_complexity=model_complexity,

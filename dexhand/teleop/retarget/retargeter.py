@@ -50,6 +50,7 @@ import numpy as np
 
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.model.kinematics import ChainKinematics, LeanChain
+from dexhand.teleop.hand_pose import check_hand
 from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.pinch import PINCH_FINGERS, hand_size, pinch_activations
 from dexhand.teleop.retarget.config import CHAINS, RetargetConfig, load_retarget_config
@@ -179,8 +180,7 @@ class Retargeter:
         kp = np.asarray(keypoints, dtype=float)
         if kp.shape != (21, 3):
             raise ValueError(f"expected keypoints of shape (21, 3), got {kp.shape}")
-        if hand not in ("right", "left"):
-            raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
+        check_hand(hand)
         return self._retarget(kp, hand)
 
     def retarget_deg(self, keypoints: np.ndarray, hand: str = "right") -> np.ndarray:
