@@ -18,7 +18,7 @@ from lerobot.motors import Motor, MotorNormMode
 from lerobot.motors.feetech import FeetechMotorsBus
 
 from dexhand.robots.bus.checked_bus import BusOptions
-from dexhand.robots.bus.emulator import FaultSpec
+from dexhand.robots.bus.emulator_faults import FaultSpec
 from dexhand.robots.bus.errors import (
     BadReplyError,
     BusError,

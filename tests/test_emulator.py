@@ -15,7 +15,8 @@ from bus_fixtures import emulator_factory  # noqa: F401
 from lerobot.motors import Motor, MotorNormMode
 
 from dexhand.robots.bus.checked_bus import BusOptions
-from dexhand.robots.bus.emulator import FaultSpec, ServoEmulator
+from dexhand.robots.bus.emulator import ServoEmulator
+from dexhand.robots.bus.emulator_faults import FaultSpec
 from dexhand.robots.bus.errors import ServoStatusError
 from dexhand.robots.bus.factory import make_bus
 

@@ -22,7 +22,7 @@ from bus_fixtures import (  # noqa: F401
     write_true_calibration,
 )
 
-from dexhand.robots.bus.emulator import FAULT_KINDS, FaultSpec
+from dexhand.robots.bus.emulator_faults import FAULT_KINDS, FaultSpec
 from dexhand.robots.bus.errors import (
     BadReplyError,
     NoReplyError,

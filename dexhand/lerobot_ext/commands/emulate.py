@@ -16,7 +16,8 @@ import sys
 import threading
 from pathlib import Path
 
-from dexhand.robots.bus.emulator import FAULT_KINDS, FaultSpec, ServoEmulator
+from dexhand.robots.bus.emulator import ServoEmulator
+from dexhand.robots.bus.emulator_faults import FAULT_KINDS, FaultSpec
 from dexhand.robots.bus.protocol import PROTOCOLS
 
 

@@ -1,0 +1,244 @@
+"""One emulated servo: a register file laid out like the real model, and its motion model.
+
+The addresses, sizes and sign encodings come from lerobot's control tables; the motion is a
+first-order lag toward the goal, within the mechanical end stops of the servo's mounting.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from lerobot.motors.dynamixel import tables as dxl_tables
+from lerobot.motors.feetech import tables as ft_tables
+
+from dexhand.robots.bus.protocol import DXL_ERR_ACCESS, ticks_per_degree
+
+
+class RegisterLayout:
+    """Register addresses, sizes, byte order and sign encodings of one servo model."""
+
+    def __init__(self, protocol: str, model: str):
+        self.protocol = protocol
+        if protocol == "dynamixel":
+            self.table = dxl_tables.MODEL_CONTROL_TABLE[model]
+            self.resolution = dxl_tables.MODEL_RESOLUTION[model]
+            self.model_number = dxl_tables.MODEL_NUMBER_TABLE[model]
+            self.signed = {
+                k: ("twos", n) for k, n in dxl_tables.MODEL_ENCODING_TABLE[model].items()
+            }
+            self.big_endian = False
+        else:
+            self.table = ft_tables.MODEL_CONTROL_TABLE[model]
+            self.resolution = ft_tables.MODEL_RESOLUTION[model]
+            self.model_number = ft_tables.MODEL_NUMBER_TABLE[model]
+            enc = ft_tables.MODEL_ENCODING_TABLE[model]
+            self.signed = {k: ("signmag", b) for k, b in enc.items()}
+            self.big_endian = protocol == "feetech-scs"
+            if ft_tables.MODEL_PROTOCOL[model] != (1 if self.big_endian else 0):
+                raise ValueError(f"model {model!r} does not speak {protocol}")
+        self.size = 256
+        self.ticks_per_deg = ticks_per_degree(model, self.resolution)
+
+    def has(self, name: str) -> bool:
+        return name in self.table
+
+    def encode(self, name: str, value: int) -> bytes:
+        _, n = self.table[name]
+        kind = self.signed.get(name)
+        value = int(value)
+        if kind and kind[0] == "signmag":
+            bit = kind[1]
+            mag = min(abs(value), (1 << bit) - 1)
+            value = mag | ((1 << bit) if value < 0 else 0)
+        elif kind:
+            value &= (1 << (8 * n)) - 1
+        else:
+            value = max(0, min(value, (1 << (8 * n)) - 1))
+        return value.to_bytes(n, "big" if self.big_endian else "little")
+
+    def decode(self, name: str, raw: bytes) -> int:
+        value = int.from_bytes(raw, "big" if self.big_endian else "little")
+        kind = self.signed.get(name)
+        n = len(raw)
+        if kind and kind[0] == "signmag":
+            bit = kind[1]
+            mag = value & ((1 << bit) - 1)
+            return -mag if (value >> bit) & 1 else mag
+        if kind and value & (1 << (8 * n - 1)):
+            return value - (1 << (8 * n))
+        return value
+
+
+class EmulatedServo:
+    """One servo: a register file plus a first-order motion model in encoder ticks.
+
+    ``actual`` is the mechanical encoder position (before any homing offset) as a float.
+    The hand's joint angle is ``direction * (actual - zero_actual) * 360 / resolution``.
+    """
+
+    def __init__(
+        self,
+        sid: int,
+        layout: RegisterLayout,
+        zero_actual: float,
+        direction: int,
+        stops: tuple[float, float],
+        tau_s: float,
+    ):
+        self.id = sid
+        self.lay = layout
+        self.mem = bytearray(layout.size)
+        self.zero_actual = zero_actual
+        self.direction = direction
+        self.stops = stops  # mechanical end stops in actual ticks (lo, hi)
+        self.tau_s = tau_s
+        self.actual = zero_actual
+        self.velocity = 0.0  # ticks/s
+        self.t_last = time.monotonic()
+        self._factory_defaults()
+
+    # -- registers ---------------------------------------------------------------------------
+    def get(self, name: str) -> int:
+        addr, n = self.lay.table[name]
+        return self.lay.decode(name, bytes(self.mem[addr : addr + n]))
+
+    def set(self, name: str, value: int) -> None:
+        if not self.lay.has(name):
+            return
+        addr, n = self.lay.table[name]
+        self.mem[addr : addr + n] = self.lay.encode(name, value)
+
+    def _factory_defaults(self) -> None:
+        dyn = self.lay.protocol == "dynamixel"
+        res = self.lay.resolution
+        self.set("Model_Number", self.lay.model_number)
+        self.set("ID", self.id)
+        if dyn:
+            for name, value in (
+                ("Firmware_Version", 52),
+                ("Baud_Rate", 3),
+                ("Operating_Mode", 3),
+                ("Return_Delay_Time", 250),
+                ("Temperature_Limit", 70),
+                ("Max_Voltage_Limit", 70),
+                ("Min_Voltage_Limit", 35),
+                ("PWM_Limit", 885),
+                ("Current_Limit", 1750),
+                ("Velocity_Limit", 445),
+                ("Status_Return_Level", 2),
+                ("Position_P_Gain", 400),
+                ("Present_Input_Voltage", 50),
+            ):
+                self.set(name, value)
+        else:
+            for name, value in (
+                ("Firmware_Major_Version", 3),
+                ("Firmware_Minor_Version", 10),
+                ("Return_Delay_Time", 250),
+                ("Max_Temperature_Limit", 70),
+                ("Max_Voltage_Limit", 140),
+                ("Min_Voltage_Limit", 40),
+                ("Max_Torque_Limit", 1000),
+                ("Torque_Limit", 1000),
+                ("P_Coefficient", 32),
+                ("D_Coefficient", 32),
+                ("Protection_Current", 500),
+                ("Present_Voltage", 120),
+            ):
+                self.set(name, value)
+        self.set("Min_Position_Limit", 0)
+        self.set("Max_Position_Limit", res - 1)
+        self.set("Present_Temperature", 32)
+        self.set("Goal_Position", self.present_from_actual(self.actual))
+        self.refresh()
+
+    # -- position spaces ---------------------------------------------------------------------
+    def _offset(self) -> int:
+        return self.get("Homing_Offset") if self.lay.has("Homing_Offset") else 0
+
+    def present_from_actual(self, actual: float) -> int:
+        """Encoder ticks as the servo reports them (after its homing offset)."""
+        res = self.lay.resolution
+        tick = int(round(actual))
+        if self.lay.protocol == "dynamixel":  # Present = Actual + Homing_Offset
+            return tick + self._offset()
+        if self.lay.protocol == "feetech-sts":  # Present = Actual - Homing_Offset, wrapped
+            return (tick - self._offset()) % res
+        return max(0, min(res - 1, tick))
+
+    def actual_from_present(self, present: int) -> float:
+        if self.lay.protocol == "dynamixel":
+            return float(present - self._offset())
+        if self.lay.protocol == "feetech-sts":
+            return float((present + self._offset()) % self.lay.resolution)
+        return float(present)
+
+    def goal_actual(self) -> float:
+        goal = self.get("Goal_Position")
+        lo, hi = self.get("Min_Position_Limit"), self.get("Max_Position_Limit")
+        if hi > lo:  # the servo refuses to go beyond its position limits
+            goal = max(lo, min(hi, goal))
+        return self.actual_from_present(goal)
+
+    # -- motion model ------------------------------------------------------------------------
+    def update(self, now: float | None = None) -> None:
+        """Integrate the first-order model up to ``now`` and refresh the Present_* registers."""
+        now = time.monotonic() if now is None else now
+        dt = max(0.0, now - self.t_last)
+        self.t_last = now
+        if dt > 0 and self.get("Torque_Enable"):
+            target = min(max(self.goal_actual(), self.stops[0]), self.stops[1])
+            before = self.actual
+            self.actual += (target - self.actual) * (1.0 - math.exp(-dt / self.tau_s))
+            self.velocity = (self.actual - before) / dt
+        elif dt > 0:
+            self.velocity = 0.0
+        self.refresh()
+
+    def refresh(self) -> None:
+        res = self.lay.resolution
+        torque = bool(self.get("Torque_Enable"))
+        error = (self.goal_actual() - self.actual) if torque else 0.0
+        load = max(-1000, min(1000, int(round(error * 4.0))))  # 0.1 % of max torque
+        self.set("Present_Position", self.present_from_actual(self.actual))
+        if self.lay.protocol == "dynamixel":
+            self.set("Present_Velocity", int(round(self.velocity * 60.0 / res / 0.229)))
+            self.set("Present_Current", int(round(load * 1.75)))  # mA, 1750 mA at 100 %
+            self.set("Moving", int(abs(self.velocity) > 5))
+        else:
+            self.set("Present_Velocity", int(round(self.velocity)))  # steps/s
+            self.set("Present_Load", load)
+            self.set("Moving", int(abs(self.velocity) > 5))
+        self.set("Present_Temperature", 32 + abs(load) // 100)
+
+    def write_bytes(self, addr: int, data: bytes) -> int:
+        """Apply a register write; returns a Dynamixel error number (0 = accepted)."""
+        if self.lay.protocol == "dynamixel" and addr < 64 and self.get("Torque_Enable"):
+            return DXL_ERR_ACCESS  # the EEPROM area (0..63) is locked while torque is on
+        self.update()
+        torque_addr = self.lay.table["Torque_Enable"][0]
+        was_on = self.get("Torque_Enable")
+        self.mem[addr : addr + len(data)] = data
+        if addr <= torque_addr < addr + len(data) and self.get("Torque_Enable") and not was_on:
+            # Enabling torque holds the present position instead of jumping to a stale goal.
+            goal_addr = self.lay.table["Goal_Position"][0]
+            if not addr <= goal_addr < addr + len(data):
+                self.set("Goal_Position", self.present_from_actual(self.actual))
+        self.refresh()
+        return 0
+
+    def read_bytes(self, addr: int, length: int) -> bytes:
+        self.update()
+        return bytes(self.mem[addr : addr + length])
+
+    # -- joint-space helpers for tests ---------------------------------------------------------
+    def joint_deg(self) -> float:
+        return self.direction * (self.actual - self.zero_actual) / self.lay.ticks_per_deg
+
+    def set_joint_deg(self, deg: float) -> None:
+        """Move the joint by hand (meaningful with torque off), within its end stops."""
+        self.update()
+        actual = self.zero_actual + self.direction * deg * self.lay.ticks_per_deg
+        self.actual = min(max(actual, self.stops[0]), self.stops[1])
+        self.refresh()
