@@ -27,6 +27,14 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+def add_command(
+    sub: argparse._SubParsersAction, name: str, description: str
+) -> argparse.ArgumentParser:
+    """The parser of subcommand ``name``, its one-line help the one listed in :data:`COMMANDS`."""
+    help_text = next(text for command, _, text in COMMANDS if command == name)
+    return sub.add_parser(name, help=help_text, description=description)
+
+
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dexhand", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -12,11 +12,12 @@ from pathlib import Path
 from typing import Any
 
 from dexhand.lerobot_ext import compat
+from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
     lerobot_args,
-    passthrough,
+    options_from,
     run_lerobot,
     torch_threads,
 )
@@ -24,11 +25,7 @@ from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser(
-        "eval",
-        help="evaluate a policy in the simulated task suite",
-        description=__doc__.splitlines()[0],
-    )
+    parser = add_command(sub, "eval", __doc__.splitlines()[0])
     parser.add_argument(
         "--policy", required=True, type=Path, help="trained policy folder (pretrained_model)"
     )
@@ -45,16 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    result = evaluate(
-        args.policy,
-        tasks=[t.strip() for t in args.tasks.split(",") if t.strip()],
-        episodes=args.episodes,
-        batch_size=args.batch_size,
-        videos=args.videos,
-        seed=args.seed,
-        output=args.output,
-        extra=passthrough(args),
-    )
+    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    result = evaluate(**options_from(args, evaluate, tasks=tasks))
     print(format_table(result["tasks"]))
     print(f"details: {result['eval_info']}")
     return 0

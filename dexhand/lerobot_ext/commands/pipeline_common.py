@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import os
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -151,6 +152,28 @@ def passthrough(args: argparse.Namespace) -> list[str]:
             "--key=value after -- (e.g. -- --policy.device=cpu)"
         )
     return extra
+
+
+def options_from(
+    args: argparse.Namespace, *funcs: Callable[..., Any], **given: Any
+) -> dict[str, Any]:
+    """The keyword arguments of ``funcs`` found in the parsed ``args``, for ``run(args)``.
+
+    A command's options are named after its function's parameters (``--batch-size`` is
+    ``batch_size``), so they pass through by name; ``extra`` is the lerobot passthrough, and
+    ``given`` (options the command parses further) wins.
+    """
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    names = {
+        name
+        for func in funcs
+        for name, param in inspect.signature(func).parameters.items()
+        if param.kind in named
+    }
+    options = {name: getattr(args, name) for name in names if hasattr(args, name)}
+    if "extra" in names:
+        options["extra"] = passthrough(args)
+    return {**options, **given}
 
 
 def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:

@@ -13,12 +13,13 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     add_passthrough,
     dataset_exists,
     lerobot_args,
     load_preset,
-    passthrough,
+    options_from,
     resolve_dataset,
     run_lerobot,
 )
@@ -26,11 +27,7 @@ from dexhand.lerobot_ext.tasks import TASK_DESCRIPTIONS, TASKS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser(
-        "record",
-        help="record teleoperated episodes into a LeRobot dataset",
-        description=__doc__.splitlines()[0],
-    )
+    parser = add_command(sub, "record", __doc__.splitlines()[0])
     parser.add_argument("--dataset", required=True, help="dataset name under datasets/ or a path")
     parser.add_argument(
         "--task",
@@ -52,19 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    root = record(
-        args.dataset,
-        args.task,
-        preset=args.preset,
-        episodes=args.episodes,
-        episode_s=args.episode_s,
-        reset_s=args.reset_s,
-        fps=args.fps,
-        source=args.source,
-        port=args.port,
-        resume=None if not args.no_resume else False,
-        extra=passthrough(args),
-    )
+    root = record(**options_from(args, record_args, resume=None if not args.no_resume else False))
     print(f"dataset: {root}")
     return 0
 

@@ -18,11 +18,13 @@ from typing import Any
 import numpy as np
 
 from dexhand.lerobot_ext import compat
+from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
     dataset_exists,
     lerobot_args,
+    options_from,
     passthrough,
     resolve_dataset,
     run_lerobot,
@@ -32,11 +34,7 @@ ROBOTS = {"sim": "dexhand_sim", "real": "dexhand"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser(
-        "replay",
-        help="replay a recorded episode on the sim or real hand",
-        description=__doc__.splitlines()[0],
-    )
+    parser = add_command(sub, "replay", __doc__.splitlines()[0])
     parser.add_argument("--dataset", required=True, help="dataset name under datasets/ or a path")
     parser.add_argument("--episode", type=int, default=0)
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
@@ -53,14 +51,7 @@ def run(args: argparse.Namespace) -> int:
         and not any(a.startswith("--robot.port=") for a in passthrough(args))
     ):
         raise SystemExit("--robot real needs --port (e.g. /dev/ttyUSB0 or a `dexhand emulate` pty)")
-    report = replay(
-        args.dataset,
-        episode=args.episode,
-        robot=ROBOTS[args.robot],
-        port=args.port,
-        report=args.report,
-        extra=passthrough(args),
-    )
+    report = replay(**options_from(args, replay, robot=ROBOTS[args.robot]))
     print(format_report(report))
     return 0
 

@@ -7,13 +7,14 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
     dataset_exists,
     lerobot_args,
     load_preset,
-    passthrough,
+    options_from,
     resolve_dataset,
     run_lerobot,
     torch_threads,
@@ -23,10 +24,8 @@ PRETRAINED = Path("checkpoints") / "last" / "pretrained_model"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser(
-        "train",
-        help="train a policy with lerobot-train and the project's presets",
-        description="Train a policy on a local dataset with lerobot-train (nothing is pushed).",
+    parser = add_command(
+        sub, "train", "Train a policy on a local dataset with lerobot-train (nothing is pushed)."
     )
     parser.add_argument("--dataset", required=True, help="dataset name under datasets/ or a path")
     parser.add_argument(
@@ -53,17 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    policy = train(
-        args.dataset,
-        preset=args.preset,
-        steps=args.steps,
-        batch_size=args.batch_size,
-        output=args.output,
-        resume=args.resume,
-        overwrite=args.overwrite,
-        threads=args.threads,
-        extra=passthrough(args),
-    )
+    policy = train(**options_from(args, train, train_args))
     print(f"policy: {policy}")
     return 0
 
@@ -106,17 +95,17 @@ def train_args(
 def train(
     dataset: str | Path,
     preset: str | Path = "dexbc",
-    steps: int | None = None,
-    batch_size: int | None = None,
-    output: Path | None = None,
-    resume: bool = False,
+    *,
     overwrite: bool = False,
     threads: int | None = None,
-    extra: list[str] | None = None,
+    **options: Any,
 ) -> Path:
-    """Run lerobot-train; returns the trained policy folder (``.../pretrained_model``)."""
-    args, output = train_args(dataset, preset, steps, batch_size, output, resume, extra)
-    if output.exists() and not resume:
+    """Run lerobot-train (``options``: :func:`train_args`'s); returns the policy folder.
+
+    The policy folder is ``<output>/checkpoints/last/pretrained_model``.
+    """
+    args, output = train_args(dataset, preset, **options)
+    if output.exists() and not options.get("resume", False):
         if not overwrite:
             raise SystemExit(f"{output} exists: pass --resume to continue or --overwrite")
         shutil.rmtree(output)
