@@ -12,14 +12,14 @@ The calibration is LeRobot's JSON (``{joint: MotorCalibration}``), with DexHand'
 
 It comes from a homing pose (all joints at 0), a "positive" pose (every joint moved a little
 toward its positive direction, which fixes the direction even for symmetric limits) and a sweep
-through the full ranges. Every problem is reported with the joint and the file.
+through the full ranges (the interactive procedure is in
+:mod:`dexhand.robots.real.calibration_procedure`). Every problem is reported with the joint and the
+file.
 """
 
 from __future__ import annotations
 
 import json
-import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -242,25 +242,3 @@ def calibration_from_poses(
             range_max=int(hi),
         )
     return cal
-
-
-def record_ranges(
-    read_raw: Callable[[], dict[str, int]],
-    stop: Callable[[], bool],
-    period_s: float = 0.02,
-    show: Callable[[dict[str, int], dict[str, int], dict[str, int]], None] | None = None,
-) -> tuple[dict[str, int], dict[str, int]]:
-    """Track the min and max ticks of every joint until ``stop()`` returns True."""
-    first = read_raw()
-    mins, maxs = dict(first), dict(first)
-    while True:
-        now = read_raw()
-        for n, v in now.items():
-            mins[n] = min(mins[n], v)
-            maxs[n] = max(maxs[n], v)
-        if show is not None:
-            show(now, mins, maxs)
-        if stop():
-            return mins, maxs
-        if period_s > 0:
-            time.sleep(period_s)

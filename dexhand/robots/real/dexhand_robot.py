@@ -27,7 +27,7 @@ from lerobot.cameras import CameraConfig, make_cameras_from_configs
 from lerobot.motors import Motor, MotorCalibration, MotorNormMode
 from lerobot.robots import Robot, RobotConfig
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
-from lerobot.utils.utils import enter_pressed, move_cursor_up
+from lerobot.utils.utils import enter_pressed
 
 from dexhand.robots.bus.checked_bus import BusOptions
 from dexhand.robots.bus.dynamixel import CheckedDynamixelBus
@@ -39,19 +39,18 @@ from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.real.calibration import (
     CalibrationError,
     JointMap,
-    calibration_from_poses,
     load_calibration,
     make_joint_maps,
-    record_ranges,
     save_calibration,
     validate_calibration,
 )
+from dexhand.robots.real.calibration_procedure import record_calibration
+from dexhand.robots.real.servo_settings import extra_register, to_unit, write_limits
 from dexhand.robots.safety import action_targets, step_window, validate_options
 
 logger = logging.getLogger(__name__)
 
 DISCONNECT_BEHAVIORS = ("torque_off", "hold")
-DXL_PWM_MAX = 885  # X-series PWM_Limit at 100 %
 
 
 @RobotConfig.register_subclass("dexhand")
@@ -107,14 +106,6 @@ class DexHandConfig(RobotConfig):
             raise ValueError(
                 f"robot.on_servo_error must be 'raise' or 'warn', got {self.on_servo_error!r}"
             )
-
-
-# Registers of the observation, per family: (feature suffix, register name).
-_EXTRA_REGISTERS = {
-    "vel": "Present_Velocity",
-    "load": {"feetech": "Present_Load", "dynamixel": "Present_Current"},
-    "temp": "Present_Temperature",
-}
 
 
 class DexHand(Robot):
@@ -235,59 +226,33 @@ class DexHand(Robot):
         """Plain-terminal calibration (``lerobot-calibrate --robot.type=dexhand``).
 
         With ``calibration_file`` set it just applies and saves that file; otherwise it asks for
-        the homing pose, a positive pose and a sweep through every joint's range.
+        the homing pose, a positive pose and a sweep through every joint's range
+        (:mod:`dexhand.robots.real.calibration_procedure`).
         """
         if self.config.calibration_file is not None:
             self._apply_calibration()
             self._save_calibration()
             print(f"Applied {self.config.calibration_file}; saved to {self.calibration_fpath}")
             return
-        bus = self.bus
-        bus.disable_torque()
-        self._reset_servo_calibration()
-        self.prompt(
-            "Put the hand in its homing pose: every joint at 0 deg (fingers straight and "
-            "parallel, thumb in the palm plane, see the README). Press ENTER..."
-        )
-        zero = self._read_raw()
-        self.prompt(
-            "Move EVERY joint about 10-20 deg toward its positive direction (flexion toward the "
-            "palm, abduction toward the thumb, thumb roll inward). Press ENTER..."
-        )
-        plus = self._read_raw()
-        print(
-            "Move every joint slowly through its whole range, to both end stops. "
-            "Press ENTER when done..."
-        )
-        mins, maxs = record_ranges(self._read_raw, self.sweep_done, show=self._show_ranges)
-        cal = calibration_from_poses(
-            self.hand, self.protocol, self.resolution, self.ticks_per_deg, zero, plus, mins, maxs
+        cal = record_calibration(
+            self.bus,
+            self.hand,
+            self.protocol,
+            self.resolution,
+            self.ticks_per_deg,
+            self._read_raw,
+            self.prompt,
+            self.sweep_done,
         )
         self._validate(cal, "calibration just recorded")
         self.calibration = cal
         self._set_joint_maps()
-        bus.write_calibration(cal)
+        self.bus.write_calibration(cal)
         self._save_calibration()
         print(f"Calibration saved to {self.calibration_fpath}")
 
     def _save_calibration(self, fpath: Path | None = None) -> None:
         save_calibration(self.calibration_fpath if fpath is None else Path(fpath), self.calibration)
-
-    def _reset_servo_calibration(self) -> None:
-        """Offset 0 and full limits, so the poses are read in raw ticks."""
-        for motor in self.bus.motors:
-            if self.protocol != "feetech-scs":
-                self.bus.write("Homing_Offset", motor, 0, normalize=False)
-            self.bus.write("Min_Position_Limit", motor, 0, normalize=False)
-            self.bus.write("Max_Position_Limit", motor, self.resolution - 1, normalize=False)
-
-    def _show_ranges(self, now: dict[str, int], mins: dict[str, int], maxs: dict[str, int]) -> None:
-        if not sys.stdout.isatty():
-            return
-        print(f"{'JOINT':<18} | {'MIN':>6} | {'POS':>6} | {'MAX':>6}")
-        for n in self.hand.joint_names:
-            print(f"{n:<18} | {mins[n]:>6} | {now[n]:>6} | {maxs[n]:>6}")
-        move_cursor_up(len(now) + 1)
 
     # -- connection -----------------------------------------------------------------------------
     @property
@@ -320,27 +285,12 @@ class DexHand(Robot):
 
     def configure(self) -> None:
         """Servo settings, torque/current limits, then hold the present pose with torque on."""
-        bus, pct = self.bus, self.config.torque_limit_pct
+        bus, c = self.bus, self.config
         bus.disable_torque()
         bus.configure_motors()
-        for motor in bus.motors:
-            if self.family == "dynamixel":
-                bus.write("Operating_Mode", motor, 3, normalize=False)  # position control
-                bus.write("PWM_Limit", motor, round(DXL_PWM_MAX * pct / 100), normalize=False)
-                if self.config.current_limit is not None:
-                    bus.write("Current_Limit", motor, self.config.current_limit, normalize=False)
-                self._current_limit_raw[bus.motors[motor].id] = int(
-                    bus.read("Current_Limit", motor, normalize=False)
-                )
-            else:
-                if self.protocol == "feetech-sts":
-                    bus.write("Operating_Mode", motor, 0, normalize=False)
-                    bus.write("Torque_Limit", motor, round(10 * pct), normalize=False)
-                    if self.config.current_limit is not None:
-                        bus.write(
-                            "Protection_Current", motor, self.config.current_limit, normalize=False
-                        )
-                bus.write("Max_Torque_Limit", motor, round(10 * pct), normalize=False)
+        self._current_limit_raw.update(
+            write_limits(bus, self.family, self.protocol, c.torque_limit_pct, c.current_limit)
+        )
         present = self._read_registers(["Present_Position"])["Present_Position"]
         self._write_goal_ticks(present)
         self._goal_deg = {j.name: j.to_deg(present[j.id]) for j in self.joints}
@@ -384,7 +334,7 @@ class DexHand(Robot):
     def get_observation(self) -> dict[str, Any]:
         self._require_calibration()
         names = ["Present_Position"]
-        regs = {s: self._extra_register(s) for s in self._extras}
+        regs = {s: extra_register(self.family, s) for s in self._extras}
         values = self._read_registers(names + list(regs.values()))
         obs: dict[str, Any] = {}
         pos = values["Present_Position"]
@@ -392,26 +342,13 @@ class DexHand(Robot):
             obs[f"{j.name}.pos"] = j.to_deg(pos[j.id])
         for suffix, reg in regs.items():
             for j in self.joints:
-                obs[f"{j.name}.{suffix}"] = self._to_unit(suffix, j, values[reg][j.id])
+                raw = values[reg][j.id]
+                obs[f"{j.name}.{suffix}"] = to_unit(
+                    self.family, suffix, j, raw, self._current_limit_raw
+                )
         for key, cam in self.cameras.items():
             obs[key] = cam.read_latest()
         return obs
-
-    def _extra_register(self, suffix: str) -> str:
-        reg = _EXTRA_REGISTERS[suffix]
-        return reg[self.family] if isinstance(reg, dict) else reg
-
-    def _to_unit(self, suffix: str, j: JointMap, raw: int) -> float:
-        if suffix == "temp":
-            return float(raw)
-        if suffix == "vel":
-            if self.family == "dynamixel":  # 0.229 rpm per unit
-                return j.sign * raw * 0.229 * 6.0
-            return j.sign * raw / j.ticks_per_deg  # steps/s
-        if self.family == "dynamixel":
-            limit = self._current_limit_raw.get(j.id) or 1
-            return j.sign * 100.0 * raw / limit
-        return j.sign * raw / 10.0  # 0.1 % units
 
     # -- writing --------------------------------------------------------------------------------
     @check_if_not_connected
