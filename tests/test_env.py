@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from joint_limits import CLAMP_CASES, EXACT, LOWER, MID, STEP_DEG, UPPER
 from lerobot.envs import EnvConfig, env_to_policy_features, make_env
 from lerobot.processor import PolicyProcessorPipeline
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
@@ -252,17 +253,6 @@ def test_observations_and_safety(envs):
         env.step(np.zeros(5))
 
 
-# Joint limits (degrees, servo-ID order) from the paper's Table III, and the env's default
-# per-step limit: the reference for the clamp tests, written here.
-FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
-THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]
-LOWER = np.array([lo for lo, _ in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
-UPPER = np.array([hi for _, hi in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
-MID = (LOWER + UPPER) / 2
-STEP_DEG = 20.0
-EXACT = 1e-6  # the clamps are arithmetic: no slack
-
-
 def _step_sent(env: DexHandEnv, start_deg: np.ndarray, action_deg: np.ndarray) -> np.ndarray:
     """Put the hand at rest at ``start_deg``, step once; the joint targets the env applied."""
     env.reset(seed=0)
@@ -272,17 +262,7 @@ def _step_sent(env: DexHandEnv, start_deg: np.ndarray, action_deg: np.ndarray) -
     return np.degrees(env.sim.target)
 
 
-@pytest.mark.parametrize(
-    "start, action, expected",
-    [
-        (UPPER - 5, UPPER + 30, UPPER),  # the step would allow upper + 15: the limit wins
-        (LOWER + 5, LOWER - 30, LOWER),
-        (MID, MID + 100, MID + STEP_DEG),  # 20 degrees per step from the present position
-        (MID, MID - 100, MID - STEP_DEG),
-        (MID, MID + 7, MID + 7),  # within both: sent as given
-        (MID, MID - 19.5, MID - 19.5),
-    ],
-)
+@pytest.mark.parametrize("start, action, expected", CLAMP_CASES)
 def test_action_is_clamped_to_limits_and_step_exactly(envs, start, action, expected):
     env = envs["pinch_index"].unwrapped
     assert env.max_relative_target == STEP_DEG  # the default is the documented 20 degrees

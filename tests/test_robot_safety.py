@@ -2,12 +2,12 @@
 
 The reference is what each servo was told: its Goal_Position register, turned into a joint
 angle from the servo's own mounting (encoder zero and drive direction), never the robot's
-calibration code. The limits and the step are written here (the paper's Table III, the
-documented ``max_relative_target`` default). The shared contract (dexhand.robots.safety): a
-NaN/inf in any joint rejects the whole action and nothing is written; joints missing from an
-action keep their previous goal; the bus robot counts the step from its previous goal by
-default (``step_reference="previous_goal"``; ``dexhand_sim`` from the present position, see
-test_sim_robot.py).
+calibration code. The limits (the paper's Table III) are written in tests/joint_limits.py,
+the step here (the documented ``max_relative_target`` default). The shared contract
+(dexhand.robots.safety): a NaN/inf in any joint rejects the whole action and nothing is
+written; joints missing from an action keep their previous goal; the bus robot counts the
+step from its previous goal by default (``step_reference="previous_goal"``; ``dexhand_sim``
+from the present position, see test_sim_robot.py).
 """
 
 # ruff: noqa: F811  (the bus_fixtures fixtures are imported, then named as test arguments)
@@ -20,14 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bus_fixtures import emulator_factory, protocol, robot_factory, tick_deg  # noqa: F401
+from joint_limits import LOWER, UPPER
 
 from dexhand.robots.bus.emulator import ServoEmulator
 from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
 
-FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
-THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]
-LOWER = np.array([lo for lo, _ in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
-UPPER = np.array([hi for _, hi in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
 STEP_DEG = 10.0  # DexHandConfig.max_relative_target default, per send_action
 EPS = 1e-9  # float noise only: a goal is never past a limit or the step, not even by rounding
 
@@ -192,6 +189,17 @@ def _goal_registers(emu: ServoEmulator) -> dict[int, int]:
     return {sid: emu.register(sid, "Goal_Position") for sid in emu.hand.servo_ids}
 
 
+def _holding_goals_at_5_deg(
+    emulator_factory, robot_factory, directory: Path
+) -> tuple[ServoEmulator, DexHand, np.ndarray]:
+    """A connected swept robot on a feetech-scs bus that was sent 5 degrees on every joint:
+    the emulator, the robot and what ``send_action`` returned."""
+    emu = emulator_factory("feetech-scs")
+    robot = swept_robot(robot_factory, emu, directory)
+    robot.connect()
+    return emu, robot, _send(robot, np.full(16, 5.0))
+
+
 def test_non_finite_action_is_rejected_whole_and_nothing_is_written(
     emulator_factory,
     robot_factory,
@@ -200,12 +208,9 @@ def test_non_finite_action_is_rejected_whole_and_nothing_is_written(
     """NaN/inf in one joint rejects the whole action: a ValueError naming that joint, no goal
     register written (not even the finite joints'), and the next action steps from the goals
     held before it."""
-    emu = emulator_factory("feetech-scs")
+    emu, robot, first = _holding_goals_at_5_deg(emulator_factory, robot_factory, tmp_path)
     tick = tick_deg(emu)
-    robot = swept_robot(robot_factory, emu, tmp_path)
-    robot.connect()
     names = robot.hand.joint_names
-    first = _send(robot, np.full(16, 5.0))
     regs = _goal_registers(emu)
     for bad in (float("nan"), float("inf"), float("-inf")):
         action = {f"{n}.pos": 8.0 for n in names}
@@ -233,12 +238,9 @@ def test_non_finite_action_is_rejected_whole_and_nothing_is_written(
 
 def test_missing_joints_keep_their_previous_goal(emulator_factory, robot_factory, tmp_path):
     """A joint missing from the action keeps its goal register; the others move."""
-    emu = emulator_factory("feetech-scs")
+    emu, robot, first = _holding_goals_at_5_deg(emulator_factory, robot_factory, tmp_path)
     tick = tick_deg(emu)
-    robot = swept_robot(robot_factory, emu, tmp_path)
-    robot.connect()
     names = robot.hand.joint_names
-    first = _send(robot, np.full(16, 5.0))
     regs = _goal_registers(emu)
     missing = {"ring_mcp_abd", "thumb_ip"}
     sent = _send(robot, {f"{n}.pos": 8.0 for n in names if n not in missing})

@@ -9,6 +9,7 @@ import draccus
 import mujoco
 import numpy as np
 import pytest
+from joint_limits import CLAMP_CASES, EXACT, LOWER, MID, STEP_DEG, UPPER
 from lerobot.robots import RobotConfig
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.utils.errors import DeviceNotConnectedError
@@ -21,15 +22,6 @@ from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 # here so that loosening the code's constant does not loosen its test.
 TRACKING_TOL_DEG = 0.5
 TRACKING_SETTLE_S = 0.5
-# Joint limits (degrees, servo-ID order) from the paper's Table III, and the default
-# max_relative_target: the references of the clamp tests.
-FINGER_LIMITS = [(-10, 100), (-90, 90), (-10, 100), (-10, 100)]
-THUMB_LIMITS = [(0, 90), (-10, 100), (-10, 100), (-10, 100)]
-LOWER = np.array([lo for lo, _ in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
-UPPER = np.array([hi for _, hi in FINGER_LIMITS * 3 + THUMB_LIMITS], dtype=float)
-MID = (LOWER + UPPER) / 2
-STEP_DEG = 20.0
-EXACT = 1e-6  # the clamps are arithmetic: no slack
 
 
 @pytest.fixture
@@ -141,17 +133,7 @@ def test_send_action_clamps_to_limits_and_returns_what_was_sent(robot):
     assert np.abs(_pose(robot) - UPPER).max() < TRACKING_TOL_DEG
 
 
-@pytest.mark.parametrize(
-    "start, action, expected",
-    [
-        (UPPER - 5, UPPER + 30, UPPER),  # the step would allow upper + 15: the limit wins
-        (LOWER + 5, LOWER - 30, LOWER),
-        (MID, MID + 100, MID + STEP_DEG),  # 20 degrees per tick from the present position
-        (MID, MID - 100, MID - STEP_DEG),
-        (MID, MID + 7, MID + 7),  # within both: sent as given
-        (MID, MID - 19.5, MID - 19.5),
-    ],
-)
+@pytest.mark.parametrize("start, action, expected", CLAMP_CASES)
 def test_clamps_are_exact(robot, start, action, expected):
     assert robot.config.max_relative_target == STEP_DEG  # the documented default
     robot.reset(start)

@@ -125,18 +125,18 @@ def test_keypoints_file_source(tmp_path):
 
 
 def test_make_source_rejects_bad_specs(tmp_path):
-    with pytest.raises(ValueError, match="unknown hand-pose source 'kinect'"):
-        make_source("kinect")
-    with pytest.raises(ValueError, match="give a file, video:PATH"):
-        make_source("video:")
-    with pytest.raises(ValueError, match="'x' is not an integer"):
-        make_source("synthetic:x")
-    with pytest.raises(ValueError, match="hand must be 'right' or 'left'"):
-        make_source("synthetic", hand="both")
+    bad = [  # (spec, options, error, message)
+        ("kinect", {}, ValueError, "unknown hand-pose source 'kinect'"),
+        ("video:", {}, ValueError, "give a file, video:PATH"),
+        ("synthetic:x", {}, ValueError, "'x' is not an integer"),
+        ("synthetic", {"hand": "both"}, ValueError, "hand must be 'right' or 'left'"),
+        ("synthetic", {"colour": "blue"}, TypeError, None),  # an unknown option
+    ]
+    for spec, options, error, message in bad:
+        with pytest.raises(error, match=message):
+            make_source(spec, **options)
     with pytest.raises(FileNotFoundError, match="video file not found"):
         make_source(f"video:{tmp_path / 'none.mp4'}").connect()
-    with pytest.raises(TypeError):
-        make_source("synthetic", colour="blue")
     from lerobot.utils.import_utils import _pyrealsense2_available
 
     if not _pyrealsense2_available:
