@@ -110,9 +110,10 @@ class Retargeter:
     # -- state --------------------------------------------------------------------------------
     def reset(self, q0: np.ndarray | None = None) -> None:
         """Forget the previous solution and the hand-size estimate (``q0`` radians)."""
-        q = np.zeros(16) if q0 is None else np.asarray(q0, float)
-        if q.shape != (16,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"q0 must be 16 finite joint angles (radians), got {q0!r}")
+        n = len(self.hand.joint_names)
+        q = np.zeros(n) if q0 is None else np.asarray(q0, float)
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q0 must be {n} finite joint angles (radians), got {q0!r}")
         self.q = np.clip(q, self.lower, self.upper)
         self._sizes: list[float] = []
         self._size = self.cfg.human_size
