@@ -1,18 +1,5 @@
-"""The MuJoCo twin as the ``dexhand_sim`` LeRobot robot, and the scene around the hand.
+"""The MuJoCo twin as the ``dexhand_sim`` LeRobot robot, and the scene around the hand."""
 
-LeRobot finds a plugin's device class by stripping ``Config`` from the config's class name
-and looking it up in the config module's parent package (``lerobot.utils.import_utils.
-make_device_from_device_class``): this package exports it, lazily, so that importing the
-package alone pulls in no heavy dependency.
-"""
+from dexhand.robots import lazy_export
 
-from __future__ import annotations
-
-import importlib
-from typing import Any
-
-
-def __getattr__(name: str) -> Any:
-    if name == "DexHandSim":
-        return getattr(importlib.import_module("dexhand.robots.sim.sim_robot"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_export(__name__, "DexHandSim", "dexhand.robots.sim.sim_robot")
