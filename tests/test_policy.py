@@ -49,12 +49,15 @@ def test_config_rejects_bad_values(kwargs, message):
         DexBCConfig(**kwargs)
 
 
-def test_config_rejects_image_datasets():
+def test_config_accepts_image_datasets():
+    """Cameras are inputs (tests/test_vision_policy.py); the state stays required."""
     cfg = _config()
     cfg.input_features["observation.images.front"] = PolicyFeature(
         type=FeatureType.VISUAL, shape=(3, 96, 128)
     )
-    with pytest.raises(ValueError, match="ACT or diffusion"):
+    cfg.validate_features()
+    del cfg.input_features[OBS_STATE]
+    with pytest.raises(ValueError, match="observation.state"):
         cfg.validate_features()
 
 

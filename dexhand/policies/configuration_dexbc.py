@@ -5,9 +5,12 @@ Registered as ``--policy.type=dexbc`` for ``lerobot-train`` / ``lerobot-eval`` (
 ``processor_dexbc`` by naming convention).
 
 Inputs: ``observation.state`` (the 16 joint positions), ``observation.environment_state`` when
-the dataset has it, and the episode's task text (one-hot over the tasks seen in training, so one
-policy serves several tasks). Output: a chunk of ``chunk_size`` future actions, executed with
-temporal ensembling (one inference per step, deterministic) or as open-loop chunks.
+the dataset has it, every camera ``observation.images.<cam>`` the dataset has (each through its
+own small CNN, see ``image_*`` below), and the episode's task text (one-hot over the tasks seen
+in training, so one policy serves several tasks). Without an image feature the policy is the
+state-based MLP exactly (same parameters, same numbers). Output: a chunk of ``chunk_size``
+future actions, executed with temporal ensembling (one inference per step, deterministic) or as
+open-loop chunks.
 """
 
 from __future__ import annotations
@@ -42,6 +45,14 @@ class DexBCConfig(PreTrainedConfig):
             joint cannot blow the network up.
         std_floor_ratio: each feature's std is floored at this fraction of its largest std, so a
             joint that never moved in the demonstrations is not divided by ~0.
+        image_channels: output channels of the per-camera CNN's 3x3 stride-2 convolutions
+            (4 layers of 16-32-64-64: about 62k parameters, 1/16 of the resolution).
+        image_pooling: "avg" (global average, one number per channel) or "spatial_softmax"
+            (the expected x, y of each channel's activation: two per channel, position-exact).
+        image_coords: append x/y coordinate planes to each image (CoordConv), so that global
+            average pooling can still tell where in the image something is.
+        image_shift_pad: random-shift augmentation in training (DrQ): each image is shifted by up
+            to this many pixels, edges replicated; 0 turns it off. Inference sees the image as is.
     """
 
     n_obs_steps: int = 1
@@ -51,7 +62,7 @@ class DexBCConfig(PreTrainedConfig):
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
-            "VISUAL": NormalizationMode.IDENTITY,
+            "VISUAL": NormalizationMode.MEAN_STD,  # per channel, from the dataset's image stats
             "STATE": NormalizationMode.MEAN_STD,
             "ENV": NormalizationMode.MEAN_STD,
             "ACTION": NormalizationMode.MEAN_STD,
@@ -67,6 +78,11 @@ class DexBCConfig(PreTrainedConfig):
     input_clip: float = 10.0
     std_floor_ratio: float = 0.05
     loss: str = "l1"
+
+    image_channels: list[int] = field(default_factory=lambda: [16, 32, 64, 64])
+    image_pooling: str = "spatial_softmax"
+    image_coords: bool = True
+    image_shift_pad: int = 4
 
     optimizer_lr: float = 1e-3
     optimizer_weight_decay: float = 1e-4
@@ -96,6 +112,14 @@ class DexBCConfig(PreTrainedConfig):
             raise ValueError(f"loss must be 'l1' or 'mse', got {self.loss!r}")
         if self.n_layers < 1 or self.hidden_dim < 1:
             raise ValueError("n_layers and hidden_dim must be positive")
+        if not self.image_channels or min(self.image_channels) < 1:
+            raise ValueError(f"image_channels must be positive widths, got {self.image_channels}")
+        if self.image_pooling not in ("avg", "spatial_softmax"):
+            raise ValueError(
+                f"image_pooling must be 'avg' or 'spatial_softmax', got {self.image_pooling!r}"
+            )
+        if self.image_shift_pad < 0:
+            raise ValueError(f"image_shift_pad must be >= 0, got {self.image_shift_pad}")
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(
@@ -117,11 +141,9 @@ class DexBCConfig(PreTrainedConfig):
             raise ValueError(f"dexbc needs '{OBS_STATE}' among the input features")
         if self.action_feature is None:
             raise ValueError("dexbc needs an 'action' output feature")
-        if self.image_features:
-            raise ValueError(
-                "dexbc is a state-based policy; train ACT or diffusion on image datasets "
-                "(configs/train/act.yaml, configs/train/diffusion.yaml)"
-            )
+        for key, ft in self.image_features.items():
+            if len(ft.shape) != 3:
+                raise ValueError(f"dexbc: image feature {key!r} must be (C, H, W), got {ft.shape}")
 
     @property
     def observation_delta_indices(self) -> None:

@@ -9,6 +9,10 @@ predictions (temporal ensembling) smooths the commands and averages out single-s
 Batches come normalised from ``processor_dexbc``; predictions are normalised actions, which the
 post-processor maps back to joint degrees. Predictions are clamped to the range of actions seen
 in training (plus a margin), and a non-finite prediction raises instead of reaching a motor.
+
+With cameras (``observation.images.<cam>``) each image goes through its own :class:`ImageEncoder`
+(a 4-layer stride-2 CNN, about 62k parameters, pooled to a vector) whose features join the
+state's before the MLP: the object's shape, size and place are what the joint state cannot tell.
 """
 
 from __future__ import annotations
@@ -72,6 +76,74 @@ class TaskVocabulary:
             f"dexbc: task {text!r} matches none of the training tasks {self.tasks} "
             "(pass the task text the policy was trained with)"
         )
+
+
+class ImageEncoder(nn.Module):
+    """Small CNN: (B, C, H, W) normalised image -> (B, out_dim) features.
+
+    3x3 stride-2 convolutions with GroupNorm and GELU, then global average pooling or a spatial
+    softmax. Why this size: a CPU trains it in minutes (about 10 M multiply-adds per 96x128
+    image) and the scenes are simple renders, not natural images that would need a ResNet.
+    """
+
+    def __init__(self, in_channels: int, channels: list[int], pooling: str, coords: bool):
+        super().__init__()
+        self.coords = coords
+        layers: list[nn.Module] = []
+        dim = in_channels + (2 if coords else 0)
+        for width in channels:
+            groups = max(1, width // 8)
+            layers += [nn.Conv2d(dim, width, 3, stride=2, padding=1), nn.GroupNorm(groups, width)]
+            layers.append(nn.GELU())
+            dim = width
+        self.conv = nn.Sequential(*layers)
+        self.pooling = pooling
+        self.out_dim = dim * (2 if pooling == "spatial_softmax" else 1)
+
+    def forward(self, image: Tensor) -> Tensor:
+        if self.coords:
+            image = torch.cat([image, _coord_planes(image)], dim=1)
+        fmap = self.conv(image)
+        if self.pooling == "avg":
+            return fmap.mean(dim=(-2, -1))
+        b, c, h, w = fmap.shape  # spatial softmax: each channel's expected (x, y) in [-1, 1]
+        attention = torch.softmax(fmap.reshape(b, c, h * w), dim=-1).reshape(b, c, h, w)
+        grid = _coord_planes(fmap[:, :1])  # (B, 2, h, w): x then y
+        xy = torch.einsum("bchw,bkhw->bck", attention, grid)
+        return xy.reshape(b, 2 * c)
+
+
+def _coord_planes(like: Tensor) -> Tensor:
+    """(B, 2, H, W) planes of x and y running over [-1, 1], on ``like``'s device and dtype."""
+    b, _, h, w = like.shape
+    ys = torch.linspace(-1.0, 1.0, h, device=like.device, dtype=like.dtype)
+    xs = torch.linspace(-1.0, 1.0, w, device=like.device, dtype=like.dtype)
+    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([grid_x, grid_y]).expand(b, 2, h, w)
+
+
+def random_shift(images: Tensor, pad: int) -> Tensor:
+    """Each image of (B, C, H, W) shifted by an integer offset in [-pad, pad]^2, edges replicated.
+
+    DrQ's augmentation: the policy learns that a few pixels of camera jitter do not change the
+    action, which a few dozen demonstrations cannot teach by themselves.
+    """
+    if pad <= 0:
+        return images
+    b, _, h, w = images.shape
+    padded = nn.functional.pad(images, (pad, pad, pad, pad), mode="replicate")
+    dx = torch.randint(0, 2 * pad + 1, (b,), device=images.device)
+    dy = torch.randint(0, 2 * pad + 1, (b,), device=images.device)
+    rows = (dy[:, None] + torch.arange(h, device=images.device)[None, :])[:, None, :, None]
+    cols = (dx[:, None] + torch.arange(w, device=images.device)[None, :])[:, None, None, :]
+    batch = torch.arange(b, device=images.device)[:, None, None, None]
+    chans = torch.arange(images.shape[1], device=images.device)[None, :, None, None]
+    return padded[batch, chans, rows, cols]
+
+
+def _module_key(feature_key: str) -> str:
+    """A feature key as an ``nn.ModuleDict`` key (no dots allowed there)."""
+    return feature_key.replace(".", "__")
 
 
 def _mlp(in_dim: int, hidden: int, n_layers: int, out_dim: int, dropout: float) -> nn.Sequential:
@@ -145,9 +217,25 @@ class DexBCPolicy(PreTrainedPolicy):
         env_ft = config.input_features.get(OBS_ENV_STATE)
         self.env_dim = env_ft.shape[-1] if env_ft is not None else 0
         self.action_dim = config.action_feature.shape[-1]
-        in_dim = self.state_dim + self.env_dim + self.n_tasks
+        self.image_keys = sorted(config.image_features)
         out_dim = config.chunk_size * self.action_dim
-        self.net = _mlp(in_dim, config.hidden_dim, config.n_layers, out_dim, config.dropout)
+        # Encoders exist only with cameras: a state-only model draws exactly the initial weights
+        # (and, in training, the noise) it drew before cameras were supported.
+        trunk_in = self.state_dim + self.env_dim + self.n_tasks
+        if self.image_keys:
+            encoders = {
+                _module_key(key): ImageEncoder(
+                    config.image_features[key].shape[0],
+                    list(config.image_channels),
+                    config.image_pooling,
+                    config.image_coords,
+                )
+                for key in self.image_keys
+            }
+            trunk_in += sum(e.out_dim for e in encoders.values())
+        self.net = _mlp(trunk_in, config.hidden_dim, config.n_layers, out_dim, config.dropout)
+        if self.image_keys:
+            self.image_encoders = nn.ModuleDict(encoders)
 
         low, high = _normalised_action_bounds(config, dataset_stats, self.action_dim)
         self.register_buffer("action_low", low)
@@ -213,9 +301,30 @@ class DexBCPolicy(PreTrainedPolicy):
         x = torch.cat(parts, dim=-1).float().clamp(-self.config.input_clip, self.config.input_clip)
         if noise and self.config.input_noise_std > 0:  # training only: inference is exact
             x = x + torch.randn_like(x) * self.config.input_noise_std
+        if self.image_keys:
+            x = torch.cat([x, *self._image_features(batch, augment=noise)], dim=-1)
         if self.n_tasks:
             x = torch.cat([x, self._task_one_hot(batch, x.shape[0], x.device)], dim=-1)
         return x
+
+    def _image_features(self, batch: dict[str, Any], augment: bool) -> list[Tensor]:
+        feats = []
+        for key in self.image_keys:
+            if key not in batch:
+                raise KeyError(
+                    f"dexbc was trained with the camera {key!r}, which the batch lacks (it has "
+                    f"{sorted(k for k in batch if k.startswith('observation.'))}); in the dexhand "
+                    "env render it with --env.obs_type=pixels_agent_pos"
+                )
+            image = batch[key]
+            if image.dim() == 5:  # (B, n_obs_steps=1, C, H, W)
+                image = image[:, -1]
+            clip = self.config.input_clip
+            image = image.float().clamp(-clip, clip)
+            if augment:  # training only
+                image = random_shift(image, self.config.image_shift_pad)
+            feats.append(self.image_encoders[_module_key(key)](image))
+        return feats
 
     def _task_one_hot(self, batch: dict[str, Any], n: int, device: torch.device) -> Tensor:
         tasks = batch.get("task")
