@@ -1,17 +1,36 @@
-# `dexhand train --preset diffusion`: LeRobot's Diffusion Policy on an image dataset.
+# `dexhand train --preset diffusion`: LeRobot's Diffusion Policy from images + joint state.
 # Needs images or observation.environment_state, and the `diffusers` package
-# (pip install 'lerobot[diffusion]'). Offline: pretrained_backbone_weights=null. Native:
+# (pip install 'lerobot[diffusion]'). Offline: the ResNet-18 is trained from scratch
+# (pretrained_backbone_weights=null) with GroupNorm (batch norm is poor at small batches).
+# Sizes are cut for a CPU: a U-Net of 64-128-256 channels (the paper's 512-1024-2048), a
+# 16-step horizon from 2 observations, 8 actions executed per inference, and DDIM with 10
+# denoising steps at inference (DDPM's 100 make evaluation 10x slower). Images are resized to
+# the cameras' 96x128 and randomly cropped to 90 % in training (a shift augmentation).
+# Native equivalent:
 #   lerobot-train --policy.type=diffusion --policy.pretrained_backbone_weights=null \
-#     --policy.push_to_hub=false --dataset.repo_id=local/NAME --dataset.root=datasets/NAME \
-#     --steps=50000 --batch_size=32 --wandb.enable=false --output_dir=outputs/train/NAME_diffusion
+#     --policy.use_group_norm=true --policy.push_to_hub=false --dataset.repo_id=local/NAME \
+#     --dataset.root=datasets/NAME --steps=5000 --batch_size=32 --wandb.enable=false \
+#     --output_dir=outputs/train/NAME_diffusion   (plus the sizes below)
 # Multi-GPU: `accelerate launch --multi_gpu --num_processes=N $(which lerobot-train) ...`.
 policy.type: diffusion
 policy.pretrained_backbone_weights: null
+policy.use_group_norm: true
 policy.push_to_hub: false
-steps: 50000
+policy.resize_shape: [96, 128]
+policy.crop_ratio: 0.9
+policy.n_obs_steps: 2
+policy.horizon: 16
+policy.n_action_steps: 8
+policy.drop_n_last_frames: 7
+policy.down_dims: [64, 128, 256]
+policy.diffusion_step_embed_dim: 64
+policy.noise_scheduler_type: DDIM
+policy.num_inference_steps: 10
+policy.scheduler_warmup_steps: 100
+steps: 5000
 batch_size: 32
 num_workers: 2
 log_freq: 200
-save_freq: 10000
+save_freq: 5000
 env_eval_freq: 0
 wandb.enable: false
