@@ -1,4 +1,7 @@
-# `dexhand train --preset dexbc`: the project's state-based BC policy (CPU, minutes).
+# `dexhand train --preset dexbc`: the project's BC policy (CPU, minutes). It uses every input
+# the dataset has: joint state, environment state, and each camera (observation.images.*)
+# through its own small CNN (about 61k parameters; evaluate such a policy in the env with
+# --env.obs_type=pixels_agent_pos). Without a camera it is the state-only MLP.
 # Keys are lerobot-train options (without the leading --); anything given after `--` on the
 # dexhand command line overrides them. Native equivalent:
 #   lerobot-train --policy.type=dexbc --policy.push_to_hub=false --dataset.repo_id=local/NAME \
