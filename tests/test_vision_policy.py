@@ -253,9 +253,11 @@ def test_the_vision_toy_needs_the_image(vision_toy):
     assert np.array_equal(states, np.zeros_like(states))
     w = VISION_IMAGE_HW[1]
     for e, i in enumerate(first):
-        marker = ds[i][IMAGE].sum(0) > 2.0  # the bright square: sum of channels near 1.9 + 0.8
+        # The square's channels sum to (230 + 200 + 60) / 255 = 1.92, the background's to < 0.7.
+        marker = ds[i][IMAGE].sum(0) > 1.5
         cols = np.flatnonzero(marker.any(0).numpy())
-        assert (cols < w // 2).all() if e % 2 == 0 else (cols >= w // 2).all()
+        assert len(cols) == 16 and int(marker.sum()) == 16 * 16, e
+        assert (cols < w // 2).all() if e % 2 == 0 else (cols >= w // 2).all(), e
 
 
 def test_lerobot_train_dexbc_on_images_lowers_the_loss(vision_trained, vision_toy):
