@@ -14,6 +14,15 @@ can read it without importing the simulator.
 * ``hold_cube``: a 40 mm cube rests on the upturned palm; after ``FLIP_START`` steps the hand
   turns over in ``FLIP_STEPS`` steps. Success: the cube is within ``HOLD_RADIUS_M`` of where
   it started for ``HOLD_STEPS`` steps after the turn.
+* ``grasp_hold``: an object drawn per episode (a cube, a ball or a lying cylinder, 30-60 mm,
+  anywhere on the upturned palm clear of the thumb's base: :mod:`dexhand.robots.sim.objects`)
+  must be grasped before the same turn. Success: its centre within ``GRASP_DRIFT_M`` of where
+  it started for ``HOLD_STEPS`` steps after the turn. Which fingers reach it, how far they curl
+  and where they press depend on its shape, size and place.
+* ``pinch_object``: a 10-25 mm ball is held out to the hand near one of three places, each
+  calling for one finger (index, middle, ring); it is let go when the turn starts. Success, for
+  ``HOLD_STEPS`` steps after the turn: within ``PINCH_DRIFT_M`` of where it was held, touched
+  by the thumb and the called finger and by no other finger.
 """
 
 from __future__ import annotations
@@ -24,6 +33,8 @@ FPS = 30  # control rate of the env and of the recordings, Hz
 EPISODE_STEPS = 150  # time limit: 5 s at 30 Hz
 PINCH_THRESHOLD_M = 0.020
 HOLD_RADIUS_M = 0.04
+GRASP_DRIFT_M = 0.020
+PINCH_DRIFT_M = 0.015
 HOLD_STEPS = 10
 FLIP_START = 45
 FLIP_STEPS = 15
@@ -42,6 +53,9 @@ class Task:
     success_m: float
     # Consecutive steps the success condition must hold.
     hold_steps: int = HOLD_STEPS
+    # What the scene adds: None (the hand alone), "cube" (hold_cube's cube), "grasp" or
+    # "pinch" (an object drawn per episode: dexhand.robots.sim.objects.sample_object).
+    scene: str | None = None
 
     @property
     def is_pinch(self) -> bool:
@@ -64,6 +78,22 @@ REGISTRY: dict[str, Task] = {
             "Grasp the cube on the palm and keep holding it while the hand turns over.",
             None,
             HOLD_RADIUS_M,
+            scene="cube",
+        ),
+        Task(
+            "grasp_hold",
+            "Grasp the object on the palm and keep holding it while the hand turns over.",
+            None,
+            GRASP_DRIFT_M,
+            scene="grasp",
+        ),
+        Task(
+            "pinch_object",
+            "Pinch the small ball between the thumb and the finger its place calls for, and hold "
+            "it while the hand turns over.",
+            None,
+            PINCH_DRIFT_M,
+            scene="pinch",
         ),
     )
 }
@@ -71,6 +101,10 @@ TASKS: tuple[str, ...] = tuple(REGISTRY)  # the order of the env state's task on
 PINCH_TASKS: dict[str, str] = {n: t.finger for n, t in REGISTRY.items() if t.finger is not None}
 PINCH_TASK_NAMES: tuple[str, ...] = tuple(PINCH_TASKS)
 TASK_DESCRIPTIONS: dict[str, str] = {n: t.description for n, t in REGISTRY.items()}
+# Tasks whose object is drawn per episode (seeded): the env state carries it (32 numbers).
+OBJECT_TASKS: tuple[str, ...] = tuple(
+    n for n, t in REGISTRY.items() if t.scene in ("grasp", "pinch")
+)
 
 
 def get_task(name: str) -> Task:
