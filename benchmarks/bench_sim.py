@@ -82,10 +82,10 @@ def _env_numbers() -> dict:
     import gymnasium as gym
 
     from dexhand.lerobot_ext.env import ScriptedExpert, gym_id
-    from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES, TASKS
+    from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
 
     pinch = PINCH_TASK_NAMES[0]
-    (cube,) = (t for t in TASKS if t not in PINCH_TASK_NAMES)
+    cube = "hold_cube"  # the fixed-scene object task (the drawn-object tasks plan per episode)
     out: dict = {}
     for task, obs_type in ((pinch, "state"), (cube, "state"), (pinch, "pixels_agent_pos")):
         env = gym.make(gym_id(task), obs_type=obs_type)

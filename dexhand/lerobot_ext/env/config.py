@@ -10,7 +10,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from dexhand.lerobot_ext.env.hand_env import ENV_STATE_DIM, gym_id
+from dexhand.lerobot_ext.env.hand_env import ENV_STATE_DIM, env_state_dim, gym_id
 from dexhand.lerobot_ext.tasks import EPISODE_STEPS, FPS, TASKS, check_task
 from dexhand.robots.model.hand_config import load_hand_config
 from dexhand.robots.safety import validate_options
@@ -69,6 +69,16 @@ class DexHandEnvConfig(EnvConfig):
             raise ValueError(f"--env.task is required; tasks are {list(TASKS)}")
         for task in self.tasks:
             check_task(task)
+        dims = {env_state_dim(t) for t in self.tasks}
+        if len(dims) > 1:  # one policy input shape per run
+            raise ValueError(
+                f"tasks {self.tasks} have environment states of different sizes {sorted(dims)} "
+                "(the object tasks carry their object): evaluate them in separate runs"
+            )
+        env_state = self.features.get("environment_state")
+        if env_state is not None and env_state.shape != (dims.pop(),):
+            shape = (env_state_dim(self.tasks[0]),)
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=shape)
         if self.fps != FPS:
             raise ValueError(f"the dexhand env runs at {FPS} Hz (its control rate), got {self.fps}")
         if self.episode_length < 1:

@@ -109,6 +109,8 @@ def grasp_pose(hand: HandConfig) -> np.ndarray:
 def task_goal(task: str, hand: HandConfig | None = None) -> np.ndarray:
     """The scripted target pose of a task (joint angles, degrees, servo-ID order)."""
     spec = get_task(task)
+    if spec.scene in ("grasp", "pinch"):
+        raise ValueError(f"{task!r} has no fixed target: it depends on the episode's object")
     hand = hand or load_hand_config()
     if spec.finger is not None:
         return pinch_pose(hand, spec.finger)
@@ -139,6 +141,8 @@ def expert_trajectory(
 class ScriptedExpert:
     """A demonstrator: ramps from the first observed pose to the task's target pose, then holds.
 
+    For an object task (``grasp_hold``, ``pinch_object``) the target depends on the object the
+    observation shows: the plan is made by :class:`~.object_experts.ObjectExpert`.
     ``expert(obs) -> action`` (degrees, float32); call ``reset()`` at each episode start.
     """
 
@@ -146,14 +150,25 @@ class ScriptedExpert:
         self.task = task
         self.hand = hand or load_hand_config()
         self.ramp_steps = max(1, ramp_steps)
-        self.goal = task_goal(task, self.hand)
+        self._object = None
+        if get_task(task).scene in ("grasp", "pinch"):
+            from dexhand.lerobot_ext.env.object_experts import ObjectExpert  # imports this module
+
+            self._object = ObjectExpert(task, self.hand)
+            self.goal = None
+        else:
+            self.goal = task_goal(task, self.hand)
         self.reset()
 
     def reset(self) -> None:
         self._plan: np.ndarray | None = None
         self._step = 0
+        if self._object is not None:
+            self._object.reset()
 
     def __call__(self, obs: dict[str, Any]) -> np.ndarray:
+        if self._object is not None:
+            return self._object(obs)
         if self._plan is None:
             start = np.asarray(obs["agent_pos"], dtype=float)
             self._plan = expert_trajectory(

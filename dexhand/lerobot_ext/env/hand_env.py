@@ -3,7 +3,8 @@
 Tasks and their success rules are in :mod:`dexhand.lerobot_ext.tasks`. Observations:
 ``agent_pos`` (the joint positions, degrees, servo-ID order: the same numbers as
 ``observation.state`` recorded from ``dexhand_sim``), ``environment_state`` (24 numbers, see
-:data:`ENV_STATE_LAYOUT`), and ``pixels`` = ``{"front": (H, W, 3) uint8}`` with
+:data:`ENV_STATE_LAYOUT`; 32 for the object tasks, whose drawn object, its shape, size and
+pose, follows in :data:`OBJECT_STATE_LAYOUT`), and ``pixels`` = ``{"front": (H, W, 3) uint8}`` with
 ``obs_type="pixels_agent_pos"`` (maps to ``observation.images.front``, the key a ``dexhand_sim``
 recording with ``--robot.camera=front`` has). Actions: joint targets in degrees, made safe by
 the contract of :mod:`dexhand.robots.safety` exactly as ``dexhand_sim`` does (step limit from the
@@ -23,9 +24,8 @@ from gymnasium.envs.registration import register, registry  # noqa: E402
 
 from dexhand.lerobot_ext.tasks import (  # noqa: E402
     EPISODE_STEPS,
-    FLIP_START,
-    FLIP_STEPS,
     FPS,
+    OBJECT_TASKS,
     PINCH_TASKS,
     TASKS,
     THUMB,
@@ -34,18 +34,58 @@ from dexhand.lerobot_ext.tasks import (  # noqa: E402
 from dexhand.robots.model.hand_config import load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import check_finite, safe_command, validate_options  # noqa: E402
+from dexhand.robots.sim.objects import (  # noqa: E402
+    SHAPES,
+    ObjectScene,
+    SceneObject,
+    add_object,
+    object_env_state,
+    sample_object,
+    turn_fraction,
+    turn_gravity,
+)
 from dexhand.robots.sim.scene import CUBE, CUBE_X, CUBE_Z, add_cube  # noqa: E402
 from dexhand.robots.sim.sim_robot import DEFAULT_CAMERA, HandSim, build_scene_spec  # noqa: E402
 
 GYM_NAMESPACE = "DexHand"
 ENV_STATE_DIM = 24
+# The tasks of the one-hot (the suite before the object tasks; those name themselves below).
+ONEHOT_TASKS = tuple(t for t in TASKS if t not in OBJECT_TASKS)
 ENV_STATE_LAYOUT = {
     "fingertips": (0, 12),  # index, middle, ring, thumb tip positions, metres, palm frame
-    "task_onehot": (12, 16),  # order of TASKS
-    "object_pos": (16, 19),  # cube centre (zeros without an object)
-    "object_quat": (19, 23),  # cube orientation wxyz (1, 0, 0, 0 without an object)
-    "turn": (23, 24),  # fraction of the hand's turn done (hold_cube), 0..1
+    "task_onehot": (12, 16),  # order of ONEHOT_TASKS (zeros for an object task)
+    "object_pos": (16, 19),  # cube or object centre (zeros without an object)
+    "object_quat": (19, 23),  # its orientation wxyz (1, 0, 0, 0 without an object)
+    "turn": (23, 24),  # fraction of the hand's turn done (hold_cube, object tasks), 0..1
 }
+OBJECT_ENV_STATE_DIM = 32
+OBJECT_STATE_LAYOUT = {
+    "object_shape": (24, 27),  # one-hot, order of objects.SHAPES (cube, sphere, cylinder)
+    "object_size": (27, 30),  # full extents along the object's own x, y, z, metres
+    "object_task": (30, 32),  # one-hot, order of OBJECT_TASKS (grasp_hold, pinch_object)
+}
+
+
+def env_state_dim(task: str) -> int:
+    """Length of ``environment_state`` for ``task``: 24, or 32 for an object task."""
+    get_task(task)
+    return OBJECT_ENV_STATE_DIM if task in OBJECT_TASKS else ENV_STATE_DIM
+
+
+def decode_object(env_state: np.ndarray) -> SceneObject:
+    """The object an object task's ``environment_state`` describes (what its expert sees)."""
+    v = np.asarray(env_state, dtype=float).reshape(-1)
+    if v.shape != (OBJECT_ENV_STATE_DIM,):
+        raise ValueError(
+            f"an object task's env state has {OBJECT_ENV_STATE_DIM} numbers, got {v.shape}"
+        )
+    (p0, p1), (q0, q1) = ENV_STATE_LAYOUT["object_pos"], ENV_STATE_LAYOUT["object_quat"]
+    (s0, s1), (z0, z1) = OBJECT_STATE_LAYOUT["object_shape"], OBJECT_STATE_LAYOUT["object_size"]
+    t0, t1 = OBJECT_STATE_LAYOUT["object_task"]
+    quat = v[q0:q1] / np.linalg.norm(v[q0:q1])
+    held = OBJECT_TASKS[int(np.argmax(v[t0:t1]))] == "pinch_object"
+    shape = SHAPES[int(np.argmax(v[s0:s1]))]
+    return SceneObject(shape, tuple(v[z0:z1]), tuple(v[p0:p1]), tuple(quat), held)
 
 
 def gym_id(task: str) -> str:
@@ -98,15 +138,21 @@ class DexHandEnv(gym.Env):
         self.n_joints = len(self.joint_names)
         self.lower_deg = np.degrees(self.hand.lower)
         self.upper_deg = np.degrees(self.hand.upper)
-        has_cube = task == "hold_cube"
-        spec = build_scene_spec(
-            self.hand, gravity="palm_up", customize=add_cube if has_cube else None
-        )
+        scene = self.task_spec.scene
+        customize = {"cube": add_cube, "grasp": add_object, "pinch": add_object}.get(scene)
+        spec = build_scene_spec(self.hand, gravity="palm_up", customize=customize)
         self.sim = HandSim(self.hand, control_hz=FPS, spec=spec)
         m = self.sim.model
+        has_cube = scene == "cube"
         self._cube_body = m.body(CUBE).id if has_cube else -1
         self._cube_geom = m.geom(CUBE).id if has_cube else -1
-        self._onehot = np.eye(len(TASKS))[TASKS.index(task)]
+        chains = [c.name for c in self.hand.chains]
+        self.objects = ObjectScene(m, self.sim.data, chains) if customize is add_object else None
+        self.scene_object: SceneObject | None = None  # the object of the current episode
+        n_onehot = ENV_STATE_LAYOUT["task_onehot"][1] - ENV_STATE_LAYOUT["task_onehot"][0]
+        self._onehot = np.zeros(n_onehot)
+        if task in ONEHOT_TASKS:
+            self._onehot[ONEHOT_TASKS.index(task)] = 1.0
         self._pair = None
         self._others: list[int] = []
         finger = self.task_spec.finger
@@ -120,7 +166,7 @@ class DexHandEnv(gym.Env):
         self.action_space = spaces.Box(lo, hi, (self.n_joints,), np.float32)
         obs_spaces: dict[str, spaces.Space] = {
             "agent_pos": spaces.Box(lo, hi, (self.n_joints,), np.float32),
-            "environment_state": spaces.Box(-np.inf, np.inf, (ENV_STATE_DIM,), np.float32),
+            "environment_state": spaces.Box(-np.inf, np.inf, (env_state_dim(task),), np.float32),
         }
         if obs_type == "pixels_agent_pos":
             w, h = self.obs_size
@@ -135,24 +181,32 @@ class DexHandEnv(gym.Env):
     # -- state
 
     def _cube_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.objects is not None:
+            return self.objects.pose()
         if self._cube_body < 0:
             return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
         d = self.sim.data
         return d.xpos[self._cube_body].copy(), d.xquat[self._cube_body].copy()
 
     def _turn_fraction(self) -> float:
-        if self.task != "hold_cube":
+        if self.task_spec.scene is None:
             return 0.0
-        return float(np.clip((self._steps - FLIP_START) / FLIP_STEPS, 0.0, 1.0))
+        return turn_fraction(self._steps)
 
     def _set_gravity(self) -> None:
-        # Palm up -> fingers down -> palm down: the cube slides toward the curled fingers, not
-        # out through the open wrist side of the hand.
-        theta = np.pi * self._turn_fraction()
-        self.sim.model.opt.gravity[:] = 9.81 * np.array([-np.cos(theta), 0.0, np.sin(theta)])
+        """The episode schedule: the hand's turn (and the let-go of a held object)."""
+        if self.objects is not None:
+            self.objects.apply_schedule(self._steps)
+        else:
+            self.sim.model.opt.gravity[:] = turn_gravity(self._turn_fraction())
 
     def _env_state(self) -> np.ndarray:
         pos, quat = self._cube_pose()
+        if self.objects is not None:
+            turn = self._turn_fraction()
+            return object_env_state(
+                self.sim.tips(), (pos, quat), turn, self.scene_object, self.task
+            )
         parts = [self.sim.tips().ravel(), self._onehot, pos, quat, [self._turn_fraction()]]
         return np.concatenate(parts).astype(np.float32)
 
@@ -181,11 +235,13 @@ class DexHandEnv(gym.Env):
         return np.linalg.norm(tips[self._others] - tips[self._pair[1]], axis=1)
 
     def cube_drift(self) -> float:
-        """Distance (m) of the cube from where it started on the palm."""
+        """Distance (m) of the cube (the object) from where the episode put it."""
         return float(np.linalg.norm(self._cube_pose()[0] - self._cube_start))
 
     def _cube_contacts(self) -> int:
-        """Number of chains (fingers and thumb) touching the cube."""
+        """Number of chains (fingers and thumb) touching the cube (the object)."""
+        if self.objects is not None:
+            return len(self.objects.touching())
         d, m = self.sim.data, self.sim.model
         touching = set()
         for k in range(d.ncon):
@@ -204,10 +260,15 @@ class DexHandEnv(gym.Env):
             reward = float(1.0 - np.tanh(dist / 0.05)) - 0.5 * wrong
             return reward, dist <= threshold and not wrong
         drift = self.cube_drift()
-        contact = self._cube_contacts() / len(self.hand.chains)
-        reward = 0.5 * contact + 0.5 * float(1.0 - np.tanh(drift / 0.05))
         turned = self._turn_fraction() >= 1.0
-        return reward, turned and drift <= threshold
+        kept = 0.5 * float(1.0 - np.tanh(drift / 0.05))
+        if self.task_spec.scene == "pinch":
+            touching = self.objects.touching()
+            pinched = {self.scene_object.finger, THUMB}
+            reward = kept + 0.25 * len(touching & pinched) - 0.25 * len(touching - pinched)
+            return reward, turned and drift <= threshold and touching == pinched
+        contact = self._cube_contacts() / len(self.hand.chains)
+        return 0.5 * contact + kept, turned and drift <= threshold
 
     # -- gym API
 
@@ -219,6 +280,12 @@ class DexHandEnv(gym.Env):
         self._held = 0
         self._set_gravity()
         self.sim.reset(np.radians(q0))
+        if self.objects is not None:
+            # The scene's own seed: the episode's seed, or drawn from the env's generator.
+            scene_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
+            self.scene_object = sample_object(self.task_spec.scene, scene_seed)
+            self.objects.place(self.scene_object)
+            self._cube_start = self.objects.start
         if self._cube_body >= 0:
             jitter = self.np_random.uniform(-0.004, 0.004, 2)
             adr = self.sim.model.joint(CUBE).qposadr[0]
