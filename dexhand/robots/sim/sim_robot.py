@@ -9,6 +9,13 @@ model the MJCF export saves, with the hand config's dynamics) inside the scene o
 
 One ``send_action`` is one control tick: the position targets are set and the physics advances
 by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (``realtime``).
+
+``--robot.task=grasp_hold`` (or ``pinch_object``) builds that task's scene (the env's: same
+object code, :mod:`dexhand.robots.sim.objects`) and runs its episode schedule tick by tick (the
+hand's turn, the let-go of a held object). Each episode gets a new object, drawn with seed
+``scene_seed + episode index`` (the env draws the same object for ``reset(seed=that)``): at
+``connect`` and at every :meth:`DexHandSim.start_episode`, which ``lerobot-record`` calls
+through :mod:`dexhand.robots.sim.record_hook` when it starts recording an episode.
 :class:`HandSim` and the safety contract are shared with the simulated task suite
 (:mod:`dexhand.lerobot_ext.env`) so that recording on ``dexhand_sim`` and evaluating in the
 env see the same dynamics.
@@ -31,9 +38,11 @@ from lerobot.utils.decorators import (  # noqa: E402
     check_if_not_connected,
 )
 
+from dexhand.lerobot_ext.tasks import OBJECT_TASKS  # noqa: E402
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
+from dexhand.robots.sim import objects, record_hook  # noqa: E402
 from dexhand.robots.sim.scene import (  # noqa: E402, F401 (re-exported for the env and configs)
     CAMERAS,
     DEFAULT_CAMERA,
@@ -166,6 +175,10 @@ class DexHandSimConfig(RobotConfig):
     camera_width: int = 128
     camera_height: int = 96
     gravity: str = "palm_up"
+    # An object task whose scene to build ("grasp_hold", "pinch_object"), or None (the hand
+    # alone); its object is redrawn per episode with seed scene_seed + episode index.
+    task: str | None = None
+    scene_seed: int = 0
 
     def __post_init__(self):
         super().__post_init__()
@@ -180,6 +193,12 @@ class DexHandSimConfig(RobotConfig):
             )
         if self.gravity not in GRAVITY:
             raise ValueError(f"gravity {self.gravity!r} is not one of {sorted(GRAVITY)}")
+        if self.task is not None and self.task not in OBJECT_TASKS:
+            raise ValueError(
+                f"task {self.task!r} has no dexhand_sim scene; use one of {list(OBJECT_TASKS)}"
+            )
+        if self.task is not None and self.gravity != "palm_up":
+            raise ValueError(f"task {self.task!r} starts palm up; gravity must be 'palm_up'")
 
 
 class SimCamera:
@@ -229,6 +248,10 @@ class DexHandSim(Robot):
         self.lower_deg = np.degrees(self.hand.lower)
         self.upper_deg = np.degrees(self.hand.upper)
         self.sim: HandSim | None = None
+        self.scene: objects.ObjectScene | None = None
+        self.scene_object: objects.SceneObject | None = None  # the current episode's object
+        self.episode_index = -1  # episodes started since connect
+        self.episode_step = 0  # ticks since the current episode started
         self._wall_start = 0.0
         self._sim_start = 0.0
         self.cameras: dict[str, SimCamera] = {}
@@ -270,11 +293,52 @@ class DexHandSim(Robot):
 
     @check_if_already_connected
     def connect(self, calibrate: bool = True) -> None:
+        spec = None
+        if self.config.task is not None:
+            spec = build_scene_spec(self.hand, gravity="palm_up", customize=objects.add_object)
         self.sim = HandSim(
-            self.hand, control_hz=self.config.control_hz, gravity=self.config.gravity
+            self.hand, control_hz=self.config.control_hz, gravity=self.config.gravity, spec=spec
         )
+        if self.config.task is not None:
+            chains = [c.name for c in self.hand.chains]
+            self.scene = objects.ObjectScene(self.sim.model, self.sim.data, chains)
+            self.episode_index = -1
+            self.start_episode()
+            record_hook.install()
         self._sync_clock()
         self.configure()
+
+    def start_episode(self) -> objects.SceneObject | None:
+        """Start the next episode: open hand at rest, palm up, a new object (seed
+        ``scene_seed + episode index``). Idempotent at an episode's start (no tick yet), so
+        that ``connect`` and the recorder's first call make one episode, not two."""
+        if self.sim is None:
+            raise RuntimeError("dexhand_sim is not connected")
+        if self.scene is None:
+            return None
+        if self.scene_object is not None and self.episode_step == 0:
+            return self.scene_object
+        self.episode_index += 1
+        self.episode_step = 0
+        kind = "grasp" if self.config.task == "grasp_hold" else "pinch"
+        self.scene_object = objects.sample_object(kind, self.config.scene_seed + self.episode_index)
+        self.sim.reset()
+        self.scene.apply_schedule(0)
+        self.scene.place(self.scene_object)
+        self._sync_clock()
+        return self.scene_object
+
+    def environment_state(self) -> np.ndarray:
+        """The env's ``environment_state`` of this episode so far (32 numbers; a scripted
+        teleoperator reads the object from it). Not an observation feature: lerobot-record
+        would fold its floats into the 16-joint ``observation.state``."""
+        if self.scene is None:
+            raise RuntimeError("environment_state needs --robot.task (an object scene)")
+        turn = objects.turn_fraction(self.episode_step)
+        pose = self.scene.pose()
+        return objects.object_env_state(
+            self.sim.tips(), pose, turn, self.scene_object, self.config.task
+        )
 
     def _sync_clock(self) -> None:
         self._wall_start = time.perf_counter()
@@ -305,6 +369,9 @@ class DexHandSim(Robot):
             target, reference, self.lower_deg, self.upper_deg, self.config.max_relative_target
         )
         self.sim.set_target(np.radians(sent))
+        if self.scene is not None:
+            self.episode_step += 1
+            self.scene.apply_schedule(self.episode_step)
         self.sim.tick()
         if self.config.realtime:
             self._pace()
@@ -329,3 +396,5 @@ class DexHandSim(Robot):
     def disconnect(self) -> None:
         self.sim.close()
         self.sim = None
+        self.scene = None
+        self.scene_object = None
