@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -77,6 +77,7 @@ class VirtualClock:
         self.fps = fps
         self.frames = 0
         self.pause_at_frame = pause_at_frame
+        self.on_pause: Callable[[], None] | None = None  # replaces the announce-and-wait below
 
     def perf_counter(self) -> float:
         return self.frames / self.fps
@@ -84,6 +85,9 @@ class VirtualClock:
     def precise_sleep(self, seconds: float) -> None:
         self.frames += 1  # the loop is never late: one sleep ends one control period
         if self.frames == self.pause_at_frame:
+            if self.on_pause is not None:
+                self.on_pause()
+                return
             print(PAUSED, flush=True)
             while True:
                 time.sleep(0.05)

@@ -7,10 +7,13 @@ in one test that names what moved instead of deep inside a recording.
 
 from __future__ import annotations
 
+import functools
+import importlib
 import importlib.metadata
 import inspect
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -94,6 +97,183 @@ def rendered_episodes(n: int) -> Iterator[None]:
         script.eval_policy_all = original
 
 
+# lerobot internals the durable-recording patches replace or wrap (install_durable_recording),
+# each with why. lerobot 0.6.1 keeps the episode parquet and meta/episodes open until the session
+# finalises, so a killed session lost all its episodes (SPEC.md section 5).
+DURABLE_PATCHES: dict[str, str] = {
+    "lerobot.datasets.dataset_writer:pq": "data files written as *.partial, renamed when whole",
+    "lerobot.datasets.dataset_metadata:pq": "meta/episodes: the same, no footerless file",
+    "lerobot.datasets.io_utils:write_json": "info.json and stats.json replaced atomically",
+    "lerobot.datasets.dataset_metadata:write_tasks": "tasks.parquet replaced atomically",
+    "lerobot.datasets.dataset_writer:DatasetWriter.save_episode": "stop signals wait for the save",
+    "lerobot.datasets.dataset_writer:DatasetWriter._save_episode_data": (
+        "close each episode's data file as it is saved; a new file per episode"
+    ),
+    "lerobot.datasets.dataset_writer:DatasetWriter._save_episode_video": (
+        "a new video file per episode: concatenating rewrites saved episodes in place"
+    ),
+    "lerobot.datasets.dataset_writer:DatasetWriter.close_writer": "called after each episode",
+    "lerobot.datasets.dataset_metadata:LeRobotDatasetMetadata._save_episode_metadata": (
+        "write and close each episode's meta/episodes row as it is saved (lerobot buffers 10)"
+    ),
+    "lerobot.datasets.dataset_metadata:LeRobotDatasetMetadata._close_writer": "flush + close",
+    "lerobot.datasets.lerobot_dataset:LeRobotDataset.resume": (
+        "repair a dataset a killed session left inconsistent before appending to it"
+    ),
+    "lerobot.scripts.lerobot_record:record": "SIGTERM and SIGHUP end a recording like Ctrl-C",
+    "lerobot.scripts.lerobot_record:make_teleoperator_from_config": (
+        "a resumed synthetic session continues the stream instead of replaying it"
+    ),
+}
+_DURABLE = "__dexhand_durable__"  # marks a patched function, so installing twice is a no-op
+
+
+def _lookup(target: str) -> tuple[Any, str, Any]:
+    """``"pkg.mod:Cls.attr"`` -> (owner object, attribute name, current value)."""
+    module_name, _, path = target.partition(":")
+    owner: Any = importlib.import_module(module_name)
+    *parents, name = path.split(".")
+    for parent in parents:
+        owner = getattr(owner, parent)
+    return owner, name, inspect.getattr_static(owner, name, None)
+
+
+@contextmanager
+def _one_file_per_episode(info: Any, *fields: str) -> Iterator[None]:
+    """Inside, lerobot's size limit of the given files is 0 MB: the next episode opens a new file.
+
+    Why: a writer closed after each episode must never reopen (and truncate) a file that holds
+    saved episodes; lerobot's own rollover picks the next file when the limit is reached.
+    info.json keeps its value: the limit is 0 only while lerobot chooses the file.
+    """
+    saved = {f: getattr(info, f) for f in fields}
+    for f in fields:
+        setattr(info, f, 0)
+    try:
+        yield
+    finally:
+        for f, value in saved.items():
+            setattr(info, f, value)
+
+
+def _patch(target: str, make: Callable[[Any], Any]) -> None:
+    owner, name, current = _lookup(target)
+    if getattr(getattr(current, "__func__", current), _DURABLE, False):
+        return
+    new = make(current)
+    setattr(new.__func__ if isinstance(new, classmethod) else new, _DURABLE, True)
+    setattr(owner, name, new)
+
+
+def _durable_writer_methods() -> None:
+    from dexhand.lerobot_ext import durable
+
+    def save_episode(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(self: Any, *args: Any, **kwargs: Any) -> Any:
+            with durable.saving():
+                return original(self, *args, **kwargs)
+
+        return functools.wraps(original)(wrapper)
+
+    def save_data(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(self: Any, episode_buffer: dict) -> dict:
+            try:
+                with _one_file_per_episode(self._meta.info, "data_files_size_in_mb"):
+                    metadata = original(self, episode_buffer)
+            except BaseException:
+                if hasattr(self._pq_writer, "discard"):  # a half-written file is never published
+                    self._pq_writer.discard()
+                    self._pq_writer = None
+                raise
+            self.close_writer()  # footer written, renamed into place: the episode's data is whole
+            return metadata
+
+        return functools.wraps(original)(wrapper)
+
+    def save_video(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(self: Any, *args: Any, **kwargs: Any) -> dict:
+            with _one_file_per_episode(self._meta.info, "video_files_size_in_mb"):
+                return original(self, *args, **kwargs)
+
+        return functools.wraps(original)(wrapper)
+
+    def save_metadata(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(self: Any, episode_dict: dict) -> None:
+            with _one_file_per_episode(self.info, "data_files_size_in_mb"):
+                original(self, episode_dict)
+            self._close_writer()  # the row is on disk in its own, complete file
+
+        return functools.wraps(original)(wrapper)
+
+    prefix = "lerobot.datasets.dataset_"
+    _patch(f"{prefix}writer:DatasetWriter.save_episode", save_episode)
+    _patch(f"{prefix}writer:DatasetWriter._save_episode_data", save_data)
+    _patch(f"{prefix}writer:DatasetWriter._save_episode_video", save_video)
+    _patch(f"{prefix}metadata:LeRobotDatasetMetadata._save_episode_metadata", save_metadata)
+
+
+def _durable_sessions() -> None:
+    from dexhand.lerobot_ext import durable, repair
+
+    resumed: dict[str, int] = {}  # episodes in the dataset the current session resumed
+
+    def resume(original: classmethod) -> classmethod:
+        func = original.__func__
+
+        def wrapper(cls: Any, repo_id: str, root: Any = None, *args: Any, **kwargs: Any) -> Any:
+            if root and (Path(root) / "meta" / "info.json").is_file():
+                repair.repair_dataset(root)
+            dataset = func(cls, repo_id, root, *args, **kwargs)
+            resumed["episodes"] = dataset.meta.total_episodes
+            return dataset
+
+        return classmethod(functools.wraps(func)(wrapper))
+
+    def record(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            resumed.clear()
+            with durable.stop_on_signals():
+                return original(*args, **kwargs)
+
+        return functools.wraps(original)(wrapper)
+
+    def make_teleop(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(config: Any) -> Any:
+            teleop = original(config)
+            connect = teleop.connect
+
+            def connect_continued(*args: Any, **kwargs: Any) -> Any:
+                durable.continue_synthetic_stream(teleop.config, resumed.get("episodes", 0))
+                return connect(*args, **kwargs)
+
+            teleop.connect = connect_continued  # the dataset is resumed between make and connect
+            return teleop
+
+        return functools.wraps(original)(wrapper)
+
+    _patch("lerobot.datasets.lerobot_dataset:LeRobotDataset.resume", resume)
+    _patch("lerobot.scripts.lerobot_record:record", record)
+    _patch("lerobot.scripts.lerobot_record:make_teleoperator_from_config", make_teleop)
+
+
+def install_durable_recording() -> None:
+    """Every saved episode stays loadable whatever happens to the process afterwards.
+
+    Idempotent; run by the registrations, so native ``lerobot-record`` gets it through plugin
+    discovery and ``dexhand record`` through :func:`register_all`. See ``DURABLE_PATCHES``.
+    """
+    from lerobot.datasets import dataset_metadata, dataset_writer, io_utils
+
+    from dexhand.lerobot_ext import durable
+
+    dataset_writer.pq = durable.DurableParquet()
+    dataset_metadata.pq = durable.DurableParquet()
+    io_utils.write_json = durable.atomic_write_json
+    dataset_metadata.write_tasks = durable.atomic_write_tasks
+    _durable_writer_methods()
+    _durable_sessions()
+
+
 def missing_private_names() -> list[str]:
     """Private lerobot names used above that the installed lerobot no longer has."""
     from lerobot.motors.motors_bus import MotorsBus
@@ -110,4 +290,16 @@ def missing_private_names() -> list[str]:
     ):
         if not callable(getattr(module, name, None)):
             missing.append(f"{module.__name__}.{name}")
+    for target in DURABLE_PATCHES:
+        try:
+            found = _lookup(target)[2]
+        except (ImportError, AttributeError):
+            found = None
+        if found is None:
+            missing.append(target)
+    from lerobot.datasets.utils import DatasetInfo
+
+    for name in ("data_files_size_in_mb", "video_files_size_in_mb"):  # _one_file_per_episode
+        if name not in DatasetInfo.__dataclass_fields__:
+            missing.append(f"DatasetInfo.{name}")
     return missing

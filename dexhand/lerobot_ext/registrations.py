@@ -16,3 +16,6 @@ REGISTERING_MODULES = (
 def register_all() -> None:
     for name in REGISTERING_MODULES:
         importlib.import_module(name)
+    from dexhand.lerobot_ext.compat import install_durable_recording
+
+    install_durable_recording()  # every saved episode stays loadable (lerobot-record included)
