@@ -313,6 +313,44 @@ def test_resume_repairs_what_unpatched_lerobot_left_and_says_what_it_dropped(tmp
     assert inspect_dataset(root).consistent and not footerless.exists()
 
 
+def test_a_session_stopped_before_its_first_save_can_be_resumed(tmp_path):
+    """A fresh session killed before any save leaves info.json and no episode: consistent, and
+    the next session appends episode 0."""
+    compat.install_durable_recording()
+    root = tmp_path / "stub"
+    _toy(root, 0)
+    assert inspect_dataset(root).consistent and inspect_dataset(root).episodes == 0
+    _toy(root, 2)
+    assert list(_load(root).meta.episodes["length"]) == [4, 5]
+
+
+def test_repair_drops_from_the_first_episode_whose_data_is_missing(tmp_path, capsys):
+    compat.install_durable_recording()
+    root = tmp_path / "hole"
+    _toy(root, 3)
+    (root / "data" / "chunk-000" / "file-001.parquet").unlink()
+    found = repair_dataset(root)
+    assert found.episodes == 1
+    assert "episode 1: data/chunk-000/file-001.parquet is missing" in capsys.readouterr().err
+    ds = _load(root)
+    assert ds.num_episodes == 1 and ds.num_frames == 4 and inspect_dataset(root).consistent
+    stats = json.loads((root / "meta" / "stats.json").read_text())
+    assert stats["index"]["count"] == [4] and stats["action"]["max"] == [0.0, 3.0]
+
+
+def test_atomic_json_keeps_the_old_file_when_writing_fails(tmp_path):
+    """info.json is replaced whole or not at all (lerobot's write_json truncates it first)."""
+    compat.install_durable_recording()
+    from lerobot.datasets import io_utils
+
+    path = tmp_path / "info.json"
+    io_utils.write_json({"total_episodes": 3}, path)
+    with pytest.raises(TypeError):
+        io_utils.write_json({"total_episodes": 4, "bad": object()}, path)
+    assert json.loads(path.read_text()) == {"total_episodes": 3}
+    assert [p.name for p in tmp_path.iterdir()] == ["info.json"]
+
+
 def test_repair_leaves_a_consistent_dataset_untouched(tmp_path):
     compat.install_durable_recording()
     root = tmp_path / "fine"

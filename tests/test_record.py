@@ -260,6 +260,14 @@ def test_dexhand_record_defaults(tmp_path, monkeypatch):
         record_cmd.record_args("mine", "pinch_index", preset="moon")
 
 
+def test_dexhand_record_refuses_an_empty_recording(tmp_path):
+    """--episodes 0 used to leave an empty stub dataset; now nothing is created."""
+    for bad in (0, -2):
+        with pytest.raises(SystemExit, match=f"--episodes must be at least 1 \\(got {bad}\\)"):
+            record_cmd.record(tmp_path / "empty", "pinch_index", episodes=bad)
+    assert not (tmp_path / "empty").exists()
+
+
 @pytest.fixture
 def emulated_port(tmp_path):
     """`dexhand emulate` in a subprocess: 16 emulated STS servos on a pty, calibration written."""

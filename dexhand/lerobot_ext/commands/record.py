@@ -4,7 +4,14 @@ Defaults (``configs/record/sim.yaml`` or ``real.yaml``): the gesture teleoperato
 (``dexhand_gesture``) drives ``dexhand_sim`` or the real ``dexhand``; nothing is pushed to a hub;
 a dataset that already exists is resumed (new episodes are appended), so a recording session
 can be split over several runs. Ctrl-C stops the recording: lerobot finalises the dataset with
-every episode saved so far (the episode in progress is dropped).
+every episode saved so far (the episode in progress is dropped); SIGTERM and SIGHUP do the same.
+
+Durable (:mod:`dexhand.lerobot_ext.durable`, installed by the registrations, so native
+``lerobot-record`` too): each episode's files are complete on disk when it is saved, so even
+SIGKILL or a power loss keeps every saved episode. Resuming first checks the files against the
+metadata and repairs a dataset a killed session left inconsistent to its last consistent episode,
+saying what it dropped (:mod:`dexhand.lerobot_ext.repair`); a resumed synthetic source gets a new
+seed, so the new episodes are not a replay of the first session's.
 """
 
 from __future__ import annotations
@@ -59,6 +66,16 @@ def task_text(task: str) -> str:
     return TASK_DESCRIPTIONS.get(task, task)
 
 
+def refuse_empty_recording(episodes: int | None) -> None:
+    """A session must record at least one episode: ``--episodes 0`` used to leave an empty stub
+    dataset (an ``info.json`` and nothing to load) that the next run then resumed."""
+    if episodes is not None and episodes < 1:
+        raise SystemExit(
+            f"--episodes must be at least 1 (got {episodes}): a recording of no episodes "
+            "would leave an empty dataset"
+        )
+
+
 def record_args(
     dataset: str | Path,
     task: str,
@@ -76,6 +93,7 @@ def record_args(
     repo_id, root = resolve_dataset(dataset)
     if not str(task).strip():
         raise SystemExit("--task must not be empty")
+    refuse_empty_recording(episodes)
     options: dict[str, Any] = dict(load_preset("record", preset))
     options.update(
         {
