@@ -257,12 +257,14 @@ def test_safe_command_step_then_limit():
     lower, upper = np.array([-10.0, -10.0]), np.array([100.0, 100.0])
     out = safe_command(np.array([50.0, -50.0]), np.array([95.0, 0.0]), lower, upper, 20.0)
     assert out.tolist() == [75.0, -10.0]
-    # Present outside the limits (after a collision): the result is still inside them.
+    # Present 30 degrees past the limits (after a collision): one step back toward them, not
+    # a 30 degree jump to the limit (issue 10); within a step of them: inside them.
     out = safe_command(np.array([120.0, 0.0]), np.array([130.0, 0.0]), lower, upper, 5.0)
-    assert out.tolist() == [100.0, 0.0]
-    # The same below the lower limit: the limit wins over the step window [-35, -25].
+    assert out.tolist() == [125.0, 0.0]
     out = safe_command(np.array([-50.0, 0.0]), np.array([-30.0, 0.0]), lower, upper, 5.0)
-    assert out.tolist() == [-10.0, 0.0]
+    assert out.tolist() == [-25.0, 0.0]
+    out = safe_command(np.array([120.0, 0.0]), np.array([103.0, 0.0]), lower, upper, 5.0)
+    assert out.tolist() == [100.0, 0.0]
 
 
 def test_cli_parses_robot_type():

@@ -13,9 +13,17 @@ order:
    ``disconnect`` then switches the torque off).
 3. **Step.** Each target is kept within ``max_relative_target`` degrees (LeRobot's option name;
    None: no step limit) of a reference chosen by ``step_reference``: ``"previous_goal"`` (the
-   target last sent) or ``"present_position"`` (the joint as measured now).
-4. **Limits.** The joint limits are applied last, so the result is inside them even when the
-   reference is not (for example after a collision).
+   target last sent) or ``"present_position"`` (the joint as measured now). The step holds from
+   *any* reference, inside or outside the joint limits.
+4. **Limits.** A command never leaves the joint limits once its reference is inside them. From
+   a reference outside them (a narrowed hand config, a pose beyond the limits at connect, a
+   collision) the command moves toward the range by one step, and enters it as soon as one step
+   reaches it: never a jump straight to the limit.
+
+In one line: the command is the target clamped to ``[reference - step, reference + step]``
+intersected with the limits, or, when that intersection is empty, the end of the step window
+nearest the limits (:func:`step_window`). The bus robot quantises to servo ticks with
+:func:`pick_tick`, which keeps rules 3 and 4 exact on the tick grid.
 
 Each device documents its default reference: ``dexhand`` counts from the previous goal (no extra
 bus read per command), ``dexhand_sim`` and the env from the present position.
@@ -24,7 +32,7 @@ bus read per command), ``dexhand_sim`` and the env from the present position.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -93,16 +101,23 @@ def step_window(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The allowed interval ``[lo, hi]`` per joint (rules 3 and 4; ``lo <= hi`` always).
 
-    ``reference +- max_step`` taken into the joint limits: clamping a target to this interval
-    is the same as clamping it to the step window and then to the limits.
+    ``[reference - max_step, reference + max_step]`` intersected with the joint limits; where
+    the reference is more than one step outside the limits the intersection is empty and the
+    window is the single point one step from the reference toward the limits (clamping to the
+    limits instead would jump the whole distance in one command).
     """
     lower = np.asarray(lower, dtype=float)
     upper = np.asarray(upper, dtype=float)
     if max_step is None:
         return lower.copy(), upper.copy()
     reference = np.asarray(reference, dtype=float)
-    lo = np.clip(reference - max_step, lower, upper)
-    hi = np.clip(reference + max_step, lower, upper)
+    step_lo, step_hi = reference - max_step, reference + max_step
+    lo = np.maximum(step_lo, lower)
+    hi = np.minimum(step_hi, upper)
+    lo = np.where(step_hi < lower, step_hi, lo)  # far below the limits: one step up
+    hi = np.where(step_lo > upper, step_lo, hi)  # far above: one step down
+    lo = np.where(step_lo > upper, step_lo, lo)
+    hi = np.where(step_hi < lower, step_hi, hi)
     return lo, hi
 
 
@@ -113,6 +128,44 @@ def safe_command(
     upper: np.ndarray,
     max_step: float | None,
 ) -> np.ndarray:
-    """``target`` kept within ``max_step`` of ``reference``, then inside the joint limits."""
+    """``target`` clamped to :func:`step_window` (rules 3 and 4)."""
     lo, hi = step_window(reference, lower, upper, max_step)
     return np.clip(np.asarray(target, dtype=float), lo, hi)
+
+
+def pick_tick(
+    goal: float,
+    lo: float,
+    hi: float,
+    reference: float | None,
+    to_deg: Callable[[int], float],
+    nearest: Callable[[float], float],
+    tick_range: tuple[int, int],
+) -> int:
+    """The servo tick for ``goal`` degrees inside one joint's window ``[lo, hi]`` (rules 3, 4).
+
+    ``to_deg`` maps a tick to degrees, ``nearest(deg)`` gives the (fractional) tick of an angle,
+    ``tick_range`` is the calibrated range. The nearest tick to ``goal`` inside the window wins;
+    rounding never steps out of the window, so never out of the limits. A window narrower than
+    a tick may hold none (entering the limits from outside, or the single point of a reference
+    far outside them): then the tick just outside it on the ``reference``'s side, which is still
+    within one step of the reference (a reference is itself a tick).
+    """
+    t_min, t_max = tick_range
+    tol = 1e-9  # degrees: float noise of to_deg only
+
+    def clamp(t: float) -> int:
+        return min(max(int(t), t_min), t_max)
+
+    def inside(t: int) -> bool:
+        return lo - tol <= to_deg(t) <= hi + tol
+
+    first = clamp(round(nearest(goal)))
+    if inside(first):  # the common case: one rounding, no search
+        return first
+    near = [t for t in (clamp(first - 1), clamp(first + 1)) if inside(t)]
+    if near:
+        return min(near, key=lambda t: (abs(to_deg(t) - goal), t))
+    around = {clamp(math.floor(nearest(v)) + k) for v in (goal, lo, hi) for k in (0, 1)}
+    side = goal if reference is None else reference
+    return min(around, key=lambda t: (abs(to_deg(t) - side), t))

@@ -27,6 +27,7 @@ import numpy as np
 from lerobot.motors import MotorCalibration
 
 from dexhand.robots.model.hand_config import HandConfig
+from dexhand.robots.safety import pick_tick
 
 FIELDS = ("id", "drive_mode", "homing_offset", "range_min", "range_max")
 MIN_POSE_MOVE_DEG = 3.0  # the positive pose must move each joint at least this far
@@ -53,20 +54,30 @@ class JointMap:
     def to_deg(self, ticks: float) -> float:
         return self.sign * (ticks - self.center) / self.ticks_per_deg
 
-    def to_ticks(self, deg: float, lo: float | None = None, hi: float | None = None) -> int:
+    def to_ticks(
+        self,
+        deg: float,
+        lo: float | None = None,
+        hi: float | None = None,
+        reference: float | None = None,
+    ) -> int:
         """Nearest tick inside the calibrated range whose angle stays inside [lo, hi] deg.
 
-        ``lo`` / ``hi`` default to the joint limits; rounding never steps outside them.
+        ``lo`` / ``hi``: the command's window (:func:`dexhand.robots.safety.step_window`),
+        default the joint limits; rounding never steps outside it. A window narrower than a
+        tick falls back to the tick next to it on ``reference``'s side (safety.pick_tick).
         """
-        lo = self.lower_deg if lo is None else max(lo, self.lower_deg)
-        hi = self.upper_deg if hi is None else min(hi, self.upper_deg)
-        ticks = int(round(self.center + self.sign * deg * self.ticks_per_deg))
-        ticks = min(max(ticks, self.range_min), self.range_max)
-        if self.to_deg(ticks) > hi + 1e-9:
-            ticks -= self.sign
-        elif self.to_deg(ticks) < lo - 1e-9:
-            ticks += self.sign
-        return ticks
+        lo = self.lower_deg if lo is None else lo
+        hi = self.upper_deg if hi is None else hi
+        return pick_tick(
+            deg,
+            lo,
+            hi,
+            reference,
+            self.to_deg,
+            lambda d: self.center + self.sign * d * self.ticks_per_deg,
+            (self.range_min, self.range_max),
+        )
 
 
 def half_turn(resolution: int) -> int:

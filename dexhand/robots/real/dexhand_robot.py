@@ -367,8 +367,8 @@ class DexHand(Robot):
         los, his = step_window(reference, lower, upper, self.config.max_relative_target)
         ticks: dict[int, int] = {}
         sent: dict[str, float] = {}
-        for j, goal, lo, hi in zip(self.joints, wanted, los, his, strict=True):
-            t = j.to_ticks(min(max(float(goal), lo), hi), lo, hi)  # rounded inside [lo, hi]
+        for j, goal, lo, hi, ref in zip(self.joints, wanted, los, his, reference, strict=True):
+            t = j.to_ticks(min(max(float(goal), lo), hi), lo, hi, ref)  # inside [lo, hi]
             ticks[j.id] = t
             sent[j.name] = j.to_deg(t)
         self._write_goal_ticks(ticks)
