@@ -46,7 +46,7 @@ class DexBCConfig(PreTrainedConfig):
         std_floor_ratio: each feature's std is floored at this fraction of its largest std, so a
             joint that never moved in the demonstrations is not divided by ~0.
         image_channels: output channels of the per-camera CNN's 3x3 stride-2 convolutions
-            (4 layers of 16-32-64-64: about 62k parameters, 1/16 of the resolution).
+            (4 layers of 16-32-64-64: about 61k parameters, 1/16 of the resolution).
         image_pooling: "avg" (global average, one number per channel) or "spatial_softmax"
             (the expected x, y of each channel's activation: two per channel, position-exact).
         image_coords: append x/y coordinate planes to each image (CoordConv), so that global

@@ -11,7 +11,7 @@ post-processor maps back to joint degrees. Predictions are clamped to the range 
 in training (plus a margin), and a non-finite prediction raises instead of reaching a motor.
 
 With cameras (``observation.images.<cam>``) each image goes through its own :class:`ImageEncoder`
-(a 4-layer stride-2 CNN, about 62k parameters, pooled to a vector) whose features join the
+(a 4-layer stride-2 CNN, about 61k parameters, spatial-softmax pooled) whose features join the
 state's before the MLP: the object's shape, size and place are what the joint state cannot tell.
 """
 
@@ -82,7 +82,7 @@ class ImageEncoder(nn.Module):
     """Small CNN: (B, C, H, W) normalised image -> (B, out_dim) features.
 
     3x3 stride-2 convolutions with GroupNorm and GELU, then global average pooling or a spatial
-    softmax. Why this size: a CPU trains it in minutes (about 10 M multiply-adds per 96x128
+    softmax. Why this size: a CPU trains it in minutes (about 11 M multiply-adds per 96x128
     image) and the scenes are simple renders, not natural images that would need a ResNet.
     """
 
