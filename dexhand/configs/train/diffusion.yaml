@@ -6,10 +6,11 @@
 # 16-step horizon from 2 observations, 8 actions executed per inference, and DDIM with 10
 # denoising steps at inference (DDPM's 100 make evaluation 10x slower). Images are resized to
 # the cameras' 96x128 and randomly cropped to 90 % in training (a shift augmentation).
+# Measured on 2 shared cores: about 0.5 s per step at batch 8 (ACT: about 0.3 s at batch 8).
 # Native equivalent:
 #   lerobot-train --policy.type=diffusion --policy.pretrained_backbone_weights=null \
 #     --policy.use_group_norm=true --policy.push_to_hub=false --dataset.repo_id=local/NAME \
-#     --dataset.root=datasets/NAME --steps=5000 --batch_size=32 --wandb.enable=false \
+#     --dataset.root=datasets/NAME --steps=5000 --batch_size=16 --wandb.enable=false \
 #     --output_dir=outputs/train/NAME_diffusion   (plus the sizes below)
 # Multi-GPU: `accelerate launch --multi_gpu --num_processes=N $(which lerobot-train) ...`.
 policy.type: diffusion
@@ -28,7 +29,7 @@ policy.noise_scheduler_type: DDIM
 policy.num_inference_steps: 10
 policy.scheduler_warmup_steps: 100
 steps: 5000
-batch_size: 32
+batch_size: 16
 num_workers: 2
 log_freq: 200
 save_freq: 5000
