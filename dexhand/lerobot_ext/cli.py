@@ -3,13 +3,41 @@
 Each subcommand lives in its own module under ``dexhand.lerobot_ext.commands`` exposing
 ``register(subparsers)``, which adds an argparse parser whose ``func`` runs it. Only the
 module of the command being run is imported, so ``dexhand --help`` stays fast.
+
+Errors. A *user error* is printed as one line, ``dexhand <command>: error: <message>``, and
+exits with code 2 (argparse's code for bad usage); ``--debug`` (anywhere on the command line,
+or ``DEXHAND_DEBUG=1``) prints the traceback as well. User errors are (:data:`USER_ERRORS`):
+
+- :class:`dexhand.errors.DexHandUserError` and its subclasses (``HandConfigError``, ...);
+- ``ValueError``: the project's convention for bad input is a ``ValueError`` whose message
+  names the file, the field or the option (loaders, configs, the safety contract), and so is
+  lerobot's (its config checks, "no data for episode ...");
+- the ``OSError`` kinds a user causes and fixes: a file or folder missing, in the way or not
+  permitted (``FileNotFoundError``, ``FileExistsError``, ``IsADirectoryError``,
+  ``NotADirectoryError``, ``PermissionError``), and ``ConnectionError`` (a port, a servo or a
+  camera that is not there: the bus errors and lerobot's device errors derive from it);
+- ``SystemExit`` with a message (argparse-style checks in the commands).
+
+Anything else (``TypeError``, ``KeyError``, ``ZeroDivisionError``, ...) is a bug of the project
+and keeps its traceback. Ctrl-C exits with 130.
+
+Video backend. lerobot probes ``torchcodec`` whenever it makes a dataset config or opens a
+dataset, and where torchcodec is installed but its FFmpeg libraries do not load it logs the
+whole loader error (about 100 lines) every time before falling back to PyAV. The
+lerobot-backed commands decide once, up front (:func:`choose_video_backend`).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
+import logging
+import os
 import sys
+import traceback
+
+from dexhand.errors import DexHandUserError
 
 # (subcommand, module under dexhand.lerobot_ext.commands, one-line help)
 COMMANDS: tuple[tuple[str, str, str], ...] = (
@@ -24,7 +52,23 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("train", "train", "train a policy with lerobot-train and the project's presets"),
     ("eval", "evaluate", "evaluate a policy in the simulated task suite"),
     ("demo", "demo", "the embedded end-to-end demo"),
+    ("design", "design", "optimise the hand design from human motion; compare designs"),
+    ("retarget-dataset", "retarget_dataset", "re-target a dataset's keypoints to a hand config"),
 )
+# Commands that run lerobot's scripts or open lerobot datasets (the video backend matters).
+LEROBOT_COMMANDS = frozenset({"teleop", "record", "replay", "train", "eval", "demo"})
+
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    DexHandUserError,
+    ValueError,
+    FileNotFoundError,
+    FileExistsError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+    ConnectionError,
+)
+DEBUG_FLAG = "--debug"
 
 
 def add_command(
@@ -37,6 +81,9 @@ def add_command(
 
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dexhand", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        DEBUG_FLAG, action="store_true", help="show the traceback of an error (any position)"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = argv[0] if argv and not argv[0].startswith("-") else None
     for name, module, help_text in COMMANDS:
@@ -47,18 +94,74 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     return parser
 
 
+class _TorchcodecFallbackFilter(logging.Filter):
+    """Drops lerobot's "falling back to 'pyav'" warnings once the backend is chosen."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "torchcodec" not in record.getMessage()
+
+
+def choose_video_backend() -> str:
+    """``"torchcodec"`` if it loads, else ``"pyav"``, decided once and quietly.
+
+    When torchcodec is installed but cannot load, it is marked absent in ``sys.modules``, so
+    lerobot's probe (``importlib.util.find_spec``) sees no torchcodec and picks PyAV without
+    trying the loader again; its one-line "falling back" warning is filtered.
+    """
+    if sys.modules.get("torchcodec", False) is None or not importlib.util.find_spec("torchcodec"):
+        backend = "pyav"
+    else:
+        try:
+            importlib.import_module("torchcodec")
+            return "torchcodec"
+        except (ImportError, OSError, RuntimeError):
+            for name in [m for m in sys.modules if m.split(".")[0] == "torchcodec"]:
+                del sys.modules[name]
+            sys.modules["torchcodec"] = None  # type: ignore[assignment]  # import: absent
+            backend = "pyav"
+    logger = logging.getLogger("lerobot.utils.import_utils")
+    if not any(isinstance(f, _TorchcodecFallbackFilter) for f in logger.filters):
+        logger.addFilter(_TorchcodecFallbackFilter())
+    return backend
+
+
+def one_line(err: BaseException) -> str:
+    """The error's message on one line (its type name when it has none)."""
+    text = " ".join(str(err).split()) if str(err).strip() else ""
+    if isinstance(err, KeyError) and err.args:  # KeyError quotes its message
+        text = str(err.args[0])
+    return text or type(err).__name__
+
+
+def is_user_error(err: BaseException) -> bool:
+    if isinstance(err, SystemExit):
+        return isinstance(err.code, str)
+    return isinstance(err, USER_ERRORS)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = DEBUG_FLAG in argv or os.environ.get("DEXHAND_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != DEBUG_FLAG]
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    if args.command in LEROBOT_COMMANDS:
+        choose_video_backend()
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BaseException as err:  # noqa: BLE001  (user errors are reported, the rest re-raised)
+        if not is_user_error(err):
+            raise
+        if debug:
+            traceback.print_exc()
+        print(f"dexhand {args.command}: error: {one_line(err)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

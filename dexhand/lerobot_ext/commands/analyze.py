@@ -8,6 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from dexhand.errors import DexHandUserError
 from dexhand.robots.analysis.report import write_reports
 from dexhand.robots.analysis.workspace import WorkspaceParams, analysis_chains, analyze
 from dexhand.robots.model.hand_config import load_hand_config
@@ -34,9 +35,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     ws.set_defaults(func=run)
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """Options out of range are a :class:`DexHandUserError` naming the option."""
+    checks = [
+        ("--samples", args.samples, args.samples >= 1000, "at least 1000"),
+        ("--voxel-mm", args.voxel_mm, 0 < args.voxel_mm <= 100, "in (0, 100] mm"),
+        ("--alpha-mm", args.alpha_mm, 0 < args.alpha_mm <= 1000, "in (0, 1000] mm"),
+        ("--alpha-points", args.alpha_points, args.alpha_points >= 100, "at least 100"),
+        ("--seed", args.seed, args.seed >= 0, "at least 0"),
+    ]
+    for option, value, ok, allowed in checks:
+        if not ok:  # NaN fails every comparison, so it lands here too
+            raise DexHandUserError(f"{option} must be {allowed}, got {value}")
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.samples < 1000:
-        raise SystemExit(f"--samples must be at least 1000, got {args.samples}")
+    check_options(args)
     config = load_hand_config(args.config, convention=args.table)
     params = WorkspaceParams(
         samples=args.samples,
@@ -49,7 +63,12 @@ def run(args: argparse.Namespace) -> int:
     total = params.samples * len(analysis_chains(config))
     with tqdm(total=total, unit="sample", unit_scale=True, desc="workspace") as bar:
         results = analyze(config, params, progress=bar.update)
-    write_reports(config, results, params, args.out, plots=not args.no_plots)
+    try:
+        write_reports(config, results, params, args.out, plots=not args.no_plots)
+    except OSError as err:
+        raise DexHandUserError(
+            f"cannot write the reports to {args.out}: {err.strerror or err}; choose another --out"
+        ) from err
     print((args.out / "workspace.md").read_text())
     print(
         f"wrote {args.out}/workspace.json, workspace.md and figures "

@@ -16,6 +16,7 @@ import sys
 import threading
 from pathlib import Path
 
+from dexhand.errors import DexHandUserError
 from dexhand.robots.bus.emulator import ServoEmulator
 from dexhand.robots.bus.emulator_faults import FAULT_KINDS, FaultSpec
 from dexhand.robots.bus.protocol import PROTOCOLS
@@ -46,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--delay-ms", type=float, default=80.0, help="reply delay for 'late'")
     parser.add_argument("--motor", type=int, default=None, help="servo ID (missing, error_bits)")
     parser.add_argument(
-        "--bits", default="overload", help="error bits for error_bits, comma-separated"
+        "--bits", default=None, help="error bits for error_bits, comma-separated (overload)"
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--calibration-dir", type=Path, default=None)
@@ -55,7 +56,22 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def build_faults(args: argparse.Namespace) -> list[FaultSpec]:
-    bits = tuple(b.strip() for b in args.bits.split(",") if b.strip())
+    """The FaultSpecs of the options; an option no fault uses is an error, not ignored."""
+    unused = [
+        option
+        for option, given, used in (
+            ("--motor", args.motor is not None, bool(args.fault)),
+            ("--fault-rate", args.fault_rate is not None, bool(args.fault)),
+            ("--bits", args.bits is not None, "error_bits" in args.fault),
+        )
+        if given and not used
+    ]
+    if unused:
+        raise DexHandUserError(
+            f"{unused[0]} has no effect without a fault that uses it; add --fault KIND "
+            "(--bits goes with --fault error_bits)"
+        )
+    bits = tuple(b.strip() for b in (args.bits or "overload").split(",") if b.strip())
     return [
         FaultSpec(kind, rate=args.fault_rate, delay_ms=args.delay_ms, motor=args.motor, bits=bits)
         for kind in args.fault
@@ -64,21 +80,14 @@ def build_faults(args: argparse.Namespace) -> list[FaultSpec]:
 
 def run(args: argparse.Namespace) -> int:
     if (args.calibration_dir is None) != (args.id is None):
-        print("error: --calibration-dir and --id go together", file=sys.stderr)
-        return 2
-    try:
-        faults = build_faults(args)
-        hand = None
-        if args.hand_config is not None:
-            from dexhand.robots.model.hand_config import load_hand_config
+        raise DexHandUserError("--calibration-dir and --id go together: give both or neither")
+    faults = build_faults(args)  # a ValueError names a fault the bus cannot inject
+    hand = None
+    if args.hand_config is not None:
+        from dexhand.robots.model.hand_config import load_hand_config
 
-            hand = load_hand_config(args.hand_config)
-        emu = ServoEmulator(
-            args.protocol, model=args.model, hand=hand, faults=faults, seed=args.seed
-        )
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+        hand = load_hand_config(args.hand_config)
+    emu = ServoEmulator(args.protocol, model=args.model, hand=hand, faults=faults, seed=args.seed)
     emu.start()
     if args.calibration_dir is not None:  # before the port line: a client may connect at once
         path = args.calibration_dir / f"{args.id}.json"

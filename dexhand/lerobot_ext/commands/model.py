@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from dexhand.errors import DexHandUserError
 from dexhand.robots.model.export import build_mjcf, build_urdf
 from dexhand.robots.model.hand_config import load_hand_config
 
@@ -23,7 +24,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     config = load_hand_config(args.config, convention=args.table)
     text = build_urdf(config) if args.format == "urdf" else build_mjcf(config)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_output(args.out, text)
     print(f"wrote {args.format.upper()} ({len(config.joint_names)} joints) to {args.out}")
     return 0
+
+
+def write_output(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` (parents made); a path that cannot be written is a user error."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    except OSError as err:
+        raise DexHandUserError(
+            f"cannot write {path}: {err.strerror or err}; choose another --out"
+        ) from err

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--filter",
         default="none",
         help="filter on the human keypoints first: none, lowpass[:alpha=..], one_euro[:...]",
+    )
+    p.add_argument(
+        "--no-hand-check",
+        action="store_true",
+        help="skip the chirality check (keypoints that look like the other hand than --hand)",
     )
     p.add_argument(
         "--calibrate",
@@ -67,30 +71,35 @@ def run(args: argparse.Namespace) -> int:
     from dexhand.robots.model.hand_config import load_hand_config
     from dexhand.teleop.keypoints import load_keypoints
     from dexhand.teleop.retarget.config import load_retarget_config
-    from dexhand.teleop.retarget.retargeter import Retargeter
+    from dexhand.teleop.retarget.retargeter import (
+        ChiralityError,
+        HandInputError,
+        Retargeter,
+        check_keypoints,
+    )
 
+    kp, _ = load_keypoints(args.input)  # errors name the file (user errors: see cli.py)
+    cfg = load_retarget_config(args.config)
+    if args.alpha is not None:
+        cfg.alpha = args.alpha
+        cfg.validate("--alpha")
+    hand_cfg = load_hand_config(args.hand_config) if args.hand_config else None
+    filt = None
+    if args.filter and args.filter != "none":
+        from dexhand.teleop.filters import make_filter
+
+        filt = make_filter(args.filter)
     try:
-        kp, _ = load_keypoints(args.input)
-        cfg = load_retarget_config(args.config)
-        if args.alpha is not None:
-            cfg.alpha = args.alpha
-            cfg.validate("--alpha")
-        hand_cfg = load_hand_config(args.hand_config) if args.hand_config else None
-        filt = None
-        if args.filter and args.filter != "none":
-            from dexhand.teleop.filters import make_filter
-
-            filt = make_filter(args.filter)
-    except (OSError, ValueError) as err:
-        print(f"dexhand retarget: {err}", file=sys.stderr)
-        return 2
+        check_keypoints(kp, args.hand, str(args.input))
+    except ChiralityError as err:
+        if not args.no_hand_check:
+            raise ChiralityError(f"{err} (or --no-hand-check to retarget anyway)") from err
     rt = Retargeter(cfg, hand_cfg)
     if args.calibrate:
         try:
             rt.calibrate(kp)
         except ValueError as err:
-            print(f"dexhand retarget: {args.input}: {err}", file=sys.stderr)
-            return 2
+            raise HandInputError(f"{args.input}: {err}") from err
     q, stats = retarget_sequence(kp, rt, args.hand, filt)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     np.save(args.output, q)
@@ -109,10 +118,10 @@ def run(args: argparse.Namespace) -> int:
     }
     Path(f"{args.output}.json").write_text(json.dumps(meta, indent=1))
     ms = np.asarray(stats["ms_per_frame"])
+    lost = len(q) - int(np.sum(stats["detected"]))
     print(
         f"retargeted {len(q)} frames to {args.output}: median {np.median(ms):.3f} ms/frame, "
         f"{np.mean(stats['evaluations']):.1f} evaluations/frame, alpha {rt.info.alpha:.3f}"
-        if len(q)
-        else f"no frames in {args.input}; wrote an empty {args.output}"
+        + (f"; {lost} frames without a hand held the previous pose" if lost else "")
     )
     return 0

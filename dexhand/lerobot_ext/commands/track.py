@@ -5,6 +5,11 @@ frame; NaN rows where no hand was detected), and ``KP.npy.json`` with ``fps``, `
 ``model_complexity``, ``detected`` (per frame), ``confidence``, ``labels`` (MediaPipe's
 handedness corrected for mirroring), ``ms_per_frame`` (tracking time), ``capture_ms``,
 ``timestamps`` and ``detection_rate``. On Ctrl-C the frames processed so far are written.
+
+A video that ends before the frame count its container declares (a file cut short, a damaged
+stream; more than 1 % short, as some containers only estimate the count) is an error (exit 2): the frames read are written, ``frames_expected`` and
+``undecoded_frames`` say how many are missing, and the message says so, instead of reporting
+success on the part that could be read.
 """
 
 from __future__ import annotations
@@ -12,12 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from dexhand.errors import DexHandUserError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -81,6 +87,9 @@ def track_video(
         source.close()
     meta["fps"] = frames.fps
     meta["frames"] = len(kps)
+    meta["frames_expected"] = frames.frame_count
+    wanted = total if not meta.get("interrupted") else len(kps)
+    meta["undecoded_frames"] = max(0, wanted - len(kps))
     meta["detection_rate"] = float(np.mean(meta["detected"])) if kps else 0.0
     meta["median_ms_per_frame"] = float(np.median(meta["ms_per_frame"])) if kps else None
     arr = np.array(kps, dtype=np.float32).reshape(-1, 21, 3)
@@ -98,18 +107,41 @@ def write_keypoints(output: Path, keypoints: np.ndarray, meta: dict[str, Any]) -
     return side
 
 
+def check_video(video: Path) -> None:
+    """Raise a :class:`DexHandUserError` when ``video`` is missing or cannot be opened."""
+    from dexhand.teleop.frames import VideoFileFrames
+
+    if not video.is_file():
+        raise DexHandUserError(f"video file not found: {video}")
+    probe = VideoFileFrames(video, prefetch=0)
+    try:
+        probe.open()
+    except RuntimeError as err:
+        raise DexHandUserError(
+            f"cannot open {video} as a video (not a video, or damaged: a file cut short loses "
+            "its index); check the file or re-encode it"
+        ) from err
+    finally:
+        probe.close()
+
+
 def run(args: argparse.Namespace) -> int:
-    if not args.video.is_file():
-        print(f"dexhand track: video file not found: {args.video}", file=sys.stderr)
-        return 2
     if args.output.suffix != ".npy":
-        print(f"dexhand track: --output must end in .npy, got {args.output}", file=sys.stderr)
-        return 2
+        raise DexHandUserError(f"--output must end in .npy, got {args.output}")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise DexHandUserError(f"--max-frames must be at least 1, got {args.max_frames}")
+    check_video(args.video)
     start = time.perf_counter()
     kp, meta = track_video(args.video, args.hand, args.model_complexity, args.mirrored,
                            args.max_frames, progress=not args.quiet)  # fmt: skip
     side = write_keypoints(args.output, kp, meta)
     wall = time.perf_counter() - start
+    if meta["undecoded_frames"] > 1 + 0.01 * meta["frames_expected"]:  # counts estimated
+        raise DexHandUserError(
+            f"decoded only {meta['frames']} of the {meta['frames_expected']} frames of "
+            f"{args.video} (a truncated or damaged file?); wrote the keypoints of those "
+            f"{meta['frames']} to {args.output}; re-copy or re-encode the video"
+        )
     print(f"{meta['frames']} frames, hand detected in {100 * meta['detection_rate']:.1f} %, "
           f"MediaPipe {meta['median_ms_per_frame'] or 0:.1f} ms/frame (median), {wall:.1f} s; "
           f"wrote {args.output} and {side}")  # fmt: skip

@@ -33,6 +33,7 @@ import numpy as np
 
 from dexhand.robots.bus.emulator_faults import (
     FaultSpec,
+    check_faults,
     draw_error_bit_faults,
     draw_reply_faults,
     is_missing,
@@ -100,6 +101,7 @@ class ServoEmulator:
         self.hand = hand
         self.joint_names = list(hand.joint_names)
         self.faults = list(faults or [])
+        check_faults(self.faults, protocol, list(hand.servo_ids))  # no fault that hits nothing
         self.stats = EmuStats()
         self._rng = random.Random(seed)
         self.servos = self._build_servos(np.random.default_rng(seed), tau_s, stop_margin_deg)

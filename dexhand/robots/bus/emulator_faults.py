@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass
 
@@ -23,18 +24,52 @@ class FaultSpec:
     def __post_init__(self) -> None:
         if self.kind not in FAULT_KINDS:
             raise ValueError(f"unknown fault {self.kind!r}; choose from {', '.join(FAULT_KINDS)}")
+        if self.kind == "missing":
+            if self.rate not in (None, 1.0):
+                raise ValueError(
+                    f"fault 'missing' takes no rate (a missing servo never answers), got "
+                    f"{self.rate}; for a servo that answers only sometimes use 'drop' with a rate"
+                )
+            if self.motor is None:
+                raise ValueError("fault 'missing' needs a motor ID (--motor)")
         if self.rate is None:
             self.rate = 1.0 if self.kind in ("missing", "error_bits") else 0.1
         if not 0.0 <= self.rate <= 1.0:
             raise ValueError(f"fault rate must be in [0, 1], got {self.rate}")
-        if self.kind == "missing" and self.motor is None:
-            raise ValueError("fault 'missing' needs a motor ID")
-        if self.delay_ms < 0:
+        if not (math.isfinite(self.delay_ms) and self.delay_ms >= 0):
             raise ValueError(f"delay_ms must be >= 0, got {self.delay_ms}")
+        if self.motor is not None and (
+            isinstance(self.motor, bool) or not isinstance(self.motor, int) or self.motor < 0
+        ):
+            raise ValueError(f"fault motor must be a servo ID, got {self.motor!r}")
         known = set(FEETECH_ERROR_BITS) | set(DYNAMIXEL_HW_ERROR_BITS)
         unknown = [b for b in self.bits if b not in known]
         if unknown:
             raise ValueError(f"unknown error bits {unknown}; choose from {sorted(known)}")
+        if self.kind == "error_bits" and not self.bits:
+            raise ValueError("fault 'error_bits' needs at least one error bit (--bits)")
+
+
+def check_faults(faults: list[FaultSpec], protocol: str, servo_ids: list[int]) -> None:
+    """Raise a ``ValueError`` for a fault this bus cannot inject, so nothing fails silently.
+
+    A fault on a servo ID the bus does not have would hit no reply, and an error bit the
+    protocol has no bit for would set nothing: both would look like a clean run.
+    """
+    bits = DYNAMIXEL_HW_ERROR_BITS if protocol == "dynamixel" else FEETECH_ERROR_BITS
+    for f in faults:
+        if f.motor is not None and f.motor not in servo_ids:
+            raise ValueError(
+                f"fault {f.kind!r}: motor {f.motor} is not on this bus; its servo IDs are "
+                f"{min(servo_ids)}..{max(servo_ids)}"
+            )
+        if f.kind == "error_bits":
+            wrong = [b for b in f.bits if b not in bits]
+            if wrong:
+                raise ValueError(
+                    f"fault 'error_bits': {protocol} servos have no error bit {wrong}; "
+                    f"choose from {sorted(bits)}"
+                )
 
 
 def is_missing(faults: list[FaultSpec], sid: int) -> bool:

@@ -15,12 +15,20 @@ from typing import Any
 import numpy as np
 import yaml
 
+from dexhand.robots.model.hand_fields import N_ACTUATED, FieldReader, HandConfigError
+
 CHAIN_TYPES = ("finger", "thumb")
-N_ACTUATED = 4  # q2..q5 of every chain
-
-
-class HandConfigError(ValueError):
-    """A hand description that cannot be used; the message names the file and the field."""
+# The fields of each part of the file: anything else is a typo and an error.
+TOP_FIELDS = (
+    "name", "units", "convention", "conventions", "dh_tables", "limits", "c_hand_finger",
+    "joint_names", "chains", "servos", "dynamics",
+)  # fmt: skip
+UNITS = {"length": "mm", "angle": "deg"}  # the only units the loader reads
+DH_FIELDS = ("d", "a", "alpha", "offset")
+CHAIN_FIELDS = ("name", "type", "servo_ids", "base")
+BASE_FIELDS = ("origin", "x", "y", "z")
+# The servo buses and their protocol numbers (dexhand.robots.bus.protocol.PROTOCOLS).
+SERVO_PROTOCOLS = {"feetech-sts": 0, "feetech-scs": 1, "dynamixel": 2}
 
 
 @dataclass(frozen=True)
@@ -148,58 +156,8 @@ def default_config_path() -> Path:
     return Path(str(resources.files("dexhand.configs") / "hand" / "dexhand.yaml"))
 
 
-class _Reader:
-    """Field access with errors that name the file and the dotted path of the field."""
-
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, path: str, problem: str) -> HandConfigError:
-        return HandConfigError(f"{self.source}: field '{path}': {problem}")
-
-    def get(self, node: Any, key: str, path: str) -> Any:
-        if not isinstance(node, dict):
-            raise self.fail(path, f"expected a mapping, got {type(node).__name__}")
-        if key not in node:
-            raise self.fail(f"{path}.{key}" if path else key, "missing")
-        return node[key]
-
-    def number(self, node: Any, key: str, path: str) -> float:
-        value = self.get(node, key, path)
-        full = f"{path}.{key}" if path else key
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(full, f"expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise self.fail(full, f"must be finite, got {value!r}")
-        return float(value)
-
-    def vector(self, node: Any, key: str, path: str, length: int) -> np.ndarray:
-        value = self.get(node, key, path)
-        full = f"{path}.{key}" if path else key
-        if not isinstance(value, list) or len(value) != length:
-            raise self.fail(full, f"expected a list of {length} numbers, got {value!r}")
-        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
-            raise self.fail(full, f"expected numbers, got {value!r}")
-        return np.asarray(value, dtype=float)
-
-    def limits(self, node: Any, key: str, path: str) -> tuple[np.ndarray, np.ndarray]:
-        value = self.get(node, key, path)
-        full = f"{path}.{key}" if path else key
-        if not isinstance(value, list) or len(value) != N_ACTUATED:
-            raise self.fail(full, f"expected {N_ACTUATED} [lower, upper] pairs, got {value!r}")
-        lower, upper = [], []
-        for i, pair in enumerate(value):
-            ok = isinstance(pair, list) and len(pair) == 2
-            if not ok or not all(isinstance(v, int | float) for v in pair):
-                raise self.fail(f"{full}[{i}]", f"expected [lower, upper], got {pair!r}")
-            if pair[0] > pair[1]:
-                raise self.fail(f"{full}[{i}]", f"lower {pair[0]} is above upper {pair[1]}")
-            lower.append(pair[0])
-            upper.append(pair[1])
-        return np.radians(lower), np.radians(upper)
-
-
-def _base_transform(r: _Reader, node: Any, path: str) -> np.ndarray:
+def _base_transform(r: FieldReader, node: Any, path: str) -> np.ndarray:
+    r.only(node, path, BASE_FIELDS)
     origin = r.vector(node, "origin", path, 3) / 1000.0
     axes = np.stack([r.vector(node, k, path, 3) for k in ("x", "y", "z")], axis=1)
     if not np.allclose(axes.T @ axes, np.eye(3), atol=1e-9) or np.linalg.det(axes) < 0:
@@ -210,7 +168,7 @@ def _base_transform(r: _Reader, node: Any, path: str) -> np.ndarray:
     return base
 
 
-def _dh_rows(r: _Reader, tables: Any, chain_type: str) -> tuple[DHRow, ...]:
+def _dh_rows(r: FieldReader, tables: Any, chain_type: str) -> tuple[DHRow, ...]:
     path = f"dh_tables.{chain_type}"
     rows = r.get(tables, chain_type, "dh_tables")
     if not isinstance(rows, list) or len(rows) != N_ACTUATED + 1:
@@ -218,6 +176,7 @@ def _dh_rows(r: _Reader, tables: Any, chain_type: str) -> tuple[DHRow, ...]:
     out = []
     for i, row in enumerate(rows):
         p = f"{path}[{i}]"
+        r.only(row, p, DH_FIELDS)
         out.append(
             DHRow(
                 d=r.number(row, "d", p) / 1000.0,
@@ -229,7 +188,52 @@ def _dh_rows(r: _Reader, tables: Any, chain_type: str) -> tuple[DHRow, ...]:
     return tuple(out)
 
 
-def _dynamics(r: _Reader, node: Any) -> DynamicsSpec:
+def _units(r: FieldReader, data: dict) -> None:
+    """``units``, if given, must be the ones the loader reads (mm and degrees)."""
+    if "units" not in data:
+        return
+    r.only(data["units"], "units", tuple(UNITS))
+    for key, unit in data["units"].items():
+        if unit != UNITS[key]:
+            raise r.fail(f"units.{key}", f"only {UNITS[key]!r} is supported, got {unit!r}")
+
+
+def _joint_names(r: FieldReader, names: Any, ctype: str, chain: str) -> tuple[str, ...]:
+    """The chain's joint names from the ``joint_names`` templates (``{f}``: the chain name)."""
+    path = f"joint_names.{ctype}"
+    templates = r.get(names, ctype, "joint_names")
+    if not isinstance(templates, list) or len(templates) != N_ACTUATED:
+        raise r.fail(path, f"expected {N_ACTUATED} names, got {templates!r}")
+    out = []
+    for i, t in enumerate(templates):
+        try:
+            out.append(t.format(f=chain))
+        except (AttributeError, KeyError, IndexError, ValueError) as err:
+            raise r.fail(f"{path}[{i}]", f"a name or a '{{f}}' template, got {t!r}") from err
+    return tuple(out)
+
+
+def _servos(r: FieldReader, node: Any) -> dict[str, ServoSpec]:
+    """``servos``: per bus (``SERVO_PROTOCOLS``), the servo model and its protocol number."""
+    r.only(node, "servos", tuple(SERVO_PROTOCOLS))
+    out = {}
+    for key, spec in node.items():
+        p = f"servos.{key}"
+        r.only(spec, p, ("model", "protocol"))
+        model = r.get(spec, "model", p)
+        protocol = r.get(spec, "protocol", p)
+        if not isinstance(model, str) or not model:
+            raise r.fail(f"{p}.model", f"expected a servo model name, got {model!r}")
+        if protocol != SERVO_PROTOCOLS[key] or isinstance(protocol, bool):
+            raise r.fail(
+                f"{p}.protocol",
+                f"the {key} bus is protocol {SERVO_PROTOCOLS[key]}, got {protocol!r}",
+            )
+        out[key] = ServoSpec(model, int(protocol))
+    return out
+
+
+def _dynamics(r: FieldReader, node: Any) -> DynamicsSpec:
     if not isinstance(node, dict):
         raise r.fail("dynamics", f"expected a mapping, got {node!r}")
     unknown = sorted(set(node) - set(_DYNAMICS_BOUNDS))
@@ -249,16 +253,23 @@ def _dynamics(r: _Reader, node: Any) -> DynamicsSpec:
 
 def parse_hand_config(data: Any, source: str, convention: str | None = None) -> HandConfig:
     """Build a :class:`HandConfig` from parsed YAML; ``convention`` overrides the file's."""
-    r = _Reader(source)
+    r = FieldReader(source)
     if not isinstance(data, dict):
         raise HandConfigError(f"{source}: expected a mapping at the top level")
+    r.only(data, "", TOP_FIELDS)
+    _units(r, data)
     convention = convention or r.get(data, "convention", "")
     conventions = r.get(data, "conventions", "")
-    if convention not in conventions:
+    r.only(conventions, "conventions", list(conventions) if isinstance(conventions, dict) else [])
+    if not isinstance(convention, str) or convention not in conventions:
         raise r.fail("convention", f"{convention!r} is not one of {sorted(conventions)}")
+    for name, table in conventions.items():
+        r.only(table, f"conventions.{name}", CHAIN_TYPES)
     tables = r.get(data, "dh_tables", "")
     limits = r.get(data, "limits", "")
     names = r.get(data, "joint_names", "")
+    for key, node in (("dh_tables", tables), ("limits", limits), ("joint_names", names)):
+        r.only(node, key, CHAIN_TYPES)
     dh = {t: _dh_rows(r, tables, t) for t in CHAIN_TYPES}
     signs = {
         t: r.vector(conventions[convention], t, f"conventions.{convention}", N_ACTUATED)
@@ -275,13 +286,14 @@ def parse_hand_config(data: Any, source: str, convention: str | None = None) -> 
     chains: list[ChainSpec] = []
     for i, node in enumerate(chains_node):
         p = f"chains[{i}]"
+        r.only(node, p, CHAIN_FIELDS)
         name = r.get(node, "name", p)
+        if not isinstance(name, str) or not name.isidentifier():
+            raise r.fail(f"{p}.name", f"expected a name like 'index', got {name!r}")
         ctype = r.get(node, "type", p)
         if ctype not in CHAIN_TYPES:
             raise r.fail(f"{p}.type", f"{ctype!r} is not one of {CHAIN_TYPES}")
-        templates = r.get(names, ctype, "joint_names")
-        if not isinstance(templates, list) or len(templates) != N_ACTUATED:
-            raise r.fail(f"joint_names.{ctype}", f"expected {N_ACTUATED} names")
+        joint_names = _joint_names(r, names, ctype, name)
         ids = r.get(node, "servo_ids", p)
         if (
             not isinstance(ids, list)
@@ -295,7 +307,7 @@ def parse_hand_config(data: Any, source: str, convention: str | None = None) -> 
             ChainSpec(
                 name=name,
                 type=ctype,
-                joint_names=tuple(t.format(f=name) for t in templates),
+                joint_names=joint_names,
                 servo_ids=tuple(ids),
                 base=_base_transform(r, r.get(node, "base", p), f"{p}.base"),
                 dh=dh[ctype],
@@ -303,6 +315,13 @@ def parse_hand_config(data: Any, source: str, convention: str | None = None) -> 
                 lower=bounds[ctype][0],
                 upper=bounds[ctype][1],
             )
+        )
+    absent = [t for t in CHAIN_TYPES if not any(c.type == t for c in chains)]
+    if absent:
+        raise r.fail(
+            "chains",
+            f"no chain of type {absent[0]!r}: the hand needs at least one of each of "
+            f"{CHAIN_TYPES} (got {[c.name for c in chains]})",
         )
     all_ids = [i for c in chains for i in c.servo_ids]
     if len(set(all_ids)) != len(all_ids):
@@ -312,6 +331,7 @@ def parse_hand_config(data: Any, source: str, convention: str | None = None) -> 
         raise r.fail("chains", f"joint names must be unique, got {all_names}")
 
     ch = r.get(data, "c_hand_finger", "")
+    r.only(ch, "c_hand_finger", ("dh_table", "limits"))
     ch_table = r.get(ch, "dh_table", "c_hand_finger")
     if ch_table not in CHAIN_TYPES:
         raise r.fail("c_hand_finger.dh_table", f"{ch_table!r} is not one of {CHAIN_TYPES}")
@@ -319,15 +339,13 @@ def parse_hand_config(data: Any, source: str, convention: str | None = None) -> 
     template = next(c for c in chains if c.type == ch_table)
     c_hand = template.with_limits(ch_lower, ch_upper, "c_hand_finger")
 
-    servos_node = r.get(data, "servos", "")
-    servos = {}
-    for key, node in servos_node.items():
-        model = r.get(node, "model", f"servos.{key}")
-        protocol = r.get(node, "protocol", f"servos.{key}")
-        servos[key] = ServoSpec(str(model), int(protocol))
+    servos = _servos(r, r.get(data, "servos", ""))
+    hand_name = r.get(data, "name", "")
+    if not isinstance(hand_name, str) or not hand_name:
+        raise r.fail("name", f"expected a non-empty name, got {hand_name!r}")
 
     return HandConfig(
-        name=str(r.get(data, "name", "")),
+        name=hand_name,
         source=source,
         convention=convention,
         chains=tuple(chains),

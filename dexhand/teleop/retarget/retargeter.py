@@ -41,6 +41,7 @@ one's start reuses its Hessian; the FK of the last solution is reused as the nex
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -48,16 +49,70 @@ from typing import Any
 
 import numpy as np
 
+from dexhand.errors import DexHandUserError
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.model.kinematics import ChainKinematics, LeanChain
 from dexhand.teleop.hand_pose import check_hand
-from dexhand.teleop.palm_frame import to_palm
+from dexhand.teleop.palm_frame import CURL_POINTS, palm_side, to_palm
 from dexhand.teleop.pinch import PINCH_FINGERS, hand_size, pinch_activations
 from dexhand.teleop.retarget.config import CHAINS, RetargetConfig, load_retarget_config
 from dexhand.teleop.retarget.finger import FingerProblem
 from dexhand.teleop.retarget.seeds import Seeder
 from dexhand.teleop.retarget.solver import GroupProblem
 from dexhand.teleop.retarget.terms import MM, TermBuilder
+
+logger = logging.getLogger(__name__)
+
+# Chirality (palm_frame.palm_side, palm sizes): a real right hand measures +0.38 (median) as a
+# right hand and -0.38 as a left, an open synthetic hand +0.10; a sequence contradicts --hand
+# when its median is below -CHIRALITY_MARGIN and CHIRALITY_SHARE of its frames are negative.
+CHIRALITY_MARGIN = 0.05
+CHIRALITY_SHARE = 0.75
+CHIRALITY_WINDOW = 30  # live: detected frames voted on before the one warning
+
+
+class HandInputError(DexHandUserError, ValueError):
+    """Keypoints that cannot drive the hand as asked: none detected, or the other hand."""
+
+
+class ChiralityError(HandInputError):
+    """The keypoints are of the other hand than the one asked for."""
+
+
+def check_keypoints(keypoints: np.ndarray, hand: str, source: str = "keypoints") -> dict:
+    """Check a (T, 21, 3) sequence before retargeting it; returns the measures.
+
+    Raises :class:`HandInputError` when no frame has a hand (every row NaN: the output would
+    be T rows of the start pose), :class:`ChiralityError` when the hand's chirality contradicts
+    ``hand`` (a left hand read as a right one gives plausible angles that are simply wrong).
+    """
+    check_hand(hand)
+    kp = np.asarray(keypoints, dtype=float).reshape(-1, 21, 3)
+    if len(kp) == 0:
+        raise HandInputError(f"{source}: no frames to retarget")
+    detected = np.isfinite(kp).all(axis=(1, 2))
+    if not detected.any():
+        raise HandInputError(
+            f"{source}: no frame has a detected hand (all {len(kp)} frames are NaN); track the "
+            "video again and check that it shows the hand"
+        )
+    side = np.asarray(palm_side(kp[detected], hand), dtype=float).reshape(-1)
+    side = side[np.isfinite(side)]
+    median = float(np.median(side)) if len(side) else math.nan
+    negative = float(np.mean(side < 0)) if len(side) else math.nan
+    if median < -CHIRALITY_MARGIN and negative >= CHIRALITY_SHARE:
+        other = "left" if hand == "right" else "right"
+        raise ChiralityError(
+            f"{source}: these keypoints are of a {other} hand (the fingers curl behind the palm "
+            f"of a {hand} hand in {negative:.0%} of the detected frames, median "
+            f"{median:+.2f} palm sizes), but the hand is {hand!r}: pass --hand {other}"
+        )
+    return {
+        "frames": len(kp),
+        "detected": int(detected.sum()),
+        "palm_side_median": median,
+        "palm_side_negative": negative,
+    }
 
 
 @dataclass
@@ -118,6 +173,8 @@ class Retargeter:
         self._sizes: list[float] = []
         self._size = self.cfg.human_size
         self.info = RetargetInfo()
+        self._votes = [0, 0]  # detected frames whose digits curl in front of / behind the palm
+        self.chirality_suspect = False  # set once the votes say the other hand
 
     def calibrate(self, keypoints: np.ndarray) -> float:
         """Fix the human hand size (m) to the median over frames (T, 21, 3); returns it."""
@@ -213,6 +270,7 @@ class Retargeter:
         scale = alpha * MM
         if hand is not None:
             kp_mm = to_palm(kp, hand, scale).tolist()
+            self._vote_chirality(kp_mm, hand)
         else:
             kp_mm = (scale * kp).tolist()
         if self.cfg.pinch:  # distances over the hand size: the mm keypoints serve as well
@@ -256,6 +314,23 @@ class Retargeter:
         info.cpu_ms = (time.thread_time() - cpu_start) * 1e3
         self.info = info
         return self.q.copy()
+
+    def _vote_chirality(self, kp_palm: list, hand: str) -> None:
+        """Live check of ``hand``: warn once when most frames look like the other hand."""
+        if self.chirality_suspect or sum(self._votes) >= CHIRALITY_WINDOW:
+            return
+        behind = sum(kp_palm[i][0] for i in CURL_POINTS) < 0.0
+        self._votes[behind] += 1
+        if sum(self._votes) == CHIRALITY_WINDOW and self._votes[1] >= (
+            CHIRALITY_SHARE * CHIRALITY_WINDOW
+        ):
+            self.chirality_suspect = True
+            other = "left" if hand == "right" else "right"
+            logger.warning(
+                "the tracked hand looks like a %s hand in %d of the first %d frames, but the "
+                "hand is %r: the angles are wrong; use hand=%r",
+                other, self._votes[1], CHIRALITY_WINDOW, hand, other,
+            )  # fmt: skip
 
     def activations(self, kp_palm: np.ndarray) -> dict[str, float]:
         """Pinch activation per finger for palm-frame keypoints (all zero if pinch is off)."""
