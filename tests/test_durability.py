@@ -221,6 +221,32 @@ def test_sigkill_at_random_moments_keeps_every_saved_episode(recorder, tmp_path)
     print("kills (session, stage, native, journaled, kept):", reports)
 
 
+CAMERA = ["--robot.camera=front", "--robot.camera_width=32", "--robot.camera_height=24"]
+VIDEO_KEY = "observation.images.front"
+
+
+def test_a_camera_recording_killed_mid_episode_keeps_its_videos(recorder, tmp_path):
+    """With a camera (32x24, video on), SIGKILL 3 frames into episode 2: episodes 0-1 load and
+    their frames decode, one video file per episode; the resumed session clears the killed
+    episode's staged frames and appends episode 2, whose frames decode too."""
+    root, journal = tmp_path / "cam", tmp_path / "cam.jsonl"
+    pause = {"frame": 2 * FRAMES + 3}
+    status = recorder.session(
+        _dexhand(root, 4) + CAMERA, tmp_path / "cam0.log", journal, pause, signal.SIGKILL
+    )
+    assert status == -signal.SIGKILL
+    ds = _load(root)
+    assert ds.num_episodes == 2 and len(list(root.glob("videos/*/*/*.mp4"))) == 2
+    for i in (0, FRAMES - 1, FRAMES, 2 * FRAMES - 1):
+        assert tuple(ds[i][VIDEO_KEY].shape) == (3, 24, 32)
+    log = tmp_path / "cam1.log"
+    assert recorder.session(_dexhand(root, 1) + CAMERA, log, journal, None, None) == 0
+    assert "removed images/" in log.read_text()  # the killed episode's staged frames
+    ds = _load(root)
+    assert ds.num_episodes == 3 and inspect_dataset(root).consistent
+    assert tuple(ds[3 * FRAMES - 1][VIDEO_KEY].shape) == (3, 24, 32)
+
+
 def _interrupted(recorder, tmp_path: Path, name: str, sig: int, pause: dict, native=False):
     root = tmp_path / name
     argv = (_native if native else _dexhand)(root, 4)
@@ -253,9 +279,9 @@ def test_a_stop_signal_during_a_save_lets_the_episode_finish_saving(recorder, tm
     pause = {"stage": "data", "save": 2}
     status, root, log = _interrupted(recorder, tmp_path, "term_in_save", signal.SIGTERM, pause)
     assert status == EXIT_ON_CTRL_C, log.read_text()[-3000:]
-    assert "finishing the episode being saved first" in log.read_text()
     assert inspect_dataset(root).consistent
     assert list(_load(root).meta.episodes["length"]) == [FRAMES, FRAMES]
+    assert "finishing the episode being saved first" in log.read_text()
 
 
 def test_sigterm_ends_native_lerobot_record_like_ctrl_c(recorder, tmp_path):

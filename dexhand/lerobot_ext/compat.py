@@ -110,7 +110,7 @@ DURABLE_PATCHES: dict[str, str] = {
         "close each episode's data file as it is saved; a new file per episode"
     ),
     "lerobot.datasets.dataset_writer:DatasetWriter._save_episode_video": (
-        "a new video file per episode: concatenating rewrites saved episodes in place"
+        "a new video file per episode: appending re-copies the file of the saved ones"
     ),
     "lerobot.datasets.dataset_writer:DatasetWriter.close_writer": "called after each episode",
     "lerobot.datasets.dataset_metadata:LeRobotDatasetMetadata._save_episode_metadata": (
