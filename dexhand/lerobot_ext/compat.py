@@ -156,12 +156,12 @@ def _one_file_per_episode(info: Any, *fields: str) -> Iterator[None]:
             setattr(info, f, value)
 
 
-def _patch(target: str, make: Callable[[Any], Any]) -> None:
+def _patch(target: str, make: Callable[[Any], Any], marker: str = _DURABLE) -> None:
     owner, name, current = _lookup(target)
-    if getattr(getattr(current, "__func__", current), _DURABLE, False):
+    if getattr(getattr(current, "__func__", current), marker, False):
         return
     new = make(current)
-    setattr(new.__func__ if isinstance(new, classmethod) else new, _DURABLE, True)
+    setattr(new.__func__ if isinstance(new, classmethod) else new, marker, True)
     setattr(owner, name, new)
 
 
@@ -274,6 +274,100 @@ def install_durable_recording() -> None:
     _durable_sessions()
 
 
+# lerobot-record internals wrapped so that a teleoperator can add per-frame dataset features
+# (install_teleop_recording), each with why. lerobot-record builds the dataset's features from
+# the robot alone and folds scalar floats into observation.state (SPEC.md section 5); a
+# teleoperator with ``recorded_features`` / ``recorded_frame()`` (the gesture teleoperator's
+# human keypoints) gets its own features, and one with ``bind_robot`` (a scripted expert) the
+# robot it drives.
+TELEOP_RECORDING_PATCHES: dict[str, str] = {
+    "lerobot.scripts.lerobot_record:make_teleoperator_from_config": (
+        "remember the session's teleoperator for its recorded_features"
+    ),
+    "lerobot.scripts.lerobot_record:combine_feature_dicts": (
+        "the one place record() composes the dataset's features: add the teleoperator's"
+    ),
+    "lerobot.scripts.lerobot_record:record_loop": (
+        "each frame gains recorded_frame(); a scripted teleoperator is bound to the robot"
+    ),
+    "lerobot.datasets.dataset_writer:compute_episode_stats": (
+        "NaN rows (hand lost) left out of a recorded feature's stats: stats.json stays JSON"
+    ),
+}
+_TELEOP = "__dexhand_teleop_recording__"
+_session: dict[str, Any] = {}  # the teleoperator of the lerobot-record session being set up
+
+
+def _nan_free_stats(original: Callable[..., Any]) -> Callable[..., Any]:
+    def wrapper(episode_data: dict, features: dict, *args: Any, **kwargs: Any) -> dict:
+        import numpy as np
+
+        data = dict(episode_data)
+        for key, value in episode_data.items():
+            ft = features.get(key, {})
+            if ft.get("dtype") == "float32" and isinstance(value, np.ndarray) and value.ndim > 2:
+                rows = np.isfinite(value.reshape(len(value), -1)).all(axis=1)
+                if not rows.all():  # keep what was measured; all lost: zeros, not NaN
+                    data[key] = value[rows] if rows.sum() >= 2 else np.zeros_like(value[:2])
+        return original(data, features, *args, **kwargs)
+
+    return functools.wraps(original)(wrapper)
+
+
+def _teleop_record_loop(original: Callable[..., Any]) -> Callable[..., Any]:
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        teleop, dataset = kwargs.get("teleop"), kwargs.get("dataset")
+        robot = kwargs.get("robot", args[0] if args else None)
+        if callable(getattr(teleop, "bind_robot", None)):
+            teleop.bind_robot(robot)
+        extra = getattr(teleop, "recorded_frame", None)
+        if dataset is None or not callable(extra):
+            return original(*args, **kwargs)
+        add_frame = dataset.add_frame
+
+        def add_with_teleop(frame: dict) -> None:
+            add_frame({**frame, **extra()})
+
+        dataset.add_frame = add_with_teleop  # this episode's frames only
+        try:
+            return original(*args, **kwargs)
+        finally:
+            del dataset.add_frame
+
+    return functools.wraps(original)(wrapper)
+
+
+def install_teleop_recording() -> None:
+    """lerobot-record keeps what a teleoperator adds to each frame; see TELEOP_RECORDING_PATCHES.
+
+    Idempotent; run by the registrations after :func:`install_durable_recording`.
+    """
+
+    def make_teleop(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(config: Any) -> Any:
+            _session["teleop"] = teleop = original(config)
+            return teleop
+
+        return functools.wraps(original)(wrapper)
+
+    def combine(original: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(*dicts: dict) -> dict:
+            features = original(*dicts)
+            extra = dict(getattr(_session.pop("teleop", None), "recorded_features", None) or {})
+            clash = sorted(set(extra) & set(features))
+            if clash:
+                raise ValueError(f"teleoperator features {clash} clash with the robot's")
+            return {**features, **extra}
+
+        return functools.wraps(original)(wrapper)
+
+    script = "lerobot.scripts.lerobot_record"
+    _patch(f"{script}:make_teleoperator_from_config", make_teleop, _TELEOP)
+    _patch(f"{script}:combine_feature_dicts", combine, _TELEOP)
+    _patch(f"{script}:record_loop", _teleop_record_loop, _TELEOP)
+    _patch("lerobot.datasets.dataset_writer:compute_episode_stats", _nan_free_stats, _TELEOP)
+
+
 def missing_private_names() -> list[str]:
     """Private lerobot names used above that the installed lerobot no longer has."""
     from lerobot.motors.motors_bus import MotorsBus
@@ -290,7 +384,7 @@ def missing_private_names() -> list[str]:
     ):
         if not callable(getattr(module, name, None)):
             missing.append(f"{module.__name__}.{name}")
-    for target in DURABLE_PATCHES:
+    for target in (*DURABLE_PATCHES, *TELEOP_RECORDING_PATCHES):
         try:
             found = _lookup(target)[2]
         except (ImportError, AttributeError):

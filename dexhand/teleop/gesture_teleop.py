@@ -10,6 +10,11 @@ to the rest pose over ``ease_s``; when the hand is found again it blends back in
 ``reacquire_s``. Times are the source's own timestamps, so a video or keypoints file behaves
 the same at any processing speed. ``latency_stats()`` gives per-stage timings (capture,
 tracking, filter, retarget, total) over the last ``stats_window`` frames.
+
+Recordings keep the human hand: ``recorded_features`` names the per-frame feature
+``HUMAN_KEYPOINTS`` (the source's 21 x 3 keypoints in metres, NaN while the hand is lost) and
+``recorded_frame()`` gives it for the last ``get_action``; lerobot-record adds both to the
+dataset through :func:`dexhand.lerobot_ext.compat.install_teleop_recording`.
 """
 
 from __future__ import annotations
@@ -31,7 +36,12 @@ from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.sources import ThreadedSource, make_source
 
 STAGES = ("capture", "tracking", "filter", "retarget", "total")
-__all__ = ["DexHandGesture", "DexHandGestureConfig", "SourceEnded", "STAGES"]
+# The dataset feature of the human keypoints behind each action. Not under ``observation.``:
+# lerobot makes every ``observation.*`` feature a policy input, and a deployed policy never sees
+# a human hand; ``dataset_to_policy_features`` skips this key, so training ignores it.
+HUMAN_KEYPOINTS = "teleop.human_keypoints"
+KEYPOINTS_FEATURE = {"dtype": "float32", "shape": (21, 3), "names": ["keypoint", "xyz"]}
+__all__ = ["DexHandGesture", "DexHandGestureConfig", "SourceEnded", "STAGES", "HUMAN_KEYPOINTS"]
 
 
 class SourceEnded(StopIteration):
@@ -118,6 +128,7 @@ class DexHandGesture(Teleoperator):
         self.stats = LatencyStats(config.stats_window)
         self.last_pose: HandPose | None = None
         self.state = "rest"  # tracking | holding | easing | rest | reacquiring
+        self.keypoints = np.full((21, 3), np.nan, np.float32)  # behind the last action
         self._reset_state()
 
     # -- setup ------------------------------------------------------------------------------
@@ -174,6 +185,15 @@ class DexHandGesture(Teleoperator):
         return {}
 
     @property
+    def recorded_features(self) -> dict[str, dict]:
+        """Dataset features this teleoperator adds to a recording (LeRobot feature specs)."""
+        return {HUMAN_KEYPOINTS: dict(KEYPOINTS_FEATURE)}
+
+    def recorded_frame(self) -> dict[str, np.ndarray]:
+        """The human keypoints behind the last ``get_action`` (NaN: the hand was lost)."""
+        return {HUMAN_KEYPOINTS: self.keypoints.copy()}
+
+    @property
     def is_connected(self) -> bool:
         return self.source is not None
 
@@ -204,8 +224,10 @@ class DexHandGesture(Teleoperator):
         pose = self._read()
         timings = dict(pose.timings_ms) if pose is not None else {}
         if pose is not None and pose.detected and np.isfinite(pose.keypoints).all():
+            self.keypoints = np.asarray(pose.keypoints, np.float32).reshape(21, 3).copy()
             q = self._track(pose, timings)
         else:
+            self.keypoints = np.full((21, 3), np.nan, np.float32)
             q = self._lost()
         q = np.where(np.isfinite(q), q, self.output)  # never NaN
         self.output = np.clip(q, self.lower, self.upper)
