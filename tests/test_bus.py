@@ -2,18 +2,25 @@
 
 Bus-level reads under the four reply faults (drop, corrupt, truncate, late) are compared with
 the emulator's Present_Position; a fault ends in a recovering retry or a named error, never in
-a wrong value. The full fault matrix (every fault kind, reads and writes, every protocol) runs
-through the robot in ``test_robot.py``.
+a wrong value. Also: the reply framing, re-asking only the motors that failed, timeouts sized
+from the wire time, per-motor error counters and late replies of a failed transaction. The
+full fault matrix (every fault kind, reads and writes, every protocol) runs through the robot
+in ``test_robot.py``.
 """
 
 from __future__ import annotations
 
-import termios
 import time
 
 import numpy as np
 import pytest
-from bus_fixtures import FAST_TIMEOUT_MS, emulator_factory, protocol, random_pose  # noqa: F401
+from bus_fixtures import (  # noqa: F401
+    FAST_TIMEOUT_MS,
+    emulator_factory,
+    protocol,
+    random_pose,
+    wait_for,
+)
 from lerobot.motors import Motor, MotorNormMode
 from lerobot.motors.feetech import FeetechMotorsBus
 
@@ -38,7 +45,7 @@ def motors_for(emu) -> dict[str, Motor]:
 
 
 def checked_bus(emu, **options):
-    options.setdefault("packet_timeout_ms", FAST_TIMEOUT_MS)
+    options.setdefault("timeout_margin_ms", FAST_TIMEOUT_MS)
     bus = make_bus(emu.protocol, emu.port, motors_for(emu), BusOptions(**options))
     bus.connect()
     return bus
@@ -100,7 +107,7 @@ def test_reply_faults_never_return_a_wrong_value(emulator_factory, protocol, fau
         assert got == truth, f"{fault.kind}: returned {got} while the servos hold {truth}"
         ok += 1
     assert emu.stats.faults.get(fault.kind, 0) >= 3, "the fault was not exercised"
-    assert bus.stats.retries >= 1
+    assert bus.stats.timeouts + bus.stats.bad_replies >= 3  # the checks saw the faults
     assert ok >= 20, f"only {ok} of 25 reads recovered ({errors} errors)"
 
 
@@ -125,7 +132,8 @@ def test_late_reply_plain_lerobot_lies_checked_bus_does_not(emulator_factory):  
     time.sleep(0.1)
 
     emu.set_joint_angles_deg(np.zeros(16))
-    bus = checked_bus(emu, packet_timeout_ms=50, retries=0)
+    # resync 5 ms: the late reply (80 ms) comes after the read gave up, as with lerobot's bus
+    bus = checked_bus(emu, timeout_margin_ms=50, resync_ms=5, retries=0)
     got, truth = scenario(lambda: bus.read("Present_Position", "index_pip", normalize=False))
     assert got == truth
     assert bus.stats.stale_bytes > 0  # the late reply was seen and thrown away
@@ -137,7 +145,7 @@ def test_missing_motor_at_connect_lists_the_ids(emulator_factory, protocol):  # 
         protocol,
         emu.port,
         motors_for(emu),
-        BusOptions(packet_timeout_ms=FAST_TIMEOUT_MS, retries=2),
+        BusOptions(timeout_margin_ms=FAST_TIMEOUT_MS, retries=2),
     )
     with pytest.raises(MissingMotorsError, match=r"missing motor IDs \[6\]") as info:
         bus.connect()
@@ -178,11 +186,6 @@ def test_disconnect_is_a_port_error(emulator_factory, protocol):  # noqa: F811
     assert f"serial port '{emu.port}' failed" in str(info.value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=termios.error,
-    reason="issue 10: the call after a lost port raises a raw termios.error, not PortLostError",
-)
 def test_every_call_after_a_lost_port_is_port_lost_error(emulator_factory):  # noqa: F811
     emu = emulator_factory("feetech-sts")
     bus = checked_bus(emu)
@@ -204,3 +207,204 @@ def test_two_protocols_in_one_process_do_not_corrupt_each_other(emulator_factory
     assert read_positions(bus_scs, scs) == {i: scs.present_ticks(i) for i in bus_scs.ids}
     bus_sts.write("Max_Torque_Limit", "index_dip", 700)
     assert sts.register(4, "Max_Torque_Limit") == 700
+
+
+def test_late_reply_of_a_failed_read_never_answers_the_next_one(emulator_factory):  # noqa: F811
+    """SPEC §5, the hard case: the late reply lands in the middle of a read of another register.
+
+    A Present_Position read of motor 3 gives up before its reply (80 ms late) comes; the next
+    read, of Goal_Position (also 2 bytes, from the same motor), is sent while that reply is
+    still on its way and sees it first. It must return the goal, not the stale position.
+    """
+    emu = emulator_factory("feetech-sts")
+    bus = checked_bus(emu, timeout_margin_ms=50, resync_ms=5, retries=0)
+    emu.set_joint_angles_deg(np.full(16, 30.0))  # torque off: Present moves, Goal stays
+    goal, present = emu.register(3, "Goal_Position"), emu.present_ticks(3)
+    assert abs(goal - present) > 100
+    emu.faults = [FaultSpec("late", rate=1.0, delay_ms=80, motor=3)]
+    with pytest.raises(NoReplyError, match=r"motor 3 \(index_pip\)"):
+        bus.read("Present_Position", "index_pip", normalize=False)
+    emu.faults = []
+    assert bus.read("Goal_Position", "index_pip", normalize=False) == goal
+    assert bus.stats.bad_replies >= 1  # the stale reply was seen as one too many
+
+
+def _frame_stream(dynamixel: bool) -> tuple[bytes, list[tuple[int, int, bytes]]]:
+    """Status packets with one corrupted, one cut in half and some junk among intact ones."""
+    from dexhand.robots.bus.emulator_packets import status_packet
+
+    intact = [(1, 0, b"\x10\x08"), (3, 0x20, b"\xff\xff"), (5, 0, b"\xfd\x00"), (9, 0, b"")]
+    pkt = [status_packet(dynamixel, *f) for f in intact]
+    broken = status_packet(dynamixel, 2, 0, b"\x34\x12")
+    cut = status_packet(dynamixel, 4, 0, b"\x00\x01")
+    stream = (
+        b"\x00\x13\xfe"  # junk before the replies
+        + pkt[0]
+        + broken[:-1]
+        + bytes([broken[-1] ^ 0x5A])  # corrupted checksum / CRC
+        + pkt[1]
+        + cut[: len(cut) // 2]  # truncated: its length field claims the next packet's bytes
+        + pkt[2]
+        + pkt[3]
+    )
+    return stream, intact
+
+
+@pytest.mark.parametrize("dynamixel", [False, True], ids=["feetech", "dynamixel"])
+def test_framing_keeps_every_intact_reply_and_invents_none(dynamixel):
+    from dexhand.robots.bus.frames import CORRUPT, take_dynamixel_status, take_feetech_status
+
+    take = take_dynamixel_status if dynamixel else take_feetech_status
+    stream, intact = _frame_stream(dynamixel)
+    buf = bytearray(stream)
+    frames, corrupt = [], 0
+    while (frame := take(buf)) is not None:
+        if frame == CORRUPT:
+            corrupt += 1
+        else:
+            frames.append(frame)
+    assert frames == intact  # the packet after the cut one is not swallowed
+    assert corrupt >= 2
+    # Fed one byte at a time (as a slow line delivers it), the same frames come out.
+    buf, frames = bytearray(), []
+    for byte in stream:
+        buf.append(byte)
+        while (frame := take(buf)) is not None:
+            if frame != CORRUPT:
+                frames.append(frame)
+    assert frames == intact
+
+
+def test_a_cut_reply_completed_by_the_next_one_is_not_a_reply():
+    """FF FF 04 04 | FF FF F5 04 passes Feetech's checksum (~(04+04+FF+FF+F5) = 04): it is the
+    head of a reply cut after 4 bytes plus the head of the next reply, not motor 4's data."""
+    from dexhand.robots.bus.emulator_packets import status_packet
+    from dexhand.robots.bus.frames import CORRUPT, take_feetech_status
+
+    cut = status_packet(False, 4, 0, b"\x10\x08")[:4]
+    nxt = status_packet(False, 0xF5, 0, b"\x01\x02")
+    buf = bytearray(cut + nxt)
+    assert (~sum(buf[2:7])) & 0xFF == buf[7]  # the merge would pass the checksum
+    frames = []
+    while (frame := take_feetech_status(buf)) is not None:
+        frames.append(frame)
+    assert frames == [CORRUPT, (0xF5, 0, b"\x01\x02")]
+
+
+def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):  # noqa: F811
+    """One bad reply of 16 costs a re-ask of that motor, not a new read of all 16."""
+    from dexhand.lerobot_ext import compat
+
+    emu = emulator_factory("feetech-sts", seed=4)
+    bus = checked_bus(emu, timeout_margin_ms=20)
+    requests: list[list[int]] = []
+    setup = compat.setup_sync_reader
+    monkeypatch.setattr(
+        compat,
+        "setup_sync_reader",
+        lambda b, ids, addr, n: (requests.append(list(ids)), setup(b, ids, addr, n)),
+    )
+    for kind in ("drop", "corrupt", "truncate"):
+        emu.set_joint_angles_deg(np.full(16, 10.0 * len(requests)))
+        emu.faults = [FaultSpec(kind, rate=1.0, motor=9)]
+        requests.clear()
+        stop_after_first = emu._reply
+
+        def reply_once(sid, params, extra_error=0, _orig=stop_after_first):
+            _orig(sid, params, extra_error)
+            if sid == 9:
+                emu.faults = []  # motor 9's next reply is healthy
+
+        monkeypatch.setattr(emu, "_reply", reply_once)
+        got = read_positions(bus, emu)
+        assert got == {i: emu.present_ticks(i) for i in bus.ids}, kind
+        assert requests == [list(range(1, 17)), [9]], f"{kind}: asked {requests}"
+        monkeypatch.undo()
+        monkeypatch.setattr(
+            compat,
+            "setup_sync_reader",
+            lambda b, ids, addr, n: (requests.append(list(ids)), setup(b, ids, addr, n)),
+        )
+
+
+@pytest.mark.parametrize("baudrate", [1_000_000, 57_600])
+def test_timeout_is_the_wire_time_plus_the_margin(emulator_factory, baudrate):  # noqa: F811
+    """A reply is waited for during the wire time of the transaction plus the margin."""
+    emu = emulator_factory("feetech-sts")
+    margin_ms, resync_ms = 5.0, 1.0
+    bus = make_bus(
+        emu.protocol,
+        emu.port,
+        motors_for(emu),
+        BusOptions(timeout_margin_ms=margin_ms, resync_ms=resync_ms, retries=0),
+    )
+    bus.port_handler.baudrate = baudrate
+    bus.connect()
+    emu.faults = [FaultSpec("drop", rate=1.0, motor=16)]  # the last reply never comes
+    t0 = time.monotonic()
+    with pytest.raises(NoReplyError, match=r"motor 16 \(thumb_ip\)"):
+        read_positions(bus, emu)
+    elapsed_ms = 1000 * (time.monotonic() - t0)
+    # Sync read of 16 x 2 bytes: 8 + 16 bytes out, 16 replies of 6 + 2 bytes, 10 bits a byte.
+    wire_ms = (8 + 16 + 16 * (6 + 2)) * 10 / baudrate * 1000
+    assert elapsed_ms >= wire_ms + margin_ms
+    assert elapsed_ms <= wire_ms + margin_ms + resync_ms + 30  # slack: a loaded host
+
+
+def test_error_counters_per_motor(emulator_factory):  # noqa: F811
+    emu = emulator_factory("feetech-sts")
+    bus = checked_bus(emu, timeout_margin_ms=10, retries=2)
+    cases = [
+        (FaultSpec("drop", rate=1.0, motor=4), NoReplyError),
+        (FaultSpec("corrupt", rate=1.0, motor=9), BadReplyError),
+        (FaultSpec("error_bits", rate=1.0, motor=2, bits=("overload",)), ServoStatusError),
+    ]
+    for fault, error in cases:
+        emu.faults = [fault]
+        with pytest.raises(error):
+            read_positions(bus, emu)
+        emu.faults = []
+        read_positions(bus, emu)  # after a failure the line is suspect until a clean read
+    per_motor = bus.stats.per_motor
+    assert per_motor[4].timeouts == 3 and per_motor[4].bad_replies == 0
+    assert per_motor[9].bad_replies == 3 and per_motor[9].timeouts == 0
+    assert per_motor[2].status_errors == 3
+    assert set(per_motor) == {2, 4, 9}  # the healthy motors count nothing
+    assert bus.stats.timeouts == 3 and bus.stats.bad_replies == 3
+
+
+def test_transient_status_flag_is_checked_again(emulator_factory, protocol):  # noqa: F811
+    """A flag on one reply is re-read; only a flag that persists raises (see the robot tests)."""
+    emu = emulator_factory(protocol, seed=2)
+    bus = checked_bus(emu)
+    emu.faults = [FaultSpec("error_bits", rate=0.3, motor=2, bits=("overheat",))]
+    for _ in range(10):
+        assert read_positions(bus, emu) == {i: emu.present_ticks(i) for i in bus.ids}
+    assert bus.stats.per_motor[2].status_errors >= 1
+
+
+def test_status_error_at_connect_is_named_as_such(emulator_factory, protocol):  # noqa: F811
+    """An overloaded servo answers its ping: it is reported as overloaded, not as missing."""
+    emu = emulator_factory(protocol, faults=[FaultSpec("error_bits", motor=5, bits=("overload",))])
+    bus = make_bus(
+        protocol, emu.port, motors_for(emu), BusOptions(timeout_margin_ms=FAST_TIMEOUT_MS)
+    )
+    with pytest.raises(
+        ServoStatusError, match=r"motor 5 \(middle_mcp_flex\) answers but reports overload"
+    ) as info:
+        bus.connect()
+    assert "did not answer" not in str(info.value)
+    assert info.value.motor_id == 5 and "overload" in info.value.flags
+    assert not isinstance(info.value, MissingMotorsError)
+
+
+def test_disconnect_releases_the_port_when_torque_off_fails(emulator_factory, caplog):  # noqa: F811
+    """A servo that no longer answers: the others go limp, it gets a broadcast, the port closes."""
+    emu = emulator_factory("feetech-sts")
+    bus = checked_bus(emu, retries=1)
+    bus.enable_torque()
+    emu.faults = [FaultSpec("drop", rate=1.0, motor=9)]
+    bus.disconnect()
+    assert not bus.is_connected
+    assert wait_for(lambda: all(emu.register(i, "Torque_Enable") == 0 for i in range(1, 17)))
+    assert "torque off failed on ring_mcp_flex" in caplog.text

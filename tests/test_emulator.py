@@ -26,7 +26,7 @@ def _bus(emu):
         n: Motor(i, emu.model, MotorNormMode.DEGREES)
         for n, i in zip(emu.hand.joint_names, emu.hand.servo_ids, strict=True)
     }
-    bus = make_bus(emu.protocol, emu.port, motors, BusOptions(packet_timeout_ms=50))
+    bus = make_bus(emu.protocol, emu.port, motors, BusOptions(timeout_margin_ms=50))
     bus.connect()
     return bus
 
@@ -111,7 +111,7 @@ def test_emulate_command_serves_lerobot_calibrate(tmp_path: Path):
                 "--robot.id=hand",
                 f"--robot.calibration_dir={tmp_path / 'cal'}",
                 f"--robot.calibration_file={cal_file}",
-                "--robot.packet_timeout_ms=200",  # plumbing test: tolerate a loaded host
+                "--robot.timeout_margin_ms=200",  # plumbing test: tolerate a loaded host
                 "--robot.retries=5",
             ],
             capture_output=True,

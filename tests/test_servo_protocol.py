@@ -26,7 +26,7 @@ def test_injected_error_bit_comes_back_by_the_same_name(emulator_factory, protoc
         n: Motor(i, emu.model, MotorNormMode.DEGREES)
         for n, i in zip(emu.hand.joint_names, emu.hand.servo_ids, strict=True)
     }
-    bus = make_bus(protocol, emu.port, motors, BusOptions(packet_timeout_ms=FAST_TIMEOUT_MS))
+    bus = make_bus(protocol, emu.port, motors, BusOptions(timeout_margin_ms=FAST_TIMEOUT_MS))
     bus.connect()
     emu.faults = [FaultSpec("error_bits", motor=3, bits=(bit,))]
     with pytest.raises(ServoStatusError) as info:

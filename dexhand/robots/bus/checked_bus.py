@@ -3,72 +3,85 @@
 Measured (SPEC §5): when a reply arrives after the packet timeout, its bytes stay in the input
 buffer and lerobot's bus hands them to the *next* request as if they were its answer. The
 checked buses keep lerobot's classes (calibration helpers, setup-motors, tables) and replace
-only the five transaction methods (``ping``, ``_read``, ``_write``, ``_sync_read``,
-``_sync_write``) with checked ones:
+only the transaction methods (``ping``, ``_read``, ``_write``, ``_sync_read``, ``_sync_write``)
+with checked ones:
 
-* before each transaction the input buffer is flushed, and after a failed one the line is
-  drained until it has been quiet for one packet timeout ("dirty" state);
-* each reply must pass the SDK's checksum/CRC, come from the motor asked, carry exactly the
-  number of bytes asked for, and (in the dirty state) not be followed by further bytes;
-* a failed attempt is retried with a bounded exponential backoff; then an error names the
-  motor, the register and what happened;
-* status error bits are decoded by name (Feetech error byte, Dynamixel Hardware_Error_Status);
+* each reply must pass its checksum/CRC, come from a motor asked, carry exactly the number of
+  bytes asked for, and arrive in the order asked; a reply from a motor not asked (or asked and
+  already answered) means the line is out of step, and then nothing of that attempt is kept;
+* a transaction runs in rounds: the verified replies of a round are kept and the next round
+  re-asks only the motors that failed (a smaller sync read), so one bad reply out of 16 costs
+  one short re-ask, not the whole read; each motor has ``1 + retries`` attempts of its own;
+* a round waits for its replies until the wire time of the transaction (baud rate, bytes out
+  and bytes expected back) plus ``timeout_margin_ms``, not a fixed 50 ms;
+* after a round that timed out or fell out of step the line is "dirty": the next round first
+  drains it until it has been quiet for ``resync_ms``, and then accepts its replies only if no
+  further bytes follow them (late bytes of the timed-out request would);
+* a status error is re-checked on the next attempt (transient flags pass, persistent ones
+  raise, by name: Feetech error byte, Dynamixel Hardware_Error_Status);
+* every failure counts per motor in ``BusStats.per_motor``;
 * the Feetech SDK's module-global byte order is re-asserted before every transaction, so buses
-  of different protocols can live in one process;
-* bytes are encoded and decoded here with an explicit byte order.
+  of different protocols can live in one process; bytes are encoded here with an explicit order.
 
-The exceptions are in :mod:`dexhand.robots.bus.errors`, lerobot's template methods routed through
-these transactions in :mod:`dexhand.robots.bus.lerobot_hooks`, the two protocol families in
-:mod:`dexhand.robots.bus.feetech` and :mod:`dexhand.robots.bus.dynamixel`, and ``make_bus`` in
+The line itself (deadlines, drains, lost port) is :mod:`dexhand.robots.bus.transport`, the reply
+framing :mod:`dexhand.robots.bus.frames`, the exceptions :mod:`dexhand.robots.bus.errors`,
+lerobot's template methods :mod:`dexhand.robots.bus.lerobot_hooks`, the two protocol families
+:mod:`dexhand.robots.bus.feetech` and :mod:`dexhand.robots.bus.dynamixel`, and ``make_bus``
 :mod:`dexhand.robots.bus.factory`.
 """
 
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TypeVar
-
-import serial
 
 from dexhand.lerobot_ext import compat
-from dexhand.robots.bus.errors import (
-    AttemptFailed,
-    BadReplyError,
-    BusError,
-    NoReplyError,
-    PortLostError,
-    ServoStatusError,
-)
+from dexhand.robots.bus.errors import AttemptFailed, BusError, ServoStatusError
+from dexhand.robots.bus.exchange import Exchange, Reply
+from dexhand.robots.bus.frames import Frame
 from dexhand.robots.bus.protocol import READ, WRITE
+from dexhand.robots.bus.transport import SerialLine
 
 logger = logging.getLogger(__name__)
-
-T = TypeVar("T")
 
 
 @dataclass
 class BusOptions:
     """How hard the driver tries before it gives up (see the module docstring)."""
 
-    packet_timeout_ms: float = 50.0  # per transaction, plus the wire time of the reply
-    retries: int = 3  # extra attempts after a failure
-    backoff_ms: float = 1.0  # first backoff; doubles each retry
-    resync_ms: float | None = None  # quiet time that ends a drain (default: the packet timeout)
-    guard_ms: float = 2.0  # quiet time required after a reply while the line is dirty
+    # Slack over a transaction's wire time: USB-serial latency (an FTDI adapter's default
+    # latency timer is 16 ms; 1-2 ms for CH34x or latency_timer=1) and servo return delays.
+    timeout_margin_ms: float = 20.0
+    retries: int = 5  # extra attempts per motor after a failed reply
+    resync_ms: float | None = None  # quiet time that ends a drain (default: the margin)
+    guard_ms: float = 1.0  # quiet time required after the replies while the line is suspect
     on_servo_error: str = "raise"  # "raise" | "warn"
 
     def __post_init__(self) -> None:
-        if self.packet_timeout_ms <= 0:
-            raise ValueError(f"packet_timeout_ms must be > 0, got {self.packet_timeout_ms}")
+        if not self.timeout_margin_ms > 0:
+            raise ValueError(f"timeout_margin_ms must be > 0, got {self.timeout_margin_ms}")
         if self.retries < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if self.resync_ms is not None and not self.resync_ms > 0:
+            raise ValueError(f"resync_ms must be > 0, got {self.resync_ms}")
         if self.on_servo_error not in ("raise", "warn"):
             raise ValueError(
                 f"on_servo_error must be 'raise' or 'warn', got {self.on_servo_error!r}"
             )
+
+    @property
+    def resync_s(self) -> float:
+        return (self.timeout_margin_ms if self.resync_ms is None else self.resync_ms) / 1000.0
+
+
+@dataclass
+class MotorErrors:
+    """What went wrong with one motor's replies (failed attempts, recovered or not)."""
+
+    timeouts: int = 0
+    bad_replies: int = 0
+    status_errors: int = 0
 
 
 @dataclass
@@ -76,12 +89,27 @@ class BusStats:
     """Counters: what the checks caught (for tests, benchmarks and logs)."""
 
     transactions: int = 0
-    retries: int = 0
+    retries: int = 0  # re-ask rounds
     timeouts: int = 0
     bad_replies: int = 0
+    status_errors: int = 0
     stale_bytes: int = 0
-    failures: int = 0
-    servo_errors: dict[int, list[str]] = field(default_factory=dict)
+    failures: int = 0  # transactions that raised
+    servo_errors: dict[int, list[str]] = field(default_factory=dict)  # latest flags per motor
+    per_motor: dict[int, MotorErrors] = field(default_factory=dict)
+
+    def count(self, motor_id: int, kind: str) -> None:
+        """One failed attempt of ``motor_id``: kind 'timeout', 'bad' or 'status'."""
+        motor = self.per_motor.setdefault(motor_id, MotorErrors())
+        if kind == "timeout":
+            self.timeouts += 1
+            motor.timeouts += 1
+        elif kind == "status":
+            self.status_errors += 1
+            motor.status_errors += 1
+        else:
+            self.bad_replies += 1
+            motor.bad_replies += 1
 
 
 class CheckedBusMixin:
@@ -93,28 +121,26 @@ class CheckedBusMixin:
     def _init_checks(self, options: BusOptions | None) -> None:
         self.options = options or BusOptions()
         self.stats = BusStats()
-        self._dirty = False
-        timeout = self.options.packet_timeout_ms
-        handler = self.port_handler
+        self._suspect = False  # replies of an earlier transaction may still arrive
+        self.line = SerialLine(self.port_handler, self.port)
+        self._tx_bytes = 0
+        write = self.port_handler.writePort
 
-        def set_packet_timeout(packet_length: int) -> None:  # replaces the SDK's fixed margins
-            handler.packet_start_time = handler.getCurrentTime()
-            handler.packet_timeout = handler.tx_time_per_byte * (packet_length + 3) + timeout
+        def write_port(packet: list[int]) -> int:  # the wire time of a request needs its size
+            self._tx_bytes = len(packet)
+            return write(packet)
 
-        handler.setPacketTimeout = set_packet_timeout
+        self.port_handler.writePort = write_port
 
     # -- protocol specifics (overridden per family) ----------------------------------------------
     _big_endian = False
     has_sync_read = True  # Feetech protocol 1 (SCS) has none
+    _status_overhead = 6  # bytes of a status packet around its data
 
     def _assert_byte_order(self) -> None:
         pass
 
-    def _rx_packet(self) -> tuple[list[int], int]:
-        raise NotImplementedError
-
-    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
-        """(id, error byte, params) of a status packet."""
+    def _take_status(self, buf: bytearray) -> Frame | str | None:
         raise NotImplementedError
 
     def _tx_instruction(self, motor_id: int, inst: int, params: list[int]) -> int:
@@ -122,6 +148,10 @@ class CheckedBusMixin:
 
     def _status_flags(self, motor_id: int, error: int) -> list[str]:
         raise NotImplementedError
+
+    def _transient_status(self, error: int) -> bool:
+        """Whether a status error reports a condition worth re-checking (not a refused command)."""
+        return True
 
     def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
         raise NotImplementedError
@@ -153,9 +183,8 @@ class CheckedBusMixin:
             blocks = {i: self.read_block(i, start, length) for i in ids}
         out: dict[str, dict[int, int]] = {}
         for name, (addr, n) in zip(names, spans, strict=True):
-            raw = {
-                i: self._from_bytes(b[addr - start : addr - start + n]) for i, b in blocks.items()
-            }
+            lo = addr - start
+            raw = {i: self._from_bytes(b[lo : lo + n]) for i, b in blocks.items()}
             out[name] = compat.decode_sign(self, name, raw)
         return out
 
@@ -174,105 +203,28 @@ class CheckedBusMixin:
         name = self._id_to_name_dict.get(motor_id)
         return f"motor {motor_id} ({name})" if name else f"motor {motor_id}"
 
-    # -- the transaction loop -------------------------------------------------------------------
-    def _prepare(self) -> None:
-        self._assert_byte_order()
-        ser = self.port_handler.ser
-        if self._dirty:
-            self._drain(ser)
-        else:
-            ser.reset_input_buffer()
-        self.port_handler.is_using = False
-
-    def _drain(self, ser: serial.Serial) -> None:
-        """Discard input until the line has been quiet for one packet timeout (bounded)."""
-        resync = self.options.resync_ms
-        quiet_s = (self.options.packet_timeout_ms if resync is None else resync) / 1000.0
-        deadline = time.monotonic() + 4 * quiet_s
-        last_byte = time.monotonic()
-        while time.monotonic() < deadline:
-            n = ser.in_waiting
-            if n:
-                ser.read(n)
-                self.stats.stale_bytes += n
-                last_byte = time.monotonic()
-            elif time.monotonic() - last_byte >= quiet_s:
-                break
-            else:
-                time.sleep(0.0005)
-        ser.reset_input_buffer()
-
-    def _check_trailing(self, ser: serial.Serial) -> None:
-        """Bytes after the expected replies mean the replies may belong to another request."""
-        if self._dirty and self.options.guard_ms > 0:
-            time.sleep(self.options.guard_ms / 1000.0)
-        if ser.in_waiting:
-            raise AttemptFailed("bad", f"{ser.in_waiting} unexpected bytes after the reply")
-
-    def _transact(self, attempt: Callable[[], T], what: str, motor_ids: list[int]) -> T:
-        opts = self.options
-        last: AttemptFailed | None = None
+    # -- the transaction (rounds: dexhand.robots.bus.exchange) ----------------------------------
+    def _exchange(
+        self,
+        what: str,
+        motor_ids: list[int],
+        n_params: int,
+        send: Callable[[list[int]], None],
+        check_status: bool = True,
+    ) -> dict[int, Reply]:
+        """Replies of ``motor_ids`` (``send(ids)`` transmits the request for those motors)."""
         self.stats.transactions += 1
-        for n_try in range(1 + opts.retries):
-            if n_try:
-                self.stats.retries += 1
-                time.sleep(opts.backoff_ms * (2 ** (n_try - 1)) / 1000.0)
-            try:
-                self._prepare()
-                result = attempt()
-                self._check_trailing(self.port_handler.ser)
-            except AttemptFailed as err:
-                self._dirty = True
-                last = err
-                if err.kind == "timeout":
-                    self.stats.timeouts += 1
-                else:
-                    self.stats.bad_replies += 1
-                logger.debug("%s attempt %d failed: %s", what, n_try + 1, err.reason)
-                continue
-            except (OSError, serial.SerialException) as err:
-                self.stats.failures += 1
-                raise PortLostError(f"{what}: serial port '{self.port}' failed: {err}") from err
-            finally:
-                self.port_handler.is_using = False
-            self._dirty = False
-            return result
-        self.stats.failures += 1
-        assert last is not None
-        cls = NoReplyError if last.kind == "timeout" else BadReplyError
-        raise cls(
-            f"{what}: {last.reason} (after {1 + opts.retries} attempts, packet timeout "
-            f"{opts.packet_timeout_ms:g} ms, port '{self.port}')"
-        )
-
-    def _receive(
-        self, motor_id: int, n_params: int, later: tuple[int, ...] = ()
-    ) -> tuple[int, bytes]:
-        """One status packet from ``motor_id`` with exactly ``n_params`` bytes of data.
-
-        ``later`` are the motors expected to answer after this one in a sync read: a reply from
-        one of them means this motor stayed silent.
-        """
-        rx, comm = self._rx_packet()
-        label = self._motor_label(motor_id)
-        if comm != self._comm_success:
-            if not rx:
-                raise AttemptFailed("timeout", f"no reply from {label}")
-            raise AttemptFailed("bad", f"corrupted or truncated reply from {label}")
-        rid, error, params = self._parse(rx)
-        if rid != motor_id:
-            if rid in later:
-                raise AttemptFailed("timeout", f"no reply from {label} (motor {rid} answered)")
-            raise AttemptFailed("bad", f"reply from motor {rid} where {label} was expected")
-        if len(params) != n_params:
-            raise AttemptFailed(
-                "bad", f"reply from {label} has {len(params)} data bytes, expected {n_params}"
-            )
-        return error, params
+        try:
+            with self.line.guard(what):
+                return Exchange(self, what, motor_ids, n_params, send, check_status).run()
+        except (BusError, ServoStatusError):
+            self.stats.failures += 1
+            raise
 
     def _handle_status(self, motor_id: int, error: int, what: str) -> None:
         if not error:
-            self.stats.servo_errors.pop(motor_id, None)
+            if self.stats.servo_errors:
+                self.stats.servo_errors.pop(motor_id, None)
             return
         flags = self._status_flags(motor_id, error)
         self.stats.servo_errors[motor_id] = flags
@@ -282,18 +234,18 @@ class CheckedBusMixin:
         logger.warning(message)
 
     # -- raw block transactions (used by the robot) ---------------------------------------------
+    def _single(self, what: str, motor_id: int, inst: int, params: list[int], n_back: int) -> Reply:
+        def send(_ids: list[int]) -> None:
+            self._send(self._tx_instruction(motor_id, inst, params))
+
+        return self._exchange(what, [motor_id], n_back, send)[motor_id]
+
     def read_block(self, motor_id: int, addr: int, length: int, what: str = "") -> bytes:
         """Read ``length`` bytes at ``addr`` from one motor, checked."""
         what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
-
-        def attempt() -> tuple[int, bytes]:
-            self._send(self._tx_instruction(motor_id, READ, self._addr_params(addr, length)))
-            self.port_handler.setPacketTimeout(length + 11)
-            return self._receive(motor_id, length)
-
-        error, params = self._transact(attempt, what, [motor_id])
+        error, data = self._single(what, motor_id, READ, self._addr_params(addr, length), length)
         self._handle_status(motor_id, error, what)
-        return params
+        return data
 
     def sync_read_block(
         self, motor_ids: list[int], addr: int, length: int, what: str = ""
@@ -301,27 +253,19 @@ class CheckedBusMixin:
         """One sync read of ``length`` bytes at ``addr`` from every motor, checked."""
         what = what or f"sync read @{addr}+{length} from motors {motor_ids}"
 
-        def attempt() -> dict[int, tuple[int, bytes]]:
-            compat.setup_sync_reader(self, motor_ids, addr, length)
+        def send(ids: list[int]) -> None:
+            compat.setup_sync_reader(self, ids, addr, length)
             self._send(self.sync_reader.txPacket())
-            ids = tuple(motor_ids)
-            return {id_: self._receive(id_, length, ids[k + 1 :]) for k, id_ in enumerate(ids)}
 
-        replies = self._transact(attempt, what, motor_ids)
-        for id_, (error, _) in replies.items():
-            self._handle_status(id_, error, what)
-        return {id_: params for id_, (_, params) in replies.items()}
+        replies = self._exchange(what, list(motor_ids), length, send)
+        for id_ in motor_ids:
+            self._handle_status(id_, replies[id_][0], what)
+        return {id_: replies[id_][1] for id_ in motor_ids}
 
     def write_block(self, motor_id: int, addr: int, data: list[int], what: str = "") -> None:
         """Write bytes to one motor and check its status reply."""
         what = what or f"write @{addr} to {self._motor_label(motor_id)}"
-
-        def attempt() -> int:
-            self._send(self._tx_instruction(motor_id, WRITE, self._addr_params(addr) + data))
-            self.port_handler.setPacketTimeout(11)
-            return self._receive(motor_id, 0)[0]
-
-        error = self._transact(attempt, what, [motor_id])
+        error, _ = self._single(what, motor_id, WRITE, self._addr_params(addr) + data, 0)
         self._handle_status(motor_id, error, what)
 
     def sync_write_block(self, addr: int, length: int, ids_data: dict[int, list[int]]) -> None:
@@ -331,23 +275,21 @@ class CheckedBusMixin:
             if len(data) != length:
                 raise ValueError(f"motor {id_}: {len(data)} bytes for a {length}-byte register")
             param += [id_, *data]
+        what = f"sync write @{addr}"
         self.stats.transactions += 1
-        try:
-            self._prepare()
-            self._dirty = False  # the line was drained; a write-only loop must not keep paying
-            comm = self.packet_handler.syncWriteTxOnly(
-                self.port_handler, addr, length, param, len(param)
-            )
-        except (OSError, serial.SerialException) as err:
-            raise PortLostError(
-                f"sync write @{addr}: serial port '{self.port}' failed: {err}"
-            ) from err
-        finally:
-            self.port_handler.is_using = False
+        with self.line.guard(what):
+            try:
+                self._assert_byte_order()
+                self.line.flush()
+                self.port_handler.is_using = False
+                comm = self.packet_handler.syncWriteTxOnly(
+                    self.port_handler, addr, length, param, len(param)
+                )
+            finally:
+                self.port_handler.is_using = False
         if comm != self._comm_success:
             raise BusError(
-                f"sync write @{addr} to motors {list(ids_data)}: "
-                f"{self.packet_handler.getTxRxResult(comm)}"
+                f"{what} to motors {list(ids_data)}: {self.packet_handler.getTxRxResult(comm)}"
             )
 
     def _send(self, comm: int) -> None:

@@ -6,7 +6,8 @@ from lerobot.motors import Motor, MotorCalibration
 from lerobot.motors.dynamixel import DynamixelMotorsBus
 
 from dexhand.robots.bus.checked_bus import BusOptions
-from dexhand.robots.bus.errors import BusError
+from dexhand.robots.bus.errors import BusError, PortLostError
+from dexhand.robots.bus.frames import DXL_OVERHEAD, Frame, take_dynamixel_status
 from dexhand.robots.bus.lerobot_hooks import LerobotHooksMixin
 from dexhand.robots.bus.protocol import (
     DXL_ALERT,
@@ -31,12 +32,14 @@ class CheckedDynamixelBus(LerobotHooksMixin, DynamixelMotorsBus):
         super().__init__(port, motors, calibration)
         self._init_checks(options)
 
-    def _rx_packet(self) -> tuple[list[int], int]:
-        return self.packet_handler.rxPacket(self.port_handler, False)
+    _status_overhead = DXL_OVERHEAD
 
-    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
-        n = (rx[5] | rx[6] << 8) - 4
-        return rx[4], rx[8], bytes(rx[9 : 9 + n])
+    def _take_status(self, buf: bytearray) -> Frame | str | None:
+        return take_dynamixel_status(buf)
+
+    def _transient_status(self, error: int) -> bool:
+        """The alert bit reports a hardware condition; an error number is a refused command."""
+        return not error & 0x7F
 
     def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
         out = [addr & 0xFF, addr >> 8]
@@ -55,11 +58,9 @@ class CheckedDynamixelBus(LerobotHooksMixin, DynamixelMotorsBus):
         if error & DXL_ALERT:
             addr, _ = self.model_ctrl_table[self._id_to_model(motor_id)]["Hardware_Error_Status"]
             try:
-                hw = self._transact(
-                    lambda: self._read_hw_status(motor_id, addr),
-                    f"read Hardware_Error_Status of {self._motor_label(motor_id)}",
-                    [motor_id],
-                )
+                hw = self._read_hw_status(motor_id, addr)
+            except PortLostError:
+                raise
             except BusError:
                 hw = 0
             flags += bit_names(hw, DYNAMIXEL_HW_ERROR_BITS)
@@ -68,18 +69,17 @@ class CheckedDynamixelBus(LerobotHooksMixin, DynamixelMotorsBus):
         return flags
 
     def _read_hw_status(self, motor_id: int, addr: int) -> int:
-        self._send(self._tx_instruction(motor_id, READ, self._addr_params(addr, 1)))
-        self.port_handler.setPacketTimeout(12)
-        return self._receive(motor_id, 1)[1][0]
+        """The register itself; its reply carries the alert bit too, which is not re-checked."""
+        params = self._addr_params(addr, 1)
+
+        def send(_ids: list[int]) -> None:
+            self._send(self._tx_instruction(motor_id, READ, params))
+
+        what = f"read Hardware_Error_Status of {self._motor_label(motor_id)}"
+        return self._exchange(what, [motor_id], 1, send, check_status=False)[motor_id][1][0]
 
     def _ping_model(self, motor_id: int) -> int:
         what = f"ping {self._motor_label(motor_id)}"
-
-        def attempt() -> tuple[int, bytes]:
-            self._send(self._tx_instruction(motor_id, PING, []))
-            self.port_handler.setPacketTimeout(14)
-            return self._receive(motor_id, 3)
-
-        error, params = self._transact(attempt, what, [motor_id])
+        error, params = self._single(what, motor_id, PING, [], 3)
         self._handle_status(motor_id, error, what)
         return params[0] | params[1] << 8

@@ -5,6 +5,9 @@ byte for byte. Each of the 16 servos has a register file laid out like the real 
 addresses come from lerobot's control tables), a first-order motion model and a mechanical
 mounting (where joint angle 0 sits on its encoder, and its direction), so a calibration can be
 checked against the truth. Faults are injected per status reply, by name, from a seeded RNG.
+Replies go out as fast as the pty takes them: the emulator adds no wire time, and no delay
+except the one a "late" fault asks for (that reply then leaves ``delay_ms`` after its request,
+and the replies behind it on the bus wait for it).
 
 This module is the pty server; the servo model is in :mod:`dexhand.robots.bus.emulator_servo`,
 the packet codecs in :mod:`dexhand.robots.bus.emulator_packets` and the faults in
@@ -112,6 +115,7 @@ class ServoEmulator:
         self._slave: int | None = None
         self.port: str = ""
         self.connected = False
+        self._t_request = 0.0  # when the request being answered arrived
 
     def _build_servos(
         self, rng: np.random.Generator, tau_s: float, margin: float
@@ -254,6 +258,7 @@ class ServoEmulator:
                 if packet is None:
                     break
                 with self._lock:
+                    self._t_request = time.monotonic()
                     self._handle(*packet)
 
     def _send(self, data: bytes) -> None:
@@ -359,6 +364,8 @@ class ServoEmulator:
                 pkt = pkt[:-1] + bytes([pkt[-1] ^ 0x5A])
             elif f.kind == "truncate":
                 pkt = pkt[: max(1, len(pkt) // 2)]
-            elif f.kind == "late":
-                time.sleep(f.delay_ms / 1000.0)
+            elif f.kind == "late":  # D after its request: late replies of one request overlap
+                wait = self._t_request + f.delay_ms / 1000.0 - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
         self._send(pkt)

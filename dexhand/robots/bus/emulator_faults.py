@@ -17,7 +17,7 @@ class FaultSpec:
 
     kind: str
     rate: float | None = None  # default: 1 for missing/error_bits, 0.1 otherwise
-    delay_ms: float = 80.0  # for "late"
+    delay_ms: float = 80.0  # for "late": the reply leaves this long after its request
     motor: int | None = None  # restrict to one servo ID (required for "missing")
     bits: tuple[str, ...] = ("overload",)  # for "error_bits"
 

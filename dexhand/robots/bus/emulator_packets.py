@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from dexhand.robots.bus.frames import crc16
+
 
 def take_packet(
     buf: bytearray, dynamixel: bool, on_bad_packet: Callable[[], None]
@@ -86,24 +88,3 @@ def ping_params(dynamixel: bool, model_number: int) -> bytes:
     if dynamixel:
         return model_number.to_bytes(2, "little") + bytes([52])
     return b""
-
-
-def _crc_table() -> list[int]:
-    table = []
-    for i in range(256):
-        crc = i << 8
-        for _ in range(8):
-            crc = (((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)) & 0xFFFF
-        table.append(crc)
-    return table
-
-
-_CRC_TABLE = _crc_table()
-
-
-def crc16(data: bytes) -> int:
-    """Dynamixel protocol 2.0 CRC-16 (polynomial 0x8005, no reflection, init 0)."""
-    crc = 0
-    for byte in data:
-        crc = ((crc << 8) ^ _CRC_TABLE[((crc >> 8) ^ byte) & 0xFF]) & 0xFFFF
-    return crc

@@ -37,9 +37,13 @@ class ServoStatusError(RuntimeError):
 
 
 class AttemptFailed(Exception):
-    """One failed attempt (internal to the checked bus): ``kind`` is 'timeout' or 'bad'."""
+    """One failed attempt of one motor (internal to the checked bus).
 
-    def __init__(self, kind: str, reason: str):
+    ``kind`` is 'timeout', 'bad' or 'status' (a flagged reply, ``error`` its error byte).
+    """
+
+    def __init__(self, kind: str, reason: str, error: int = 0):
         super().__init__(reason)
         self.kind = kind
         self.reason = reason
+        self.error = error

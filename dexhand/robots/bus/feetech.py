@@ -6,6 +6,7 @@ from lerobot.motors import Motor, MotorCalibration
 from lerobot.motors.feetech import FeetechMotorsBus
 
 from dexhand.robots.bus.checked_bus import BusOptions
+from dexhand.robots.bus.frames import FEETECH_OVERHEAD, Frame, take_feetech_status
 from dexhand.robots.bus.lerobot_hooks import LerobotHooksMixin
 from dexhand.robots.bus.protocol import FEETECH_ERROR_BITS, PING, bit_names
 
@@ -31,11 +32,10 @@ class CheckedFeetechBus(LerobotHooksMixin, FeetechMotorsBus):
 
         scs.SCS_SETEND(self.protocol_version)
 
-    def _rx_packet(self) -> tuple[list[int], int]:
-        return self.packet_handler.rxPacket(self.port_handler)
+    _status_overhead = FEETECH_OVERHEAD
 
-    def _parse(self, rx: list[int]) -> tuple[int, int, bytes]:
-        return rx[2], rx[4], bytes(rx[5 : 5 + rx[3] - 2])
+    def _take_status(self, buf: bytearray) -> Frame | str | None:
+        return take_feetech_status(buf)
 
     def _addr_params(self, addr: int, length: int | None = None) -> list[int]:
         return [addr] if length is None else [addr, length]
@@ -50,13 +50,7 @@ class CheckedFeetechBus(LerobotHooksMixin, FeetechMotorsBus):
 
     def _ping_model(self, motor_id: int) -> int:
         what = f"ping {self._motor_label(motor_id)}"
-
-        def attempt() -> int:
-            self._send(self._tx_instruction(motor_id, PING, []))
-            self.port_handler.setPacketTimeout(6)
-            return self._receive(motor_id, 0)[0]
-
-        self._handle_status(motor_id, self._transact(attempt, what, [motor_id]), what)
+        self._handle_status(motor_id, self._single(what, motor_id, PING, [], 0)[0], what)
         return self._from_bytes(self.read_block(motor_id, 3, 2, f"read model number of {what[5:]}"))
 
     def read_calibration(self) -> dict[str, MotorCalibration]:

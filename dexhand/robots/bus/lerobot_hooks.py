@@ -1,11 +1,29 @@
-"""lerobot's MotorsBus template methods (compat.BUS_OVERRIDES), through checked transactions."""
+"""lerobot's MotorsBus template methods (compat.BUS_OVERRIDES), through checked transactions.
+
+Also ``disconnect``, which always releases the port: torque off is tried motor by motor (then
+once more by broadcast for the ones that failed) and what failed is logged, where lerobot's
+stops at the first motor that does not answer and keeps the port open.
+"""
 
 from __future__ import annotations
 
+import logging
+
 import serial
+from lerobot.utils.errors import DeviceNotConnectedError
 
 from dexhand.robots.bus.checked_bus import CheckedBusMixin
-from dexhand.robots.bus.errors import BusError, MissingMotorsError, ServoStatusError
+from dexhand.robots.bus.errors import (
+    BadReplyError,
+    BusError,
+    MissingMotorsError,
+    NoReplyError,
+    PortLostError,
+    ServoStatusError,
+)
+from dexhand.robots.bus.transport import PORT_ERRORS
+
+logger = logging.getLogger(__name__)
 
 
 class LerobotHooksMixin(CheckedBusMixin):
@@ -85,38 +103,106 @@ class LerobotHooksMixin(CheckedBusMixin):
                 f"could not open serial port '{self.port}': {err} (is it the right port? "
                 "`lerobot-find-port` lists them; `dexhand emulate` prints an emulated one)"
             ) from err
+        self.line.lost = None  # a fresh descriptor
+        self.line.buf.clear()
+        self._suspect = False
         if handshake:
-            self._handshake()
+            try:
+                self._handshake()
+            except BaseException:  # a failed check leaves the port free for the next try
+                self.port_handler.closePort()
+                raise
 
     def ping(self, motor, num_retry: int = 0, raise_on_error: bool = False) -> int | None:
-        """Model number of one motor, or None when it does not answer."""
+        """Model number of one motor, or None when it does not answer (a lost port raises)."""
         id_ = self._get_motor_id(motor)
         try:
             return self._ping_model(id_)
+        except PortLostError:
+            raise
         except (BusError, ServoStatusError):
             if raise_on_error:
                 raise
             return None
 
+    def disconnect(self, disable_torque: bool = True) -> None:
+        """Torque off (unless told not to), then close the port whatever happened."""
+        if not self.is_connected:
+            raise DeviceNotConnectedError(f"{self} is not connected.")
+        try:
+            if disable_torque:
+                failed = self.torque_off_all()
+                if failed:
+                    logger.error(
+                        "port '%s': torque off failed on %s; those servos may still hold torque",
+                        self.port,
+                        "; ".join(f"{m}: {why}" for m, why in failed.items()),
+                    )
+        finally:
+            try:
+                self.port_handler.closePort()
+            except PORT_ERRORS as err:  # a dead descriptor: it is released all the same
+                logger.warning("port '%s': closing it failed: %s", self.port, err)
+                self.port_handler.is_open = False
+
+    def torque_off_all(self) -> dict[str, str]:
+        """Switch every motor's torque off, each on its own; returns motor -> why it failed."""
+        failed: dict[str, str] = {}
+        for motor in self.motors:
+            try:
+                self.disable_torque(motor)
+            except PortLostError as err:
+                return {"all motors": str(err)}
+            except (BusError, ServoStatusError) as err:
+                failed[motor] = str(err)
+        if failed:  # one more chance: a broadcast needs no reply
+            addr, length = self._register_span("Torque_Enable")
+            ids = {self.motors[m].id: [0] * length for m in failed}
+            try:
+                self.sync_write_block(addr, length, ids)
+            except BusError as err:
+                logger.warning("broadcast torque off failed too: %s", err)
+        return failed
+
     def _ping_model(self, motor_id: int) -> int:
         raise NotImplementedError
 
     def _assert_motors_exist(self) -> None:
-        """Ping every configured motor; one error lists all missing or wrong ones."""
+        """Ping every configured motor; one error lists every missing, bad or flagged one.
+
+        A motor that answers with a status error (overload, overheat, ...) is reported as such,
+        not as missing; only missing or wrong motors make it a MissingMotorsError.
+        """
         expected = {m.id: self.model_number_table[m.model] for m in self.motors.values()}
-        found = {}
+        found: dict[int, int] = {}
+        missing: list[int] = []
+        problems: dict[int, BusError | ServoStatusError] = {}
         for id_ in self.ids:
-            model_nb = self.ping(id_)
-            if model_nb is not None:
-                found[id_] = model_nb
-        missing = [id_ for id_ in self.ids if id_ not in found]
+            try:
+                found[id_] = self._ping_model(id_)
+            except NoReplyError:
+                missing.append(id_)
+            except (BadReplyError, ServoStatusError) as err:
+                problems[id_] = err
         wrong = {i: (expected[i], n) for i, n in found.items() if expected[i] != n}
-        if not missing and not wrong:
+        if not missing and not wrong and not problems:
             return
         lines = [f"motor check failed on port '{self.port}':"]
         if missing:
             labels = ", ".join(self._motor_label(i) for i in missing)
             lines.append(f"missing motor IDs {missing}: {labels} did not answer a ping")
+        for i, err in problems.items():
+            if isinstance(err, ServoStatusError):
+                lines.append(f"{self._motor_label(i)} answers but reports {', '.join(err.flags)}")
+            else:
+                lines.append(f"{self._motor_label(i)}: only bad replies ({err})")
         for i, (exp, got) in wrong.items():
             lines.append(f"{self._motor_label(i)}: model number {got}, expected {exp}")
-        raise MissingMotorsError("\n".join(lines), missing)
+        message = "\n".join(lines)
+        if missing or wrong:
+            raise MissingMotorsError(message, missing)
+        flagged = {i: e for i, e in problems.items() if isinstance(e, ServoStatusError)}
+        if len(flagged) < len(problems):
+            raise BadReplyError(message)
+        first = next(iter(flagged))
+        raise ServoStatusError(message, first, flagged[first].flags)

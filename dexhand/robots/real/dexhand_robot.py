@@ -31,7 +31,6 @@ from lerobot.utils.utils import enter_pressed
 
 from dexhand.robots.bus.checked_bus import BusOptions
 from dexhand.robots.bus.dynamixel import CheckedDynamixelBus
-from dexhand.robots.bus.errors import PortLostError
 from dexhand.robots.bus.factory import make_bus
 from dexhand.robots.bus.feetech import CheckedFeetechBus
 from dexhand.robots.bus.protocol import PROTOCOLS, ticks_per_degree
@@ -71,9 +70,11 @@ class DexHandConfig(RobotConfig):
     calibration_file: Path | None = None
     # How far a calibrated range may fall short of a joint limit (degrees).
     calibration_tolerance_deg: float = 5.0
-    # Bus robustness (see dexhand.robots.bus.checked_bus).
-    packet_timeout_ms: float = 50.0
-    retries: int = 3
+    # Bus robustness (see dexhand.robots.bus.checked_bus): a reply is waited for during the
+    # transaction's wire time plus this margin (USB latency; 2-5 ms is enough with a low-latency
+    # adapter); each servo gets 1 + retries attempts per transaction.
+    timeout_margin_ms: float = 20.0
+    retries: int = 5
     on_servo_error: str = "raise"
     # Safety (dexhand.robots.safety): degrees per send_action (None: no step limit), counted
     # from the previous goal by default ("present_position" costs one bus read per command).
@@ -126,7 +127,7 @@ class DexHand(Robot):
             for name, sid in zip(self.hand.joint_names, self.hand.servo_ids, strict=True)
         }
         options = BusOptions(
-            packet_timeout_ms=config.packet_timeout_ms,
+            timeout_margin_ms=config.timeout_margin_ms,
             retries=config.retries,
             on_servo_error=config.on_servo_error,
         )
@@ -305,12 +306,9 @@ class DexHand(Robot):
 
     @check_if_not_connected
     def disconnect(self) -> None:
+        """Release the port whatever state the bus is in (the bus logs a failed torque off)."""
         hold = self.config.disconnect_behavior == "hold"
-        try:
-            self.bus.disconnect(disable_torque=not hold)
-        except PortLostError:
-            self.bus.port_handler.closePort()
-            logger.warning("%s: port lost before disconnect; servos keep their last state", self)
+        self.bus.disconnect(disable_torque=not hold)
         for cam in self.cameras.values():
             cam.disconnect()
         logger.info("%s disconnected (%s)", self, self.config.disconnect_behavior)

@@ -1,0 +1,257 @@
+"""One checked transaction over one or more motors: rounds, owed replies, late windows, attempts.
+
+An exchange asks every motor for the same thing (a sync read, or one read/write/ping) until
+each motor has answered with a verified reply or used up its ``1 + retries`` attempts:
+
+* a round sends one request for the motors still pending and reads their replies in the order
+  asked, until the wire time of the request and replies plus ``timeout_margin_ms``; a reply
+  from a motor further down the list means the ones before it stayed silent;
+* verified replies are kept: the next round re-asks only the motors that failed;
+* after the deadline the round keeps listening while replies still arrive (a *late window*
+  that ends after ``resync_ms`` of silence): a late reply to a request of this exchange is as
+  good as a prompt one (same registers, asked after the exchange began);
+* every reply is counted against the replies owed per motor: a reply from a motor not asked,
+  one too many, or one of the wrong size means bytes of an earlier transaction are on the
+  line; then everything this exchange received is dropped, the line drained, and the
+  exchange starts over;
+* after an earlier transaction failed, its late replies may still come (SPEC §5: they would
+  pass for answers to the next request); the first round then accepts its replies only once
+  its whole timeout has passed with not one reply too many. Within an exchange, a round that
+  follows a timeout waits ``guard_ms`` after its replies for the same reason.
+
+A reply later than the timeout plus ``resync_ms`` plus the guard, whose fresh counterpart is
+lost too, is the one case no check can catch without sequence numbers on the wire.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from dexhand.robots.bus.errors import AttemptFailed, BadReplyError, NoReplyError, ServoStatusError
+from dexhand.robots.bus.frames import CORRUPT
+
+Reply = tuple[int, bytes]  # (error byte, data)
+
+
+class OutOfStep(Exception):
+    """Bytes on the line that no request of this exchange explains."""
+
+
+class Exchange:
+    """The state of one checked transaction (see the module docstring)."""
+
+    def __init__(
+        self,
+        bus: Any,
+        what: str,
+        motor_ids: list[int],
+        n_params: int,
+        send: Callable[[list[int]], None],
+        check_status: bool = True,
+    ):
+        self.bus = bus
+        self.what = what
+        self.ids = list(motor_ids)
+        self.n_params = n_params
+        self.send = send
+        self.retry_status = check_status and bus.options.on_servo_error == "raise"
+        self.got: dict[int, Reply] = {}
+        self.attempts = dict.fromkeys(self.ids, 0)
+        self.last: dict[int, AttemptFailed] = {}
+        self.owed = dict.fromkeys(self.ids, 0)  # replies asked for and not seen yet
+        self.foreign = bus._suspect  # late replies of an earlier transaction may still come
+        self._charged: set[int] = set()
+
+    # -- the rounds ------------------------------------------------------------------------------
+    def run(self) -> dict[int, Reply]:
+        try:
+            got = self._run()
+        except BaseException:
+            self.bus._suspect = True
+            raise
+        self.bus._suspect = self.foreign or any(v > 0 for v in self.owed.values())
+        return got
+
+    def _run(self) -> dict[int, Reply]:
+        bus, retries = self.bus, self.bus.options.retries
+        max_rounds = 4 * (1 + retries)
+        self._start(drain=False)
+        for n_round in range(max_rounds):
+            pending = [i for i in self.ids if i not in self.got]
+            if not pending:
+                return self.got
+            if n_round:
+                bus.stats.retries += 1
+            try:
+                self._round(pending)
+            except OutOfStep as err:
+                self._restart(str(err))
+                continue
+            left = [i for i in self.ids if i not in self.got]
+            exhausted = [i for i in left if self.attempts[i] > retries]
+            if exhausted:
+                raise self._give_up(exhausted)
+        if len(self.got) == len(self.ids):
+            return self.got
+        raise BadReplyError(f"{self.what}: the line kept falling out of step ({max_rounds} rounds)")
+
+    def _start(self, drain: bool) -> None:
+        bus = self.bus
+        bus._assert_byte_order()
+        if drain:
+            quiet = bus.options.resync_s
+            bus.stats.stale_bytes += bus.line.drain(quiet, 4 * quiet)
+        else:
+            if self.foreign:
+                bus.stats.stale_bytes += bus.line.pending()
+            bus.line.flush()
+        bus.port_handler.is_using = False
+
+    def _restart(self, reason: str) -> None:
+        """Unexplained bytes: nothing received so far can be trusted."""
+        self.bus.stats.bad_replies += 1
+        self.got.clear()
+        self.owed = dict.fromkeys(self.ids, 0)
+        for id_ in self.ids:
+            self.last.setdefault(id_, AttemptFailed("bad", reason))
+        self.foreign = True
+        self._start(drain=True)
+
+    def _round(self, pending: list[int]) -> None:
+        bus = self.bus
+        # In step: nothing asked earlier can still come, so replies come in the order asked.
+        in_step = not self.foreign and not any(self.owed.values())
+        bus.stats.stale_bytes += len(bus.line.buf)  # at most a broken frame of the last round
+        bus.line.buf.clear()
+        try:
+            self.send(pending)
+        except AttemptFailed as err:  # the request could not be sent
+            raise OutOfStep(err.reason) from err
+        finally:
+            bus.port_handler.is_using = False
+        for id_ in pending:
+            self.owed[id_] += 1
+        n_back = len(pending) * (bus._status_overhead + self.n_params)
+        wire = bus.line.wire_ms(bus._tx_bytes + n_back)
+        deadline = time.monotonic() + (wire + bus.options.timeout_margin_ms) / 1000.0
+        queue = list(pending)
+        self._charged = set()
+        if not (self._collect(queue, deadline, in_step) or self._collect(queue, None, in_step)):
+            return  # waited out: the motors left are asked again
+        guard = bus.options.guard_ms / 1000.0
+        if self.foreign:  # an earlier transaction's reply would pass for one of these
+            self._guard(max(deadline, time.monotonic() + guard))
+        elif not in_step or bus.line.pending():
+            self._guard(time.monotonic() + guard)
+
+    def _collect(self, queue: list[int], deadline: float | None, in_step: bool) -> bool:
+        """Replies until ``queue`` is empty (True) or a deadline (False).
+
+        ``deadline`` None is the late window: it ends after ``resync_ms`` without a reply.
+        """
+        bus = self.bus
+        late = deadline is None
+        quiet = bus.options.resync_s
+        if deadline is None:
+            deadline = time.monotonic() + quiet
+        corrupt = False  # a corrupted frame since the last good one
+        while queue:
+            frame = bus.line.next_frame(bus._take_status, deadline)
+            if frame is None:
+                bad = corrupt or bool(bus.line.buf)
+                word = "corrupted or truncated" if bad else "no"
+                self._charge(queue[0], "bad" if bad else "timeout", f"{word} reply from")
+                return False
+            if frame == CORRUPT:
+                corrupt = True
+                if len(queue) == 1 and in_step:  # the one reply still expected came broken
+                    self._charge(queue[0], "bad", "corrupted reply from")
+                    self.owed[queue.pop(0)] -= 1
+                    bus.line.buf.clear()  # the rest of it
+                    return True
+                continue
+            rid = self._accept(*frame)
+            if rid in queue:
+                k = queue.index(rid) if in_step else 0
+                for skipped in queue[:k]:
+                    kind, word = ("bad", "corrupted") if corrupt else ("timeout", "no")
+                    self._charge(skipped, kind, f"{word} reply (motor {rid} answered next) from")
+                    self.owed[skipped] -= 1  # its turn passed: that reply will not come
+                del queue[:k]
+                queue.remove(rid)
+            corrupt = False
+            if late:
+                deadline = time.monotonic() + quiet
+        return True
+
+    def _guard(self, until: float) -> None:
+        """All replies in: account for anything that follows them until ``until``."""
+        bus = self.bus
+        quiet = True
+        while True:
+            frame = bus.line.next_frame(bus._take_status, until)
+            if frame is None:
+                break
+            if frame == CORRUPT:
+                raise OutOfStep("corrupted bytes after the replies")
+            self._accept(*frame)
+            quiet = False
+        if bus.line.buf:
+            raise OutOfStep(f"{len(bus.line.buf)} unexpected bytes after the replies")
+        if quiet or not any(self.owed.values()):
+            # What is still owed was waited out (late window, then this guard): a reply even
+            # later is counted against the next request and caught as one too many.
+            self.owed = dict.fromkeys(self.ids, 0)
+            self.foreign = False
+
+    # -- one reply ----------------------------------------------------------------------------
+    def _accept(self, rid: int, error: int, params: bytes) -> int:
+        label = self.bus._motor_label
+        if rid not in self.owed:
+            raise OutOfStep(f"reply from motor {rid}, which this transaction did not ask")
+        if self.owed[rid] <= 0:
+            raise OutOfStep(f"one reply too many from {label(rid)}")
+        if len(params) != self.n_params:
+            raise OutOfStep(
+                f"reply from {label(rid)} has {len(params)} data bytes, expected {self.n_params}"
+            )
+        self.owed[rid] -= 1
+        if rid in self.got:
+            return rid  # a late duplicate of a reply already taken
+        if error and self.retry_status and self.bus._transient_status(error):
+            self._charge(rid, "status", "status error from", error)
+        else:
+            self.got[rid] = (error, params)
+        return rid
+
+    def _charge(self, motor_id: int, kind: str, words: str, error: int = 0) -> None:
+        """One failed attempt of ``motor_id`` (at most one per round)."""
+        if motor_id in self._charged:
+            return
+        self._charged.add(motor_id)
+        self.bus.stats.count(motor_id, kind)
+        self.attempts[motor_id] += 1
+        self.last[motor_id] = AttemptFailed(
+            kind, f"{words} {self.bus._motor_label(motor_id)}", error
+        )
+
+    def _give_up(self, motor_ids: list[int]) -> Exception:
+        bus = self.bus
+        first = motor_ids[0]
+        failure = self.last[first]
+        attempts = 1 + bus.options.retries
+        if failure.kind == "status":
+            flags = bus._status_flags(first, failure.error)
+            bus.stats.servo_errors[first] = flags
+            message = f"{self.what}: {bus._motor_label(first)} reports {', '.join(flags)}"
+            return ServoStatusError(f"{message} (on {attempts} replies in a row)", first, flags)
+        also = ""
+        if len(motor_ids) > 1:
+            also = "; also failed: " + ", ".join(bus._motor_label(i) for i in motor_ids[1:])
+        cls = NoReplyError if failure.kind == "timeout" else BadReplyError
+        return cls(
+            f"{self.what}: {failure.reason} (after {attempts} attempts, timeout = wire time + "
+            f"{bus.options.timeout_margin_ms:g} ms, port '{bus.port}'){also}"
+        )

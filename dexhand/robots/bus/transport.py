@@ -1,0 +1,119 @@
+"""The serial line under the checked bus: wire time, reads to a deadline, drains, the lost port.
+
+Reads wait in ``select`` until bytes arrive or the transaction's deadline passes (the SDKs spin
+on non-blocking reads, which burns the CPU the servo emulator or other processes need). Every
+OS-level failure of the port, including ``termios.error`` (not an ``OSError``: raised by
+``tcflush``/``tcdrain`` on a port whose device is gone), becomes :class:`PortLostError` naming
+the port; once lost, every later call raises it at once, without touching the dead descriptor.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import termios
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import serial
+
+from dexhand.robots.bus.errors import BusError, PortLostError
+from dexhand.robots.bus.frames import Frame, Parser
+
+BITS_PER_BYTE = 10  # start bit, 8 data bits, stop bit
+PORT_ERRORS = (OSError, serial.SerialException, termios.error)
+
+
+def wire_ms(n_bytes: int, baudrate: int) -> float:
+    """Milliseconds that ``n_bytes`` take on a serial line at ``baudrate``."""
+    return n_bytes * BITS_PER_BYTE * 1000.0 / baudrate
+
+
+class SerialLine:
+    """The port of one bus: its input buffer, its deadlines and its lost state."""
+
+    def __init__(self, handler, port: str):
+        self.handler = handler  # the SDK's PortHandler (it owns the pyserial object)
+        self.port = port
+        self.buf = bytearray()
+        self.lost: str | None = None  # why the port was lost, once it was
+
+    # -- lost port ------------------------------------------------------------------------------
+    def check(self, what: str) -> None:
+        if self.lost is not None:
+            raise PortLostError(
+                f"{what}: serial port '{self.port}' failed earlier ({self.lost}); "
+                "disconnect and connect again"
+            )
+
+    @contextmanager
+    def guard(self, what: str) -> Iterator[None]:
+        """Map any failure of the port inside to PortLostError, and remember it."""
+        self.check(what)
+        try:
+            yield
+        except BusError:  # a ConnectionError, hence an OSError: the bus's own verdicts pass
+            raise
+        except PORT_ERRORS as err:
+            self.lost = f"{type(err).__name__}: {err}"
+            raise PortLostError(f"{what}: serial port '{self.port}' failed: {err}") from err
+
+    # -- timing ---------------------------------------------------------------------------------
+    def wire_ms(self, n_bytes: int) -> float:
+        return wire_ms(n_bytes, self.handler.baudrate)
+
+    # -- input ----------------------------------------------------------------------------------
+    def _fd(self) -> int:
+        return self.handler.ser.fd
+
+    def flush(self) -> None:
+        """Forget everything received so far."""
+        self.buf.clear()
+        self.handler.ser.reset_input_buffer()
+
+    def pending(self) -> int:
+        """Bytes received and not yet taken (buffered here or still in the OS)."""
+        return len(self.buf) + self.handler.ser.in_waiting
+
+    def _read_available(self) -> int:
+        data = os.read(self._fd(), 4096)
+        if not data:  # readable but empty: the other end is gone
+            raise OSError(5, "the port reports data but returns none (device gone)")
+        self.buf += data
+        return len(data)
+
+    def wait(self, deadline: float) -> bool:
+        """Read what arrives until ``deadline``; False when nothing came by then."""
+        timeout = max(0.0, deadline - time.monotonic())
+        ready, _, _ = select.select([self._fd()], [], [], timeout)
+        if not ready:
+            return False
+        self._read_available()
+        return True
+
+    def next_frame(self, parse: Parser, deadline: float) -> Frame | str | None:
+        """The next frame ``parse`` finds (or its CORRUPT marker); None at the deadline."""
+        while True:
+            frame = parse(self.buf)
+            if frame is not None:
+                return frame
+            if not self.wait(deadline):
+                return None
+
+    def drain(self, quiet_s: float, max_s: float) -> int:
+        """Discard input until the line has been quiet for ``quiet_s`` (at most ``max_s``)."""
+        dropped = len(self.buf)
+        self.buf.clear()
+        end = time.monotonic() + max_s
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                break
+            ready, _, _ = select.select([self._fd()], [], [], min(quiet_s, end - now))
+            if not ready:
+                break  # quiet for quiet_s
+            dropped += self._read_available()
+            self.buf.clear()
+        self.handler.ser.reset_input_buffer()
+        return dropped
