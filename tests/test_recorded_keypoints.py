@@ -147,7 +147,7 @@ def test_dexhand_expert_records_the_envs_expert_with_a_camera(tmp_path, hand_con
         "robot.camera": "front",
         "dataset.fps": EXPERT_FPS,
     }
-    args = [a for a in record_args(root, "grasp_hold", 1, EXPERT_S, **extra)]
+    args = [a for a in record_args(root, "grasp_hold", 2, EXPERT_S, **extra)]
     args = [a for a in args if not a.startswith("--teleop.source")]  # a gesture option
     with virtual_clock(EXPERT_FPS):
         run_native("record", args)
@@ -155,13 +155,14 @@ def test_dexhand_expert_records_the_envs_expert_with_a_camera(tmp_path, hand_con
     assert ds.features["observation.images.front"]["shape"][:2] == (96, 128)
     assert ds.features["action"]["shape"] == (16,) and KEY not in ds.features
     assert tuple(ds[0]["observation.images.front"].shape) == (3, 96, 128)
+    episode = _column(ds, "episode_index")
     state, action = _column(ds, "observation.state"), _column(ds, "action")
-    assert len(action) == math.ceil(EXPERT_S * EXPERT_FPS)
-    plan = ObjectExpert("grasp_hold", hand_config).plan(
-        state[0].astype(np.float64),
-        sample_object("grasp", 0),  # scene_seed 0 + episode 0
-    )
-    np.testing.assert_allclose(action, plan[: len(action)], rtol=0, atol=1e-3)
+    expert = ObjectExpert("grasp_hold", hand_config)
+    for ep in (0, 1):  # a new object each episode (scene_seed 0 + episode), planned anew
+        s, a = state[episode == ep], action[episode == ep]
+        assert len(a) == math.ceil(EXPERT_S * EXPERT_FPS)
+        plan = expert.plan(s[0].astype(np.float64), sample_object("grasp", ep))
+        np.testing.assert_allclose(a, plan[: len(a)], rtol=0, atol=1e-3)
     assert np.ptp(action, axis=0).max() > 5.0  # the expert moved the hand
 
 
