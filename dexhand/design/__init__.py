@@ -1,0 +1,1 @@
+"""Design optimisation of the hand from human motion: the design space, objectives, report."""
