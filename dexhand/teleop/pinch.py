@@ -1,18 +1,31 @@
 """Human pinch detection for the retargeter: how strongly the thumb pinches each finger.
 
-A pinch is a graded *activation* in [0, 1] per finger (index, middle, ring), the product of
-three smooth ramps, so the robot closes and opens continuously and no hysteresis state can keep
-it closed after the human lets go:
+A pinch is a graded *activation* in [0, 1] per finger (index, middle, ring): the product of
+five smooth ramps on the hand's geometry in this frame only (no state, so no hysteresis can
+keep a pinch after the release, and no lag). Every length is a fraction of the hand size
+(wrist to middle fingertip through the joints), so a child's hand and an adult's read alike.
+For finger ``f`` with ``d_g`` the thumb-tip-to-fingertip distance of finger ``g``:
 
-* **distance**: the human thumb-tip-to-fingertip distance, as a fraction of the hand size,
-  is 1 below ``close`` and 0 above ``open``;
-* **nearest**: that distance divided by the thumb's distance to the nearest *other* fingertip
-  (the pinky included, which the robot lacks) is 1 below ``nearest_full`` and 0 above
-  ``nearest_zero``, so a thumb on the pinky or between two fingers does not grab a neighbour;
-* **extended**: the fingertip's distance to the wrist over the finger's length (1 when
-  straight, about 0.35-0.55 in a fist) is 0 below ``tuck_zero`` and 1 above ``tuck_full``. In a
-  fist the thumb lies over the curled fingers near their tips; this gate keeps that from
-  being read as a pinch.
+1. **distance**: ``d_f`` is 1 below ``close`` and 0 above ``open``.
+2. **nearest**: ``d_f`` over the nearest *other* tip (the pinky included, which the robot
+   lacks) is 1 below ``nearest_full``, 0 above ``nearest_zero``: which finger is closest.
+3. **margin**: that other tip's distance minus ``d_f`` is 0 below ``margin_zero``, 1 above
+   ``margin_full``: by how much. A loose "O" holds the thumb as near the middle tip as the
+   index tip; a thumb resting on folded fingers is near several tips at once. A real pinch
+   has the other tips a clear step further (0.08-0.3 on the shared video).
+4. **extension**: the fingertip's distance to the wrist over the finger's length (1 when
+   straight, 0.33-0.57 folded) is 0 below ``tuck_zero`` and 1 above ``tuck_full``.
+5. **behind**: the thumb tip's distance to the wrist minus the fingertip's is 1 below
+   ``behind_full`` and 0 above ``behind_zero``. It tells which part of the finger the thumb
+   is on: in a pinch the thumb meets the fingertip, so the tip is as far out as the thumb
+   (-0.11 to 0.01); a thumb resting on a folded finger's middle phalanx has that finger's
+   tip curled in past it toward the wrist (0.1-0.23). Unlike the extension alone it does not
+   depend on how folded the tracker thinks the finger is, so the extension ramp can sit low
+   enough to keep deep real pinches (fingers flexed to 0.6).
+
+Looked at and left out: the curl of the *other* fingers (folded in counting "one" and in a
+pinch with the other fingers tucked alike) and the thumb's own flexion (0.7-1.0 both in
+pinches and resting on the fingers) do not tell the two apart.
 
 The retargeter turns an activation ``a`` into a thumb-to-fingertip term whose target is the
 human vector shrunk by ``1 - a`` and whose weight grows with ``a``.
@@ -22,13 +35,15 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from dexhand.teleop.keypoints import (
     DIGIT_KEYPOINTS,
     SIZE_PATH,
+    THUMB_TIP,
+    TIPS,
     WRIST,
     thumb_tip_distances,
 )
@@ -38,24 +53,34 @@ PINCH_FINGERS = ("index", "middle", "ring")  # the pinky only competes (the robo
 
 @dataclass(frozen=True)
 class PinchThresholds:
-    """Ramp ends of the three gates (fractions; see the module docstring)."""
+    """Ramp ends of the five gates (fractions; see the module docstring)."""
 
     close: float = 0.20
     open: float = 0.27
     nearest_full: float = 0.8
     nearest_zero: float = 1.0
-    tuck_zero: float = 0.57
-    tuck_full: float = 0.63
+    margin_zero: float = 0.025
+    margin_full: float = 0.06
+    tuck_zero: float = 0.52
+    tuck_full: float = 0.60
+    behind_full: float = 0.0
+    behind_zero: float = 0.05
 
     def validate(self, source: str = "pinch thresholds") -> None:
         pairs = {
             "close < open": self.close < self.open,
             "nearest_full < nearest_zero": self.nearest_full < self.nearest_zero,
+            "margin_zero < margin_full": self.margin_zero < self.margin_full,
             "tuck_zero < tuck_full": self.tuck_zero < self.tuck_full,
+            "behind_full < behind_zero": self.behind_full < self.behind_zero,
         }
         bad = [k for k, ok in pairs.items() if not ok]
-        if bad or min(self.close, self.nearest_full, self.tuck_zero) <= 0:
-            raise ValueError(f"{source}: need positive thresholds with {', '.join(pairs)}")
+        finite = all(math.isfinite(getattr(self, f.name)) for f in fields(self))
+        if bad or not finite or min(self.close, self.nearest_full, self.tuck_zero) <= 0:
+            raise ValueError(
+                f"{source}: need finite thresholds, close, nearest_full and tuck_zero > 0, "
+                f"and {', '.join(pairs)}" + (f" (not: {', '.join(bad)})" if bad else "")
+            )
 
 
 def _ramp_down(x: float, full: float, zero: float) -> float:
@@ -78,6 +103,16 @@ def extension(kp: np.ndarray | list, finger: str) -> float:
     return math.dist(pts[path[-1]], pts[WRIST]) / max(length, 1e-9)
 
 
+def behind(kp: np.ndarray | list, finger: str, size: float | None = None) -> float:
+    """Thumb-tip-to-wrist minus fingertip-to-wrist distance, over the hand size: > 0 when the
+    fingertip is curled in past the thumb tip (the thumb on the finger, not on its tip)."""
+    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    size = hand_size(pts) if size is None else size
+    wrist = pts[WRIST]
+    gap = math.dist(pts[THUMB_TIP], wrist) - math.dist(pts[TIPS[finger]], wrist)
+    return gap / max(size, 1e-9)
+
+
 def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[str, float]:
     """Thumb-tip-to-fingertip distances over the hand size, for all four fingers."""
     pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
@@ -86,22 +121,47 @@ def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[st
     return {f: d * scale for f, d in thumb_tip_distances(pts).items()}
 
 
+def pinch_gates(
+    kp: np.ndarray | list, finger: str, thresholds: PinchThresholds, size: float | None = None
+) -> dict[str, float]:
+    """The five gate values of one finger (all computed; for explaining a frame)."""
+    th = thresholds
+    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    size = hand_size(pts) if size is None else size
+    dist = thumb_distances(pts, size)
+    other = min(d for g, d in dist.items() if g != finger)
+    d = dist[finger]
+    return {
+        "distance": _ramp_down(d, th.close, th.open),
+        "nearest": _ramp_down(d / max(other, 1e-9), th.nearest_full, th.nearest_zero),
+        "margin": 1.0 - _ramp_down(other - d, th.margin_zero, th.margin_full),
+        "extension": 1.0 - _ramp_down(extension(pts, finger), th.tuck_zero, th.tuck_full),
+        "behind": _ramp_down(behind(pts, finger, size), th.behind_full, th.behind_zero),
+    }
+
+
 def pinch_activations(
     kp: np.ndarray | list, thresholds: PinchThresholds, size: float | None = None
 ) -> dict[str, float]:
     """Activation in [0, 1] of a thumb pinch on index, middle and ring (MediaPipe (21, 3)).
 
+    The product of :func:`pinch_gates`, stopping at the first zero (the per-frame path).
     ``size``: the human hand size (m), by default this frame's :func:`hand_size`.
     """
     th = thresholds
     pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    size = hand_size(pts) if size is None else size
     dist = thumb_distances(pts, size)
     out = {}
     for f in PINCH_FINGERS:
-        a = _ramp_down(dist[f], th.close, th.open)
+        d = dist[f]
+        a = _ramp_down(d, th.close, th.open)
         if a > 0.0:
-            nearest_other = min(d for g, d in dist.items() if g != f)
-            a *= _ramp_down(dist[f] / max(nearest_other, 1e-9), th.nearest_full, th.nearest_zero)
+            other = min(x for g, x in dist.items() if g != f)
+            a *= _ramp_down(d / max(other, 1e-9), th.nearest_full, th.nearest_zero)
+            a *= 1.0 - _ramp_down(other - d, th.margin_zero, th.margin_full)
+        if a > 0.0:
+            a *= _ramp_down(behind(pts, f, size), th.behind_full, th.behind_zero)
         if a > 0.0:
             a *= 1.0 - _ramp_down(extension(pts, f), th.tuck_zero, th.tuck_full)
         out[f] = a

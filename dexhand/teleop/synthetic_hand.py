@@ -5,12 +5,18 @@ Public API (stable; the retargeter, teleoperator, demo and tests rely on it):
 - ``GESTURES``: ``("open", "fist", "pinch_index", "pinch_middle", "pinch_ring")``;
   ``PINCH_FINGER`` maps each pinch gesture to the finger the thumb touches; ``TRANSITION`` is the
   label of frames between two held gestures.
+- ``HANDSHAPES``: the pinch confusers and near-misses of
+  :mod:`~dexhand.teleop.synthetic_handshapes` (thumb on curled fingers counting "one"/"two", a
+  fist with the thumb over the fingers, a loose "O", near-miss and curled-finger pinches);
+  ``PINCH_LABEL`` maps every gesture and handshape to the pinch a person would call it (a
+  finger, or None). They are not in the default :meth:`SyntheticHand.schedule`.
 - ``SyntheticHand(seed=0, hand="right", scale=None, pinch_gap=0.004)``: one human hand with
   seeded, human-like size and pose variation.
-  ``.keypoints(gesture) -> (21, 3)`` metres in the hand's own palm frame (origin at the wrist,
-  +z toward the middle MCP, +y toward the thumb for a right hand, +x out of the palm; a left
-  hand is the mirror image), ``.sequence(...) -> SyntheticSequence`` (keypoints in a camera
-  frame, per-frame ground-truth labels, timestamps and the rigid transform used).
+  ``.keypoints(gesture) -> (21, 3)`` (any gesture or handshape) metres in the hand's own
+  palm frame (origin at the wrist, +z toward the middle MCP, +y toward the thumb for a right
+  hand, +x out of the palm; a left hand is the mirror image), ``.sequence(...) ->
+  SyntheticSequence`` (keypoints in a camera frame, per-frame ground-truth labels,
+  timestamps and the rigid transform used).
 - Streaming it as a hand-pose source (``make_source("synthetic")``, the demo's default) is
   :class:`~dexhand.teleop.sources.SyntheticSource`'s job.
 
@@ -37,6 +43,17 @@ PINCH_FINGER: dict[str, str] = {
     "pinch_ring": "ring",
 }
 TRANSITION = "transition"
+HANDSHAPES: tuple[str, ...] = (
+    "count_one", "count_two", "fist_thumb_over", "loose_o",
+    "near_miss_index", "near_miss_middle", "near_miss_ring",
+    "pinch_index_curled", "pinch_middle_curled", "pinch_ring_curled",
+)  # fmt: skip
+PINCH_LABEL: dict[str, str | None] = {
+    "open": None, "fist": None, **PINCH_FINGER,
+    "count_one": None, "count_two": None, "fist_thumb_over": None, "loose_o": None,
+    **{f"near_miss_{f}": f for f in PINCH_FINGER.values()},
+    **{f"pinch_{f}_curled": f for f in PINCH_FINGER.values()},
+}  # fmt: skip
 
 # Mean adult hand (metres, right hand, palm frame). Wrist-to-middle-tip about 18.5 cm.
 _MCP = {"index": (0.004, 0.022, 0.090), "middle": (0.004, 0.0, 0.094),
@@ -195,8 +212,11 @@ class SyntheticHand:
         self._check()
 
     # -- poses ------------------------------------------------------------------------------
-    def _vary(self, base: np.ndarray, deg: float = 4.0) -> np.ndarray:
-        return base + np.radians(self.rng.normal(0.0, deg, size=4)) * np.array([1, 0.3, 1, 1])
+    def _vary(
+        self, base: np.ndarray, deg: float = 4.0, rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        rng = self.rng if rng is None else rng
+        return base + np.radians(rng.normal(0.0, deg, size=4)) * np.array([1, 0.3, 1, 1])
 
     def _solve_gesture(self, gesture: str) -> HandAngles:
         if gesture == "open":
@@ -223,14 +243,20 @@ class SyntheticHand:
         return HandAngles(fingers, thumb)
 
     def _thumb_ik(
-        self, target: np.ndarray | None, finger: str | None, fingers: dict[str, np.ndarray]
+        self,
+        target: np.ndarray | None,
+        finger: str | None,
+        fingers: dict[str, np.ndarray],
+        gap: float | None = None,
     ) -> tuple[np.ndarray, float]:
         """Thumb angles (and the target finger's curl factor) putting the thumb tip on target.
 
-        With ``finger`` the target is that fingertip, approached to ``pinch_gap`` along the
-        direction toward the thumb's IP; the finger's curl is free (scaled 0.6-1.6) too.
+        With ``finger`` the target is that fingertip, approached to ``gap`` (default
+        ``pinch_gap``) along the direction toward the thumb's IP; the finger's curl is free
+        (scaled 0.6-1.6) too.
         """
         base = fingers[finger] if finger else None
+        gap = self.pinch_gap if gap is None else gap
 
         def tip_target(x: np.ndarray) -> np.ndarray:
             if finger is None:
@@ -238,7 +264,7 @@ class SyntheticHand:
             pts = finger_points(self.shape, finger, base * np.array([x[4], 1.0, x[4], x[4]]))
             ip = thumb_points(self.shape, x[:4])[2]
             away = ip - pts[3]
-            return pts[3] + self.pinch_gap * away / max(np.linalg.norm(away), 1e-9)
+            return pts[3] + gap * away / max(np.linalg.norm(away), 1e-9)
 
         def residual(x: np.ndarray) -> np.ndarray:
             tip = thumb_points(self.shape, x[:4])[3]
@@ -261,8 +287,17 @@ class SyntheticHand:
             raise RuntimeError(f"seed {self.seed}: open hand thumb within {open_d * 1000:.0f} mm")
 
     def angles(self, gesture: str) -> HandAngles:
+        """Joint angles of a gesture or handshape (a handshape is built on first use, from its
+        own seeded stream, so asking for one never changes this hand's gestures or sequences)."""
         if gesture not in self._angles:
-            raise ValueError(f"unknown gesture {gesture!r}; expected one of {GESTURES}")
+            if gesture not in HANDSHAPES:
+                raise ValueError(
+                    f"unknown gesture {gesture!r}; expected one of {GESTURES + HANDSHAPES}"
+                )
+            from dexhand.teleop.synthetic_handshapes import solve_handshape
+
+            rng = np.random.default_rng([self.seed, 13, HANDSHAPES.index(gesture)])
+            self._angles[gesture] = solve_handshape(self, gesture, rng)
         return self._angles[gesture]
 
     def keypoints(self, gesture: str | HandAngles) -> np.ndarray:

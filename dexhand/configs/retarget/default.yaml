@@ -13,13 +13,17 @@ retargeter:
   pinch: true            # thumb-to-fingertip pinch terms (teleop/pinch.py)
   pinch_weight: 30.0
   pinch_min: 0.001
-  pinch_thresholds:      # fractions of the human hand size / finger length
-    close: 0.20          # thumb-tip-to-fingertip distance: full pinch below
+  pinch_thresholds:      # five gates, multiplied (teleop/pinch.py); fractions of the hand size
+    close: 0.20          # distance: thumb tip to the fingertip, full pinch below
     open: 0.27           # ... no pinch above
-    nearest_full: 0.8    # that distance over the thumb's distance to the next-nearest tip
+    nearest_full: 0.8    # nearest: that distance over the thumb's distance to the next tip
     nearest_zero: 1.0
-    tuck_zero: 0.57      # fingertip-to-wrist over finger length: a fist below (no pinch)
-    tuck_full: 0.63
+    margin_zero: 0.025   # margin: next tip's distance minus this one's, no pinch below
+    margin_full: 0.06    # ... full above (a loose "O", a thumb on several folded fingers)
+    tuck_zero: 0.52      # extension: fingertip-to-wrist over finger length, folded below
+    tuck_full: 0.60
+    behind_full: 0.0     # behind: thumb-tip-to-wrist minus fingertip-to-wrist, full below
+    behind_zero: 0.05    # ... none above (the fingertip curled in past the thumb tip)
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
   seed_every: 5          # after a seed that did not help, solves to wait before another

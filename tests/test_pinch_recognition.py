@@ -1,0 +1,194 @@
+"""Pinch recognition from the whole hand: real pinches close, thumbs resting on folded fingers,
+loose O's, fists and open hands do not; graded and stateless; thresholds from the config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, thumb_tip_distances
+from dexhand.teleop.pinch import (
+    PINCH_FINGERS,
+    PinchThresholds,
+    extension,
+    pinch_activations,
+    pinch_gates,
+)
+from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
+from dexhand.teleop.retarget.metrics import thumb_gaps_mm
+from dexhand.teleop.retarget.retargeter import Retargeter
+from dexhand.teleop.synthetic_hand import GESTURES, HANDSHAPES, PINCH_LABEL, SyntheticHand
+
+CONFIGS = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "retarget"
+LABELS = CONFIGS / "human_hand_video_labels.yaml"
+# The pinch a person calls each handshape, written out here (not read from the hand).
+EXPECTED = {
+    "open": "none", "fist": "none", "pinch_index": "index", "pinch_middle": "middle",
+    "pinch_ring": "ring", "count_one": "none", "count_two": "none", "fist_thumb_over": "none",
+    "loose_o": "none", "near_miss_index": "index", "near_miss_middle": "middle",
+    "near_miss_ring": "ring", "pinch_index_curled": "index", "pinch_middle_curled": "middle",
+    "pinch_ring_curled": "ring",
+}  # fmt: skip
+CLOSED_MM = 15.0  # a robot pinch: thumb-tip-to-fingertip gap below this
+SEEDS = range(100, 112)  # not the seeds the thresholds were looked at with (0-39)
+NOISE_M = 0.002
+
+
+def _config() -> RetargetConfig:
+    cfg = load_retarget_config()
+    cfg.max_time_ms = 1e4  # a loaded test machine must not cut solves short
+    return cfg
+
+
+def _robot_pinch(q: np.ndarray, rt: Retargeter) -> list[str]:
+    gaps = thumb_gaps_mm(np.atleast_2d(q), rt)
+    g = np.stack([gaps[f] for f in PINCH_FINGERS], axis=-1)
+    best = np.argmin(g, axis=-1)
+    return [PINCH_FINGERS[b] if g[t, b] < CLOSED_MM else "none" for t, b in enumerate(best)]
+
+
+@pytest.fixture(scope="module")
+def hands():
+    return [SyntheticHand(seed=s) for s in SEEDS]
+
+
+def test_labels_name_every_handshape():
+    assert set(GESTURES + HANDSHAPES) == set(EXPECTED) == set(PINCH_LABEL)
+    assert {g: PINCH_LABEL[g] or "none" for g in EXPECTED} == EXPECTED
+
+
+def test_each_synthetic_handshape_gets_the_right_robot_pinch(hands, hand_config):
+    """From an open hand into the handshape and held (2 mm keypoint noise, fresh each frame):
+    the robot's pinch over the last 5 of 8 frames is the person's in >= 95 % of them."""
+    rt = Retargeter(_config(), hand_config)
+    right: dict[str, list[bool]] = {g: [] for g in EXPECTED}
+    for hand in hands:
+        rng = np.random.default_rng(hand.seed)
+        open_kp = hand.keypoints("open")
+        for g, want in EXPECTED.items():
+            kp = hand.keypoints(g)
+            rt.reset()
+            rt.calibrate(open_kp[None])
+            for _ in range(2):
+                rt.retarget(open_kp + rng.normal(0, NOISE_M, (21, 3)))
+            q = [rt.retarget(kp + rng.normal(0, NOISE_M, (21, 3))) for _ in range(8)]
+            right[g] += [p == want for p in _robot_pinch(np.array(q[-5:]), rt)]
+    shares = {g: float(np.mean(v)) for g, v in right.items()}
+    assert {g: s for g, s in shares.items() if s < 0.95} == {}
+
+
+def test_handshapes_have_the_geometry_they_are_named_for(hands):
+    for hand in hands:
+        for f in PINCH_FINGERS:
+            d = thumb_tip_distances(hand.keypoints(f"near_miss_{f}"))[f]
+            assert 0.0045 < d < 0.0165, (hand.seed, f, d)  # tips 5-15 mm apart (+- 1 mm solve)
+            assert thumb_tip_distances(hand.keypoints(f"pinch_{f}_curled"))[f] < 0.008
+        for g, up in (("count_one", ("index",)), ("count_two", ("index", "middle"))):
+            kp = hand.keypoints(g)
+            assert all(extension(kp, f) > 0.9 for f in up), (hand.seed, g)
+            folded = [f for f in ("middle", "ring", "pinky") if f not in up]
+            assert all(extension(kp, f) < 0.6 for f in folded), (hand.seed, g)
+            # the thumb tip rests on a folded finger's middle phalanx (joint centres: the two
+            # surfaces are 12-16 mm out, so within 20 mm of the PIP-DIP line)
+            assert min(_to_segment(kp, f) for f in folded) < 0.020, (hand.seed, g)
+        o = thumb_tip_distances(hand.keypoints("loose_o"))
+        assert 0.015 < min(o["index"], o["middle"]) and abs(o["index"] / o["middle"] - 1) < 0.15
+
+
+def _to_segment(kp: np.ndarray, finger: str) -> float:
+    """Distance (m) from the thumb tip to a finger's PIP-DIP segment."""
+    _, pip, dip, _ = DIGIT_KEYPOINTS[finger]
+    a, b, p = kp[pip], kp[dip], kp[4]
+    t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(p - a - t * (b - a)))
+
+
+def test_handshapes_leave_the_gestures_and_sequences_unchanged():
+    a, b = SyntheticHand(seed=5), SyntheticHand(seed=5)
+    for g in HANDSHAPES:
+        a.keypoints(g)
+    np.testing.assert_array_equal(a.sequence(cycles=1).keypoints, b.sequence(cycles=1).keypoints)
+    np.testing.assert_array_equal(
+        a.keypoints("count_one"), SyntheticHand(seed=5).keypoints("count_one")
+    )
+
+
+def test_the_behind_gate_is_what_stops_a_thumb_on_folded_fingers(hands):
+    """Explainable: on counting and thumb-over fists the finger nearest the thumb has its tip
+    curled in past the thumb tip (behind gate 0), while every pinch passes that gate fully."""
+    th = PinchThresholds()
+    stopped = []
+    for hand in hands:
+        for g in ("count_one", "count_two", "fist_thumb_over"):
+            kp = hand.keypoints(g)
+            d = thumb_tip_distances(kp)
+            f = min(PINCH_FINGERS, key=d.get)
+            stopped.append(pinch_gates(kp, f, th)["behind"] == 0.0)
+        for f in PINCH_FINGERS:
+            for g in (f"pinch_{f}", f"pinch_{f}_curled", f"near_miss_{f}"):
+                assert pinch_gates(hand.keypoints(g), f, th)["behind"] > 0.9, (hand.seed, g)
+    assert np.mean(stopped) >= 0.95
+
+
+def test_activation_is_the_product_of_the_gates_and_scale_free(hands):
+    th = PinchThresholds()
+    for hand in hands[:4]:
+        for g in EXPECTED:
+            kp = hand.keypoints(g)
+            act = pinch_activations(kp, th)
+            for f in PINCH_FINGERS:
+                assert act[f] == pytest.approx(np.prod(list(pinch_gates(kp, f, th).values())))
+            big = pinch_activations(1.3 * kp + 0.2, th)  # a bigger hand elsewhere: same pinch
+            assert big == pytest.approx(act, abs=1e-9)
+
+
+def test_release_opens_without_lag_or_hysteresis(hand_config):
+    """Stateless and graded: through pinch -> open the activation only falls, is 0 from the
+    first frame the geometry says open, and a frame reads the same whatever came before."""
+    hand = SyntheticHand(seed=101)
+    seq = hand.sequence(["pinch_index", "open"], hold_s=0.3, transition_s=0.5, camera="identity")
+    th = PinchThresholds()
+    act = np.array([pinch_activations(k, th)["index"] for k in seq.keypoints])
+    assert act[0] == 1.0 and act[-1] == 0.0
+    assert (np.diff(act) <= 1e-12).all()
+    partial = (act > 0) & (act < 1)
+    assert partial.any()  # graded, not a switch
+    rt = Retargeter(_config(), hand_config)
+    for k in seq.keypoints:
+        rt.retarget_palm(k)
+    fresh = Retargeter(_config(), hand_config)
+    fresh.retarget_palm(seq.keypoints[-1])
+    assert rt.info.activations == fresh.info.activations == dict.fromkeys(PINCH_FINGERS, 0.0)
+
+
+def test_real_video_pinches_close_on_the_right_finger_open_and_fists_stay_open(
+    tracked_hand_video, hand_config
+):
+    kp, _ = tracked_hand_video
+    kp = np.asarray(kp, float)
+    labels = yaml.safe_load(LABELS.read_text())
+    rt = Retargeter(_config(), hand_config)
+    rt.calibrate(kp)
+    q = np.array([rt.retarget(k) for k in kp])
+    pinch = _robot_pinch(q, rt)
+    for finger, (a, b) in labels["pinches"].items():
+        assert np.mean([p == finger for p in pinch[a : b + 1]]) >= 0.9, finger
+    gaps = thumb_gaps_mm(q, rt)
+    for kind, min_gap in (("open", 30.0), ("fist", 15.0)):
+        frames = [t for a, b in labels[kind] for t in range(a, b + 1)]
+        assert min(gaps[f][frames].min() for f in gaps) > min_gap, kind
+
+
+def test_thresholds_come_from_the_config_and_bad_ones_are_named(tmp_path):
+    preset = yaml.safe_load((CONFIGS / "default.yaml").read_text())["retargeter"]
+    preset = preset["pinch_thresholds"]
+    assert load_retarget_config().pinch_thresholds == PinchThresholds(**preset)
+    with pytest.raises(ValueError, match="behind_full < behind_zero"):
+        RetargetConfig.from_dict({"pinch_thresholds": {"behind_full": 0.1, "behind_zero": 0.05}})
+    with pytest.raises(ValueError, match="margin_zero < margin_full"):
+        RetargetConfig.from_dict({"pinch_thresholds": {"margin_zero": 0.1}})
+    with pytest.raises(ValueError, match="finite"):
+        RetargetConfig.from_dict({"pinch_thresholds": {"behind_zero": float("inf")}})
