@@ -16,7 +16,8 @@ or ``DEXHAND_DEBUG=1``) prints the traceback as well. User errors are (:data:`US
   permitted (``FileNotFoundError``, ``FileExistsError``, ``IsADirectoryError``,
   ``NotADirectoryError``, ``PermissionError``), and ``ConnectionError`` (a port, a servo or a
   camera that is not there: the bus errors and lerobot's device errors derive from it);
-- ``SystemExit`` with a message (argparse-style checks in the commands).
+- ``SystemExit`` with a message (argparse-style checks in the commands), and draccus's
+  ``ParsingError`` (a lerobot option that is missing or does not parse, e.g. ``robot.port``).
 
 Anything else (``TypeError``, ``KeyError``, ``ZeroDivisionError``, ...) is a bug of the project
 and keeps its traceback. Ctrl-C exits with 130.
@@ -127,15 +128,19 @@ def choose_video_backend() -> str:
 
 def one_line(err: BaseException) -> str:
     """The error's message on one line (its type name when it has none)."""
-    text = " ".join(str(err).split()) if str(err).strip() else ""
-    if isinstance(err, KeyError) and err.args:  # KeyError quotes its message
-        text = str(err.args[0])
+    if isinstance(err, OSError) and err.strerror and err.filename:  # not "[Errno 17] ..."
+        return f"{err.strerror}: {err.filename}"
+    text = " ".join(str(err).split())
     return text or type(err).__name__
 
 
 def is_user_error(err: BaseException) -> bool:
+    """Whether ``err`` is reported as one line (see the module docstring)."""
     if isinstance(err, SystemExit):
         return isinstance(err.code, str)
+    draccus_utils = sys.modules.get("draccus.utils")  # only loaded by the lerobot commands
+    if draccus_utils is not None and isinstance(err, draccus_utils.ParsingError):
+        return True
     return isinstance(err, USER_ERRORS)
 
 

@@ -17,8 +17,7 @@ import threading
 from pathlib import Path
 
 from dexhand.errors import DexHandUserError
-from dexhand.robots.bus.emulator import ServoEmulator
-from dexhand.robots.bus.emulator_faults import FAULT_KINDS, FaultSpec
+from dexhand.robots.bus.emulator_faults import FAULT_KINDS, FaultSpec, check_faults
 from dexhand.robots.bus.protocol import PROTOCOLS
 
 
@@ -81,12 +80,13 @@ def build_faults(args: argparse.Namespace) -> list[FaultSpec]:
 def run(args: argparse.Namespace) -> int:
     if (args.calibration_dir is None) != (args.id is None):
         raise DexHandUserError("--calibration-dir and --id go together: give both or neither")
-    faults = build_faults(args)  # a ValueError names a fault the bus cannot inject
-    hand = None
-    if args.hand_config is not None:
-        from dexhand.robots.model.hand_config import load_hand_config
+    from dexhand.robots.model.hand_config import load_hand_config
 
-        hand = load_hand_config(args.hand_config)
+    faults = build_faults(args)  # a ValueError names a fault the bus cannot inject
+    hand = load_hand_config(args.hand_config)
+    check_faults(faults, args.protocol, hand.servo_ids)  # before the slow lerobot import
+    from dexhand.robots.bus.emulator import ServoEmulator
+
     emu = ServoEmulator(args.protocol, model=args.model, hand=hand, faults=faults, seed=args.seed)
     emu.start()
     if args.calibration_dir is not None:  # before the port line: a client may connect at once
