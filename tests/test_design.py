@@ -200,9 +200,12 @@ def test_segment_distance_against_closed_forms():
     assert skew == pytest.approx(np.hypot(0.5, 0.4))
 
 
-def test_design_report_of_the_default_against_itself_is_unchanged(tmp_path):
+def test_design_report_of_the_default_against_itself_is_unchanged(tmp_path, monkeypatch):
+    from dexhand.design import report
     from dexhand.design.report import write_report
     from dexhand.robots.model.hand_config import default_config_path
+
+    monkeypatch.setattr(report, "EVAL_SCALES", (1.0,))  # one synthetic hand: seconds
 
     data = write_report(default_config_path(), tmp_path, None, None, 2000, plots=False)
     md = (tmp_path / "design.md").read_text()
@@ -229,46 +232,40 @@ def _dataset_with_keypoints(root: Path) -> None:
         np.save(side / f"episode_{i:06d}.npy", seq.keypoints[:30])
 
 
+def _cli(*args) -> int:
+    from dexhand.lerobot_ext.cli import main
+
+    return main([str(a) for a in args])
+
+
 def test_retargeted_dataset_replays_on_the_sim_with_the_design(design_file, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from dexhand.lerobot_ext.cli import main
     from dexhand.lerobot_ext.commands.replay import replay
     from dexhand.robots.model.kinematics import HandKinematics
-    from dexhand.teleop.retarget.config import load_retarget_config
+    from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
     from dexhand.teleop.retarget.retargeter import Retargeter
 
     src, dst = tmp_path / "human", tmp_path / "for_design"
     _dataset_with_keypoints(src)
-    assert (
-        main(
-            [
-                "retarget-dataset",
-                "--dataset",
-                str(src),
-                "--hand-config",
-                str(design_file),
-                "--output-dataset",
-                str(dst),
-            ]
-        )
-        == 0
-    )
+    uncapped = load_retarget_config().to_dict() | {"max_time_ms": 1e4}  # no load dependence
+    (tmp_path / "rt.yaml").write_text(yaml.safe_dump(uncapped))
+    args = ["retarget-dataset", "--dataset", src, "--hand-config", design_file]
+    out = ["--output-dataset", dst, "--retarget-config", tmp_path / "rt.yaml"]
+    assert _cli(*args, *out) == 0
     ds = LeRobotDataset("local/for_design", root=dst)
     assert ds.meta.total_episodes == 2 and ds.num_frames == 60
+    assert ds.meta.episodes["tasks"][0] == ["pinch_index"]
     action = np.stack([np.asarray(a) for a in ds.hf_dataset["action"]])
     episode = np.asarray(ds.hf_dataset["episode_index"])
     design = load_hand_config(design_file)
     gaps = HandKinematics(design).thumb_gaps(np.radians(action))
     assert gaps["index"][episode == 0][-1] < 0.015  # the design's thumb meets the index
-    # The actions are the design's retargeting of the human keypoints (held pose at the end).
-    rt = Retargeter(retarget_config := load_retarget_config(), design)
+    # The actions are the design's retargeting of the stored human keypoints.
+    rt = Retargeter(RetargetConfig.from_dict(uncapped), design)
     kp = np.load(src / "human_keypoints" / "episode_000001.npy")
     rt.calibrate(kp)
-    q = np.array([rt.retarget_deg(k) for k in kp])
-    np.testing.assert_allclose(action[episode == 1][-3:], q[-3:], atol=1e-3)
-    assert retarget_config.pinch
-    assert ds.meta.episodes["tasks"][0] == ["pinch_index"]
+    np.testing.assert_allclose(action[episode == 1], [rt.retarget_deg(k) for k in kp], atol=1e-3)
     report = replay(
         dst,
         episode=0,
@@ -277,38 +274,13 @@ def test_retargeted_dataset_replays_on_the_sim_with_the_design(design_file, tmp_
     )
     assert report["command_error"]["frames"] >= 29
     assert report["state_error"]["mean_deg"] < 1.0  # the replay is the recorded episode again
-    assert (
-        main(
-            [
-                "retarget-dataset",
-                "--dataset",
-                str(src),
-                "--hand-config",
-                str(design_file),
-                "--output-dataset",
-                str(dst),
-            ]
-        )
-        == 2
-    )  # exists
+    assert _cli(*args, *out) == 2  # the output exists: refused
 
 
 def test_retarget_dataset_names_missing_keypoints(design_file, tmp_path, capsys):
     from toy_dataset import make_toy_dataset
 
-    from dexhand.lerobot_ext.cli import main
-
     make_toy_dataset(tmp_path / "bare", episodes_per_task=1, n_frames=5, tasks=("pinch_index",))
-    code = main(
-        [
-            "retarget-dataset",
-            "--dataset",
-            str(tmp_path / "bare"),
-            "--hand-config",
-            str(design_file),
-            "--output-dataset",
-            str(tmp_path / "out"),
-        ]
-    )
-    assert code == 2
+    args = ["--dataset", tmp_path / "bare", "--hand-config", design_file]
+    assert _cli("retarget-dataset", *args, "--output-dataset", tmp_path / "out") == 2
     assert "episode 0 has no human keypoints" in capsys.readouterr().err

@@ -58,6 +58,9 @@ WEIGHTS = {
     "clearance_shortfall_mm": 5.0,
     "sli_increase_pct": 0.5,  # over the reference's SLI, finger and thumb
 }
+# Recording groups in the per-group terms: the real video counts twice (it is a measured human,
+# and the goals are stated on it); the synthetic hands keep the design good for other sizes.
+GROUP_WEIGHTS = {"real": 2.0, "synthetic": 1.0}
 
 
 @dataclass
@@ -286,10 +289,15 @@ def score(metrics: dict[str, Any], reference: dict[str, Any] | None = None) -> d
     groups = [g for g in ("real", "synthetic") if g in metrics]
     if not groups:
         raise ValueError("metrics hold no recording group ('real' or 'synthetic')")
-    mean = lambda key: float(np.mean([metrics[g][key] for g in groups]))  # noqa: E731
+    w = np.array([GROUP_WEIGHTS[g] for g in groups])
+
+    def mean(key: str, sub: str | None = None) -> float:
+        values = [metrics[g][key] if sub is None else metrics[g][key][sub] for g in groups]
+        return float(np.average(values, weights=w))
+
     terms = {
         "tip_error_mm": mean("tip_error_mm_mean"),
-        "thumb_error_mm": float(np.mean([metrics[g]["tip_error_mm"]["thumb"] for g in groups])),
+        "thumb_error_mm": mean("tip_error_mm", "thumb"),
         "saturation_pct": 100.0 * mean("saturation"),
         "pinch_open_pct": 100.0 * (1.0 - mean("pinch_closed_all")),
         "open_gap_shortfall_mm": max(
