@@ -156,8 +156,8 @@ def test_dexhand_teleop_command_runs_the_lerobot_loop(tmp_path, fist_clip, capsy
     assert stats["frames"] == len(fist_clip) and stats["stop"] == "end of source"
     assert stats["detection_rate"] == 1.0 and stats["loop_hz"] > 0
     assert "frames in" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="unknown robot 'toaster'"):
-        main(["teleop", "--robot", "toaster"])
+    assert main(["teleop", "--robot", "toaster"]) == 2  # a user error: one line, exit 2
+    assert "dexhand teleop: error: unknown robot 'toaster'" in capsys.readouterr().err
 
 
 def test_native_lerobot_teleoperate():

@@ -165,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         if debug:
             traceback.print_exc()
-        print(f"dexhand {args.command}: error: {one_line(err)}", file=sys.stderr)
+        prefix = f"dexhand {args.command}: "
+        text = one_line(err).removeprefix(prefix)  # some messages name the command already
+        print(f"{prefix}error: {text}", file=sys.stderr)
         return 2
 
 
