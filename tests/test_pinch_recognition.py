@@ -13,6 +13,7 @@ from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, thumb_tip_distances
 from dexhand.teleop.pinch import (
     PINCH_FINGERS,
     PinchThresholds,
+    behind,
     extension,
     pinch_activations,
     pinch_gates,
@@ -21,6 +22,7 @@ from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
 from dexhand.teleop.retarget.metrics import thumb_gaps_mm
 from dexhand.teleop.retarget.retargeter import Retargeter
 from dexhand.teleop.synthetic_hand import GESTURES, HANDSHAPES, PINCH_LABEL, SyntheticHand
+from dexhand.teleop.synthetic_handshapes import tracked_keypoints
 
 CONFIGS = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "retarget"
 LABELS = CONFIGS / "human_hand_video_labels.yaml"
@@ -133,6 +135,39 @@ def test_the_behind_gate_is_what_stops_a_thumb_on_folded_fingers(hands):
     assert np.mean(stopped) >= 0.95
 
 
+def test_tracked_folds_that_pass_the_extension_gate_are_stopped_by_margin_and_behind(hands):
+    """A tracker reads folded fingers less folded (tracked_keypoints): resting poses then pass
+    the distance and extension gates (the old detector's only tests). The margin and behind
+    gates stop many of them (measured: 20 of 36 over these seeds), and a 0 gate is a 0
+    activation."""
+    th = PinchThresholds()
+    passed, stopped = 0, 0
+    for hand in hands:
+        rng = np.random.default_rng(hand.seed)
+        for g in ("count_one", "count_two", "fist_thumb_over", "fist"):
+            for _ in range(5):
+                kp = tracked_keypoints(hand, g, rng)
+                d = thumb_tip_distances(kp)
+                f = min(PINCH_FINGERS, key=d.get)
+                gates = pinch_gates(kp, f, th)
+                if gates["distance"] > 0.5 and gates["extension"] > 0.5:
+                    passed += 1
+                    act = pinch_activations(kp, th)[f]
+                    stopped += act < 0.5
+                    if min(gates["behind"], gates["margin"]) == 0.0:
+                        assert act == 0.0, (hand.seed, g)
+    assert passed >= 20 and stopped >= 0.4 * passed, (passed, stopped)
+
+
+def test_every_feature_is_scale_free(hands):
+    for hand in hands[:4]:
+        for g in ("count_one", "pinch_ring", "loose_o"):
+            kp = hand.keypoints(g)
+            for f in PINCH_FINGERS:
+                assert behind(1.6 * kp, f) == pytest.approx(behind(kp, f), abs=1e-12)
+                assert extension(0.6 * kp, f) == pytest.approx(extension(kp, f), abs=1e-12)
+
+
 def test_activation_is_the_product_of_the_gates_and_scale_free(hands):
     th = PinchThresholds()
     for hand in hands[:4]:
@@ -185,7 +220,9 @@ def test_real_video_pinches_close_on_the_right_finger_open_and_fists_stay_open(
 def test_thresholds_come_from_the_config_and_bad_ones_are_named(tmp_path):
     preset = yaml.safe_load((CONFIGS / "default.yaml").read_text())["retargeter"]
     preset = preset["pinch_thresholds"]
-    assert load_retarget_config().pinch_thresholds == PinchThresholds(**preset)
+    # the shipped preset states every threshold, and the code's defaults are the same numbers
+    assert set(preset) == set(PinchThresholds.__dataclass_fields__)
+    assert load_retarget_config().pinch_thresholds == PinchThresholds(**preset) == PinchThresholds()
     with pytest.raises(ValueError, match="behind_full < behind_zero"):
         RetargetConfig.from_dict({"pinch_thresholds": {"behind_full": 0.1, "behind_zero": 0.05}})
     with pytest.raises(ValueError, match="margin_zero < margin_full"):
