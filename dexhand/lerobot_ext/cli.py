@@ -127,11 +127,23 @@ def choose_video_backend() -> str:
 
 
 def one_line(err: BaseException) -> str:
-    """The error's message on one line (its type name when it has none)."""
+    """The error's message on one line (its type name when it has none).
+
+    A draccus error ("Couldn't instantiate class X using the given arguments") keeps the
+    reason it wraps (the config's own check, e.g. "control_hz must be a positive number").
+    """
     if isinstance(err, OSError) and err.strerror and err.filename:  # not "[Errno 17] ..."
         return f"{err.strerror}: {err.filename}"
-    text = " ".join(str(err).split())
-    return text or type(err).__name__
+    text = " ".join(str(err).split()) or type(err).__name__
+    draccus_utils = sys.modules.get("draccus.utils")
+    if draccus_utils is not None and isinstance(err, draccus_utils.ParsingError):
+        cause = err.__cause__ or err.__context__
+        while cause is not None and not isinstance(cause, draccus_utils.ParsingError):
+            reason = " ".join(str(cause).split())
+            if reason and reason not in text:
+                return f"{text.rstrip('.')}: {reason}"
+            cause = cause.__cause__ or cause.__context__
+    return text
 
 
 def is_user_error(err: BaseException) -> bool:
