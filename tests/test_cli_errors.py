@@ -88,6 +88,10 @@ CASES = {
         "takes no rate",
     ),
     "an option no fault uses": ("emulate --motor 3", "--motor has no effect"),
+    "a lerobot option that does not parse": (
+        "record --dataset {d}/ds2 --task pinch_index --fps 0 --episodes 1",
+        "DexHandSimConfig using the given arguments: control_hz must be a positive number",
+    ),
     "an empty recording": (
         "record --dataset {d}/ds --task pinch_index --episodes 0",
         "--episodes must be at least 1",
