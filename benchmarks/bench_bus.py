@@ -1,18 +1,29 @@
-"""16-servo read+write loop rate over ``dexhand emulate``: lerobot's plain bus vs DexHand's.
+"""The 16-servo robot loop over an emulator process: against lerobot's plain bus, and under faults.
 
-The emulator runs in its own process (as a user runs it), so the rate measures the client.
-For each protocol: plain lerobot bus (sync read or 16 reads, then a sync write of
-Goal_Position), the checked bus doing the same, and the whole ``dexhand`` robot
-(``get_observation`` + ``send_action``). ``overhead_pct`` is the checked bus's cost over the
-plain one (target < 20 %). ``wire_*`` is what the same traffic costs on a real 1 Mbps bus
-(10 bits per byte, no return delay): the upper bound of the loop rate on hardware.
+The emulator runs in its own process (forked here; ``dexhand emulate`` serves the same class),
+so the rates measure the client. Per protocol:
+
+* ``plain_lerobot_hz``: lerobot's own bus doing the robot's traffic (read Present_Position of
+  16 servos: one sync read, or 16 reads on SCS; then a sync write of the same Goal_Position
+  ticks), torque on; ``checked_bus_hz``: DexHand's checked bus doing it through lerobot's API;
+  ``robot_loop_hz``: the whole robot, ``get_observation`` + ``send_action``. Rounds alternate
+  and the best of each is kept (load on the host is noise); ``robot_vs_plain`` is the ratio
+  of the bests (goal >= 0.8), ``robot_vs_plain_median`` the ratio of the medians.
+* ``faults_5pct``: the robot loop rate and the observations that raised with 5 % of replies
+  affected by each fault, from connect on, with a low-latency adapter's 5 ms timeout margin and
+  late replies 2 ms beyond the timeout (the fault matrix of ``tests/test_robot.py``).
+* ``issue10_table``: issue 10's table again: 16 STS servos, 200 observations, 5 % of replies,
+  the robot's default configuration, late = 80 ms.
+
+``wire_*`` is what the traffic costs on a real 1 Mbps bus (10 bits per byte, no return delay):
+the upper bound of the loop rate on hardware.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
-import subprocess
-import sys
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -21,6 +32,10 @@ N_SERVOS = 16
 BAUD = 1_000_000
 SECONDS = float(os.environ.get("DEXHAND_BENCH_BUS_S", "1.0"))
 ROUNDS = 5
+FAULT_OBS = 200
+MATRIX_MARGIN_MS = 5.0
+REPLY_FAULTS = ("drop", "corrupt", "truncate", "late", "error_bits")
+PROTOCOLS = ("feetech-sts", "feetech-scs", "dynamixel")
 
 
 def wire_bytes(protocol: str, n: int = N_SERVOS) -> int:
@@ -37,21 +52,37 @@ def wire_bytes(protocol: str, n: int = N_SERVOS) -> int:
     return read + write
 
 
-def _start_emulator(protocol: str, cal_dir: Path) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "dexhand", "emulate", "--protocol", protocol]
-    cmd += ["--calibration-dir", str(cal_dir), "--id", protocol]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
-    )
-    port = proc.stdout.readline().strip()
-    if not port:
-        proc.kill()
-        raise RuntimeError(f"dexhand emulate --protocol {protocol} printed no port")
-    deadline = time.monotonic() + 10
-    while not (cal_dir / f"{protocol}.json").is_file() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return proc, port
+def _serve(protocol: str, faults: list, seed: int, conn) -> None:
+    from dexhand.robots.bus.emulator import ServoEmulator
+
+    emu = ServoEmulator(protocol, faults=faults, seed=seed).start()
+    conn.send((emu.port, emu.true_calibration()))
+    emu.serve_forever()
+
+
+class _Emulator:
+    """An emulator in a child process: ``with _Emulator(...) as (port, cal_dir, robot_id)``."""
+
+    def __init__(self, protocol: str, faults: list | None = None, seed: int = 1):
+        self.args = (protocol, faults or [], seed)
+        self.tmp = tempfile.TemporaryDirectory()
+
+    def __enter__(self) -> tuple[str, Path, str]:
+        import json
+
+        ctx = multiprocessing.get_context("fork")
+        parent, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(*self.args, child), daemon=True)
+        self.proc.start()
+        port, cal = parent.recv()
+        cal_dir = Path(self.tmp.name)
+        (cal_dir / "bench.json").write_text(json.dumps(cal))
+        return port, cal_dir, "bench"
+
+    def __exit__(self, *exc) -> None:
+        self.proc.kill()
+        self.proc.join(timeout=10)
+        self.tmp.cleanup()
 
 
 def _loop_hz(step, seconds: float = SECONDS) -> float:
@@ -64,81 +95,88 @@ def _loop_hz(step, seconds: float = SECONDS) -> float:
     return n / (time.perf_counter() - start)
 
 
-def _bus_step(bus, protocol: str):
+def _plain_bus(protocol: str, port: str, motors: dict):
+    from lerobot.motors.dynamixel import DynamixelMotorsBus
+    from lerobot.motors.feetech import FeetechMotorsBus
+
+    from dexhand.robots.bus.protocol import FEETECH_PROTOCOL
+
+    if protocol == "dynamixel":
+        return DynamixelMotorsBus(port, motors)
+    return FeetechMotorsBus(port, motors, None, FEETECH_PROTOCOL[protocol])
+
+
+def _bus_step(bus, protocol: str, goals: dict[str, int]):
     names = list(bus.motors)
 
     def step() -> None:
         if protocol == "feetech-scs":
-            pos = {m: bus.read("Present_Position", m, normalize=False) for m in names}
+            {m: bus.read("Present_Position", m, normalize=False) for m in names}
         else:
-            pos = bus.sync_read("Present_Position", normalize=False)
-        bus.sync_write("Goal_Position", pos, normalize=False)
+            bus.sync_read("Present_Position", normalize=False)
+        bus.sync_write("Goal_Position", goals, normalize=False)
 
     return step
 
 
-def _motors(hand, model: str) -> dict:
-    from lerobot.motors import Motor, MotorNormMode
-
-    return {
-        n: Motor(i, model, MotorNormMode.DEGREES)
-        for n, i in zip(hand.joint_names, hand.servo_ids, strict=True)
-    }
-
-
-def bench_protocol(protocol: str, cal_dir: Path) -> dict:
-    from lerobot.motors.dynamixel import DynamixelMotorsBus
-    from lerobot.motors.feetech import FeetechMotorsBus
-
-    from dexhand.robots.bus.factory import make_bus
-    from dexhand.robots.bus.protocol import FEETECH_PROTOCOL
-    from dexhand.robots.model.hand_config import load_hand_config
+def _robot(port: str, cal_dir: Path, robot_id: str, protocol: str, **config):
     from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
 
-    hand = load_hand_config()
-    model = hand.servos[protocol].model
-    proc, port = _start_emulator(protocol, cal_dir)
+    return DexHand(
+        DexHandConfig(port=port, protocol=protocol, id=robot_id, calibration_dir=cal_dir, **config)
+    )
+
+
+def _measure_bus(make, protocol: str, goals: dict[str, int]) -> float | None:
+    """Loop rate of a bus built by ``make``; None when lerobot's bus itself gave up (load)."""
+    bus = make()
+    bus.connect()
     try:
-        plain_hz = checked_hz = 0.0
-        for _ in range(ROUNDS):  # alternate, keep the best of each: load on the host is noise
-            if protocol == "dynamixel":
-                plain = DynamixelMotorsBus(port, _motors(hand, model))
-            else:
-                plain = FeetechMotorsBus(
-                    port, _motors(hand, model), None, FEETECH_PROTOCOL[protocol]
-                )
-            plain.connect()
-            plain_hz = max(plain_hz, _loop_hz(_bus_step(plain, protocol)))
-            plain.disconnect(disable_torque=False)
-
-            checked = make_bus(protocol, port, _motors(hand, model))
-            checked.connect()
-            checked_hz = max(checked_hz, _loop_hz(_bus_step(checked, protocol)))
-            checked.disconnect(disable_torque=False)
-
-        robot = DexHand(
-            DexHandConfig(port=port, protocol=protocol, id=protocol, calibration_dir=cal_dir)
-        )
-        robot.connect()
-        action = {f"{j}.pos": 0.0 for j in hand.joint_names}
-
-        def robot_step() -> None:
-            robot.get_observation()
-            robot.send_action(action)
-
-        robot_hz = _loop_hz(robot_step)
-        stats = robot.bus.stats
-        robot.disconnect()
+        return _loop_hz(_bus_step(bus, protocol, goals))
+    except ConnectionError:
+        return None
     finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+        bus.disconnect(disable_torque=False)
+
+
+def robot_vs_plain(protocol: str) -> dict:
+    from dexhand.robots.bus.factory import make_bus
+
+    rates: dict[str, list[float]] = {"plain": [], "checked": [], "robot": []}
+    plain_gave_up = 0
+    with _Emulator(protocol) as (port, cal_dir, robot_id):
+        robot = _robot(port, cal_dir, robot_id, protocol, disconnect_behavior="hold")
+        action = {f"{j}.pos": 0.0 for j in robot.hand.joint_names}
+        motors = robot.bus.motors
+        for _ in range(ROUNDS):  # alternate: the host's load is noise
+            robot.connect()  # torque on, holding the pose: the servos work in all three
+            robot.send_action(action)
+            rates["robot"].append(
+                _loop_hz(lambda: (robot.get_observation(), robot.send_action(action)))
+            )
+            ticks = robot.bus.read_registers(["Goal_Position"])["Goal_Position"]
+            goals = {robot.bus.name_of(i): t for i, t in ticks.items()}
+            stats = robot.bus.stats
+            robot.disconnect()
+            plain = _measure_bus(lambda: _plain_bus(protocol, port, motors), protocol, goals)
+            if plain is None:
+                plain_gave_up += 1
+            else:
+                rates["plain"].append(plain)
+            checked = _measure_bus(lambda: make_bus(protocol, port, motors), protocol, goals)
+            rates["checked"].append(checked or 0.0)
+    best = {k: max(v) for k, v in rates.items()}
+    median = {k: statistics.median(v) for k, v in rates.items()}
     nbytes = wire_bytes(protocol)
     wire_ms = nbytes * 10 / BAUD * 1000
     return {
-        "plain_lerobot_hz": round(plain_hz, 1),
-        "checked_bus_hz": round(checked_hz, 1),
-        "robot_loop_hz": round(robot_hz, 1),
-        "overhead_pct": round(100 * (1 - checked_hz / plain_hz), 1),
+        "plain_lerobot_hz": round(best["plain"], 1),
+        "checked_bus_hz": round(best["checked"], 1),
+        "robot_loop_hz": round(best["robot"], 1),
+        "robot_vs_plain": round(best["robot"] / best["plain"], 3),
+        "robot_vs_plain_median": round(median["robot"] / median["plain"], 3),
+        "rounds_hz": {k: [round(x) for x in v] for k, v in rates.items()},
+        "plain_rounds_that_raised": plain_gave_up,
         "robot_retries": stats.retries,
         "wire_bytes_per_loop": nbytes,
         "wire_ms_per_loop_1mbps": round(wire_ms, 3),
@@ -146,15 +184,67 @@ def bench_protocol(protocol: str, cal_dir: Path) -> dict:
     }
 
 
+def _late_delay_ms(robot) -> float:
+    """2 ms beyond the timeout of the robot's observation read (positions only)."""
+    bus = robot.bus
+    _, block = bus._register_span("Present_Position")
+    if bus.has_sync_read:
+        n_out = (14 if robot.family == "dynamixel" else 8) + N_SERVOS
+        n_back = N_SERVOS * (bus._status_overhead + block)
+    else:
+        n_out, n_back = 8, bus._status_overhead + block
+    return bus.line.wire_ms(n_out + n_back) + bus.options.timeout_margin_ms + 2.0
+
+
+def faulty_loop(protocol: str, kind: str | None, n_obs: int, delay_ms: float | None, **config):
+    """Robot loop under one fault at 5 % from connect on: observations that raised, rate."""
+    from dexhand.robots.bus.emulator_faults import FaultSpec
+    from dexhand.robots.bus.errors import BusError, ServoStatusError
+
+    if delay_ms is None:  # sized from a robot of the same config (it needs no port for that)
+        with tempfile.TemporaryDirectory() as tmp:
+            delay_ms = _late_delay_ms(_robot("/dev/null", Path(tmp), "probe", protocol, **config))
+    delay = delay_ms
+    faults = [FaultSpec(kind, rate=0.05, delay_ms=delay, bits=("overheat",))] if kind else []
+    with _Emulator(protocol, faults) as (port, cal_dir, robot_id):
+        robot = _robot(port, cal_dir, robot_id, protocol, **config)
+        try:
+            robot.connect()
+        except (BusError, ServoStatusError) as err:
+            return {"connect": f"{type(err).__name__}: {str(err)[:160]}"}
+        action = {f"{j}.pos": 0.0 for j in robot.hand.joint_names}
+        raised = 0
+        start = time.perf_counter()
+        for _ in range(n_obs):
+            try:
+                robot.get_observation()
+            except (BusError, ServoStatusError):
+                raised += 1
+            robot.send_action(action)
+        hz = n_obs / (time.perf_counter() - start)
+        robot.disconnect()
+    out = {"observations": n_obs, "raised": raised, "loop_hz": round(hz, 1)}
+    if kind == "late":
+        out["late_ms"] = round(delay, 1)
+    return out
+
+
 def run() -> dict:
     out: dict = {"servos": N_SERVOS, "seconds_per_measure": SECONDS, "rounds": ROUNDS}
-    with tempfile.TemporaryDirectory() as tmp:
-        for protocol in ("feetech-sts", "feetech-scs", "dynamixel"):
-            out[protocol] = bench_protocol(protocol, Path(tmp))
-    out["target"] = "overhead_pct < 20 for every protocol"
-    out["meets_target"] = all(
-        out[p]["overhead_pct"] < 20 for p in ("feetech-sts", "feetech-scs", "dynamixel")
-    )
+    for protocol in PROTOCOLS:
+        out[protocol] = robot_vs_plain(protocol)
+        out[protocol]["faults_5pct"] = {
+            kind or "none": faulty_loop(
+                protocol, kind, FAULT_OBS, None, timeout_margin_ms=MATRIX_MARGIN_MS
+            )
+            for kind in (None, *REPLY_FAULTS)
+        }
+    out["issue10_table"] = {
+        kind or "none": faulty_loop("feetech-sts", kind, 200, 80.0)
+        for kind in (None, "corrupt", "drop", "late", "truncate", "error_bits")
+    }
+    out["target"] = "robot_vs_plain >= 0.8 for every protocol"
+    out["meets_target"] = all(out[p]["robot_vs_plain"] >= 0.8 for p in PROTOCOLS)
     return out
 
 

@@ -19,7 +19,6 @@ from bus_fixtures import (  # noqa: F401
     emulator_factory,
     protocol,
     random_pose,
-    wait_for,
 )
 from lerobot.motors import Motor, MotorNormMode
 from lerobot.motors.feetech import FeetechMotorsBus
@@ -135,8 +134,7 @@ def test_late_reply_plain_lerobot_lies_checked_bus_does_not(emulator_factory):  
     # resync 5 ms: the late reply (80 ms) comes after the read gave up, as with lerobot's bus
     bus = checked_bus(emu, timeout_margin_ms=50, resync_ms=5, retries=0)
     got, truth = scenario(lambda: bus.read("Present_Position", "index_pip", normalize=False))
-    assert got == truth
-    assert bus.stats.stale_bytes > 0  # the late reply was seen and thrown away
+    assert got == truth  # the late reply was flushed (the kernel may drop it uncounted)
 
 
 def test_missing_motor_at_connect_lists_the_ids(emulator_factory, protocol):  # noqa: F811
@@ -214,7 +212,8 @@ def test_late_reply_of_a_failed_read_never_answers_the_next_one(emulator_factory
 
     A Present_Position read of motor 3 gives up before its reply (80 ms late) comes; the next
     read, of Goal_Position (also 2 bytes, from the same motor), is sent while that reply is
-    still on its way and sees it first. It must return the goal, not the stale position.
+    still on its way and sees it first; its own reply follows 5 ms later. It must return the
+    goal, not the stale position.
     """
     emu = emulator_factory("feetech-sts")
     bus = checked_bus(emu, timeout_margin_ms=50, resync_ms=5, retries=0)
@@ -224,7 +223,7 @@ def test_late_reply_of_a_failed_read_never_answers_the_next_one(emulator_factory
     emu.faults = [FaultSpec("late", rate=1.0, delay_ms=80, motor=3)]
     with pytest.raises(NoReplyError, match=r"motor 3 \(index_pip\)"):
         bus.read("Present_Position", "index_pip", normalize=False)
-    emu.faults = []
+    emu.faults = [FaultSpec("late", rate=1.0, delay_ms=5, motor=3)]
     assert bus.read("Goal_Position", "index_pip", normalize=False) == goal
     assert bus.stats.bad_replies >= 1  # the stale reply was seen as one too many
 
@@ -296,7 +295,7 @@ def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):  # 
     from dexhand.lerobot_ext import compat
 
     emu = emulator_factory("feetech-sts", seed=4)
-    bus = checked_bus(emu, timeout_margin_ms=20)
+    bus = checked_bus(emu, timeout_margin_ms=300)  # a wait for the timeout would show
     requests: list[list[int]] = []
     setup = compat.setup_sync_reader
     monkeypatch.setattr(
@@ -316,7 +315,10 @@ def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):  # 
                 emu.faults = []  # motor 9's next reply is healthy
 
         monkeypatch.setattr(emu, "_reply", reply_once)
+        t0 = time.monotonic()
         got = read_positions(bus, emu)
+        # Motor 10 answering in 9's turn tells at once that 9's reply is lost or broken.
+        assert time.monotonic() - t0 < 0.2, f"{kind}: waited for the timeout"
         assert got == {i: emu.present_ticks(i) for i in bus.ids}, kind
         assert requests == [list(range(1, 17)), [9]], f"{kind}: asked {requests}"
         monkeypatch.undo()
@@ -399,12 +401,13 @@ def test_status_error_at_connect_is_named_as_such(emulator_factory, protocol):  
 
 
 def test_disconnect_releases_the_port_when_torque_off_fails(emulator_factory, caplog):  # noqa: F811
-    """A servo that no longer answers: the others go limp, it gets a broadcast, the port closes."""
+    """The first servo's replies are lost: every other one still goes limp, the port closes."""
     emu = emulator_factory("feetech-sts")
     bus = checked_bus(emu, retries=1)
     bus.enable_torque()
-    emu.faults = [FaultSpec("drop", rate=1.0, motor=9)]
+    emu.faults = [FaultSpec("missing", motor=1)]  # deaf and mute: its torque stays on
     bus.disconnect()
     assert not bus.is_connected
-    assert wait_for(lambda: all(emu.register(i, "Torque_Enable") == 0 for i in range(1, 17)))
-    assert "torque off failed on ring_mcp_flex" in caplog.text
+    assert emu.register(1, "Torque_Enable") == 1
+    assert all(emu.register(i, "Torque_Enable") == 0 for i in range(2, 17))
+    assert "torque off failed on index_mcp_flex" in caplog.text

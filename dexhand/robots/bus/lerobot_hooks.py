@@ -1,8 +1,8 @@
 """lerobot's MotorsBus template methods (compat.BUS_OVERRIDES), through checked transactions.
 
-Also ``disconnect``, which always releases the port: torque off is tried motor by motor (then
-once more by broadcast for the ones that failed) and what failed is logged, where lerobot's
-stops at the first motor that does not answer and keeps the port open.
+Also ``disconnect``, which always releases the port: torque off is tried motor by motor and
+what failed is logged, where lerobot's stops at the first motor that does not answer and keeps
+the port open.
 """
 
 from __future__ import annotations
@@ -155,13 +155,6 @@ class LerobotHooksMixin(CheckedBusMixin):
                 return {"all motors": str(err)}
             except (BusError, ServoStatusError) as err:
                 failed[motor] = str(err)
-        if failed:  # one more chance: a broadcast needs no reply
-            addr, length = self._register_span("Torque_Enable")
-            ids = {self.motors[m].id: [0] * length for m in failed}
-            try:
-                self.sync_write_block(addr, length, ids)
-            except BusError as err:
-                logger.warning("broadcast torque off failed too: %s", err)
         return failed
 
     def _ping_model(self, motor_id: int) -> int:

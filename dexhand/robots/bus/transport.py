@@ -1,10 +1,11 @@
 """The serial line under the checked bus: wire time, reads to a deadline, drains, the lost port.
 
 Reads wait in ``select`` until bytes arrive or the transaction's deadline passes (the SDKs spin
-on non-blocking reads, which burns the CPU the servo emulator or other processes need). Every
-OS-level failure of the port, including ``termios.error`` (not an ``OSError``: raised by
-``tcflush``/``tcdrain`` on a port whose device is gone), becomes :class:`PortLostError` naming
-the port; once lost, every later call raises it at once, without touching the dead descriptor.
+on non-blocking reads for the whole timeout, which burns the CPU that the servo emulator or
+other processes need). Every OS-level failure of the port, including ``termios.error`` (not an
+``OSError``: raised by ``tcflush``/``tcdrain`` on a port whose device is gone), becomes
+:class:`PortLostError` naming the port; once lost, every later call raises it at once, without
+touching the dead descriptor.
 """
 
 from __future__ import annotations
@@ -76,21 +77,31 @@ class SerialLine:
         """Bytes received and not yet taken (buffered here or still in the OS)."""
         return len(self.buf) + self.handler.ser.in_waiting
 
-    def _read_available(self) -> int:
-        data = os.read(self._fd(), 4096)
-        if not data:  # readable but empty: the other end is gone
+    def _read_available(self, ready: bool = False) -> int:
+        """Take what the OS holds (0: nothing yet; a raw tty read does not block).
+
+        ``ready``: ``select`` said the port is readable, so no data means the device is gone.
+        """
+        try:
+            data = os.read(self._fd(), 4096)
+        except BlockingIOError:
+            data = b""
+        if not data and ready:
             raise OSError(5, "the port reports data but returns none (device gone)")
         self.buf += data
         return len(data)
 
     def wait(self, deadline: float) -> bool:
-        """Read what arrives until ``deadline``; False when nothing came by then."""
+        """Read what arrives until ``deadline``; False when nothing came by then.
+
+        Blocking in ``select`` (not polling, as the SDKs do): on a loaded 2-core host polling
+        for even 0.2 ms before blocking cost 25-45 % of the robot loop's rate, measured.
+        """
+        if self._read_available():
+            return True
         timeout = max(0.0, deadline - time.monotonic())
         ready, _, _ = select.select([self._fd()], [], [], timeout)
-        if not ready:
-            return False
-        self._read_available()
-        return True
+        return bool(ready) and self._read_available(ready=True) > 0
 
     def next_frame(self, parse: Parser, deadline: float) -> Frame | str | None:
         """The next frame ``parse`` finds (or its CORRUPT marker); None at the deadline."""
@@ -113,7 +124,7 @@ class SerialLine:
             ready, _, _ = select.select([self._fd()], [], [], min(quiet_s, end - now))
             if not ready:
                 break  # quiet for quiet_s
-            dropped += self._read_available()
+            dropped += self._read_available(ready=True)
             self.buf.clear()
         self.handler.ser.reset_input_buffer()
         return dropped
