@@ -102,6 +102,17 @@ class _TorchcodecFallbackFilter(logging.Filter):
         return "torchcodec" not in record.getMessage()
 
 
+def _tell_datasets_torchcodec_is_absent() -> None:
+    """Hugging Face ``datasets`` decides at its import whether torchcodec exists (config
+    ``TORCHCODEC_AVAILABLE``); left True it imports ``torchcodec.decoders`` when saving image
+    and video episodes, which fails once torchcodec is marked absent."""
+    try:
+        import datasets.config
+    except ImportError:
+        return
+    datasets.config.TORCHCODEC_AVAILABLE = False
+
+
 def choose_video_backend() -> str:
     """``"torchcodec"`` if it loads, else ``"pyav"``, decided once and quietly.
 
@@ -119,6 +130,7 @@ def choose_video_backend() -> str:
             for name in [m for m in sys.modules if m.split(".")[0] == "torchcodec"]:
                 del sys.modules[name]
             sys.modules["torchcodec"] = None  # type: ignore[assignment]  # import: absent
+            _tell_datasets_torchcodec_is_absent()
             backend = "pyav"
     logger = logging.getLogger("lerobot.utils.import_utils")
     if not any(isinstance(f, _TorchcodecFallbackFilter) for f in logger.filters):
