@@ -19,7 +19,7 @@ can read it without importing the simulator.
   must be grasped before the same turn. Success: its centre within ``GRASP_DRIFT_M`` of where
   it started for ``HOLD_STEPS`` steps after the turn. Which fingers reach it, how far they curl
   and where they press depend on its shape, size and place.
-* ``pinch_object``: a 10-25 mm ball is held out to the hand near one of three places, each
+* ``pinch_object``: a 10-25 mm cube is held out to the hand near one of three places, each
   calling for one finger (index, middle, ring); it is let go when the turn starts. Success, for
   ``HOLD_STEPS`` steps after the turn: within ``PINCH_DRIFT_M`` of where it was held, touched
   by the thumb and the called finger and by no other finger.
@@ -89,7 +89,7 @@ REGISTRY: dict[str, Task] = {
         ),
         Task(
             "pinch_object",
-            "Pinch the small ball between the thumb and the finger its place calls for, and hold "
+            "Pinch the small cube between the thumb and the finger its place calls for, and hold "
             "it while the hand turns over.",
             None,
             PINCH_DRIFT_M,

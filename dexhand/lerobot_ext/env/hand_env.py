@@ -35,6 +35,8 @@ from dexhand.robots.model.hand_config import load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import check_finite, safe_command, validate_options  # noqa: E402
 from dexhand.robots.sim.objects import (  # noqa: E402
+    GRASP_DENSITY,
+    PINCH_DENSITY,
     SHAPES,
     ObjectScene,
     SceneObject,
@@ -83,9 +85,11 @@ def decode_object(env_state: np.ndarray) -> SceneObject:
     (s0, s1), (z0, z1) = OBJECT_STATE_LAYOUT["object_shape"], OBJECT_STATE_LAYOUT["object_size"]
     t0, t1 = OBJECT_STATE_LAYOUT["object_task"]
     quat = v[q0:q1] / np.linalg.norm(v[q0:q1])
-    held = OBJECT_TASKS[int(np.argmax(v[t0:t1]))] == "pinch_object"
+    held = OBJECT_TASKS[int(np.argmax(v[t0:t1]))] == "pinch_object"  # a steel cube held out
     shape = SHAPES[int(np.argmax(v[s0:s1]))]
-    return SceneObject(shape, tuple(v[z0:z1]), tuple(v[p0:p1]), tuple(quat), held)
+    density = PINCH_DENSITY if held else GRASP_DENSITY
+    size, pos = tuple(map(float, v[z0:z1])), tuple(map(float, v[p0:p1]))
+    return SceneObject(shape, size, pos, tuple(map(float, quat)), held, None, density)
 
 
 def gym_id(task: str) -> str:

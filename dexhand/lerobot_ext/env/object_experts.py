@@ -8,9 +8,11 @@
   scene (the same physics, from the observed start) and performs the first that keeps the object
   within half the success drift through the turn. The approach is a pre-shape with the
   knuckles raised, then the close, so the fingers come down on the object instead of sweeping it.
-* ``pinch_object``: the thumb's and the called finger's end caps are put on opposite sides of
-  the ball, squeezing it by PINCH_PRESS_M each, their pads turned toward it (SLSQP, started
-  from the pinch task's pose of the finger the place is nearest to).
+* ``pinch_object``: the thumb's and the called finger's end caps are put on the two faces of the
+  cube across the place's pinch line, squeezing it by 1-3 mm each, near the middle of the faces,
+  their pads turned toward it (SLSQP from the pinch task's pose of the finger whose place is
+  nearest, and from poses around it); each pinch is rehearsed, also from slightly perturbed
+  starts, and the first that keeps the cube between the two (and no other finger) is used.
 
 Which finger, how far to curl and where to press all follow from the object: a fixed pose
 does not do (see :mod:`dexhand.lerobot_ext.env.baselines`).
@@ -18,6 +20,7 @@ does not do (see :mod:`dexhand.lerobot_ext.env.baselines`).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Iterator
 from functools import lru_cache
@@ -36,6 +39,7 @@ from dexhand.robots.sim.objects import (
     FLIP_START,
     FLIP_STEPS,
     LINK_RADIUS,
+    PINCH_AXES,
     PINCH_PLACES,
     ObjectScene,
     SceneObject,
@@ -50,7 +54,11 @@ from dexhand.robots.sim.sim_robot import HandSim
 PRE_STEPS = 15  # ramp from the start to the pre-shape ...
 CLOSE_STEPS = 15  # ... then to the grasp: closed by tick 30, before the turn (45)
 PINCH_RAMP_STEPS = 25
-PINCH_PRESS_M = 0.002
+PINCH_PRESSES = (0.002, 0.001, 0.003)  # squeeze per side (m), tried in turn
+PINCH_STARTS = 12
+PINCH_VARIANTS = 2  # extra rehearsals of a pinch from perturbed starts ...
+VARIANT_POS_M = 0.0003  # ... the cube moved up to this, the joints up to 0.2 degrees
+PINCH_ON_FACE = 0.5  # a cap presses within this fraction of the half-width of its face's centre
 STEP_LIMIT_DEG = 20.0  # the env's default safety step (rehearsals use the same)
 # Finger joint grid (degrees: mcp_flex, mcp_abd, pip, dip), kept 10 degrees off the flexion
 # limits: a joint pressed against its limit stops short of the planned contact.
@@ -244,11 +252,12 @@ def nearest_pinch_finger(pos: np.ndarray) -> str:
 
 
 def pinch_object_poses(
-    hand: HandConfig, obj: SceneObject, finger: str | None = None, starts: int = 7
+    hand: HandConfig, obj: SceneObject, finger: str | None = None, starts: int = PINCH_STARTS
 ) -> Iterator[np.ndarray]:
-    """Joint angles (degrees) that pinch the ball ``obj`` between the thumb and ``finger``
+    """Joint angles (degrees) that pinch the cube ``obj`` between the thumb and ``finger``
     (default: the finger its place calls for), other fingers open: one per start that
-    converges (the pinch task's pose, then random starts around it)."""
+    converges. Start k: squeeze PINCH_PRESSES[k % n], kept near the pinch task's pose (k = 0)
+    or near a random pose around it, so that the solutions differ."""
     finger = finger or nearest_pinch_finger(np.asarray(obj.pos))
     names = [c.name for c in hand.chains]
     fi, ti = names.index(finger), names.index("thumb")
@@ -259,37 +268,56 @@ def pinch_object_poses(
     lo = np.concatenate([hand.lower[4 * fi : 4 * fi + 4], hand.lower[4 * ti : 4 * ti + 4]]) + margin
     hi = np.concatenate([hand.upper[4 * fi : 4 * fi + 4], hand.upper[4 * ti : 4 * ti + 4]]) - margin
     centre = np.asarray(obj.pos)
-    gap = obj.size[0] + 2 * LINK_RADIUS - 2 * PINCH_PRESS_M  # cap centre to cap centre
+    rest = q0.copy()  # the pose the solution is kept near (varied per start)
+    # The pinch line: the cube's face normal nearest the place's thumb-to-finger direction.
+    axes = quat_matrix(np.asarray(obj.quat)).T
+    nominal = np.asarray(PINCH_AXES[finger])
+    best = int(np.argmax(np.abs(axes @ nominal)))
+    line = axes[best] * np.sign(axes[best] @ nominal)
+    reach = 0.0
 
     def caps(x: np.ndarray):
         return (*_end_cap(kf, x[:4]), *_end_cap(kt, x[4:]))
 
     def cost(x: np.ndarray) -> float:
         cf, uf, ct, ut = caps(x)
-        line = (cf - ct) / np.linalg.norm(cf - ct)
-        # Pads facing each other across the ball, near the pinch task's pose.
+        # Pads facing each other across the cube, near the pinch task's pose.
         return (
-            0.05 * float(np.sum((x - q0) ** 2)) + (1 + uf @ ut) + 0.5 * (2 + uf @ line - ut @ line)
+            0.05 * float(np.sum((x - rest) ** 2))
+            + (1 + uf @ ut)
+            + 0.5 * (2 + uf @ line - ut @ line)
         )
 
     def meet(x: np.ndarray) -> np.ndarray:
+        """The caps on the two faces across the line, pressed in by the squeeze (0: met)."""
         cf, _, ct, _ = caps(x)
-        return np.concatenate(
-            [((cf + ct) / 2 - centre) * 100, [(np.linalg.norm(cf - ct) - gap) * 100]]
-        )
+        return np.array([(cf - centre) @ line - reach, (centre - ct) @ line - reach]) * 100
+
+    lateral = PINCH_ON_FACE * obj.size[0] / 2
+
+    def on_faces(x: np.ndarray) -> np.ndarray:
+        """>= 0 where both caps press within ``lateral`` of their face's centre."""
+        cf, _, ct, _ = caps(x)
+        off = [v - (v @ line) * line for v in (cf - centre, ct - centre)]
+        return (lateral**2 - np.array([o @ o for o in off])) * 1e4
 
     rng = np.random.default_rng(0)
     bounds = list(zip(lo, hi, strict=True))
-    for x0 in [q0, *(q0 + rng.uniform(-0.3, 0.3, 8) for _ in range(starts - 1))]:
+    constraints = [{"type": "eq", "fun": meet}, {"type": "ineq", "fun": on_faces}]
+    for k in range(starts):
+        rest = q0 if k == 0 else np.clip(q0 + rng.uniform(-0.4, 0.4, 8), lo, hi)
+        press = PINCH_PRESSES[k % len(PINCH_PRESSES)]
+        reach = obj.size[0] / 2 + LINK_RADIUS - press  # centre to cap centre
+        x0 = rest
         res = minimize(
             cost,
             np.clip(x0, lo, hi),
             bounds=bounds,
             method="SLSQP",
-            constraints=[{"type": "eq", "fun": meet}],
+            constraints=constraints,
             options={"maxiter": 300},
         )
-        if np.abs(meet(res.x)).max() < 0.05:  # within 0.5 mm
+        if np.abs(meet(res.x)).max() < 0.05 and on_faces(res.x).min() > -1e-3:  # 0.5 mm
             q = np.zeros(len(hand.joint_names))
             q[4 * fi : 4 * fi + 4], q[4 * ti : 4 * ti + 4] = res.x[:4], res.x[4:]
             yield np.degrees(q)
@@ -341,14 +369,26 @@ class ObjectExpert:
                 for p, g in grasp_candidates(self.hand, obj)
             )
             pinch = None
+        # A pinch is rehearsed also from slightly different starts (the observation is rounded
+        # to float32, and a squeezed cube's fate is sensitive to it): the worst case counts.
+        rng = np.random.default_rng(0)
+        variants = [(start_deg, obj)]
+        for _ in range(PINCH_VARIANTS if pinch else 0):
+            jitter = np.asarray(obj.pos) + rng.uniform(-1.0, 1.0, 3) * VARIANT_POS_M
+            moved = dataclasses.replace(obj, pos=tuple(float(v) for v in jitter))
+            variants.append((start_deg + rng.uniform(-1.0, 1.0, start_deg.shape) * 0.2, moved))
         best, best_drift = None, np.inf
         for plan in plans:
-            drift = self._rehearsal.drift(start_deg, obj, plan, pinch)
+            drift = 0.0
+            for start, seen in variants:
+                drift = max(drift, self._rehearsal.drift(start, seen, plan, pinch))
+                if drift > self.drift_goal:
+                    break
             if best is None or drift < best_drift:
                 best, best_drift = plan, drift
             if drift <= self.drift_goal:
                 break
-        if best is None:  # no pose reaches the ball: stay open (the episode fails)
+        if best is None:  # no pose reaches the cube: stay open (the episode fails)
             best = np.repeat(start_deg[None], n_steps, axis=0)
         return best
 

@@ -5,13 +5,13 @@ that both build the same scene, draw the same object for the same seed and run t
 episode schedule (the hand turns over, the object is let go) on the same physics.
 
 * :func:`sample_object`: the object of one episode (shape, size, place) from a seed;
-* :func:`add_object`: the scene's one free ``object`` body, a geom per shape, and the weld that
-  holds a ``pinch_object`` object out to the hand until it is let go;
+* :func:`add_object`: the scene's one free ``object`` body, a geom per shape, and the weld (to a
+  mocap holder) that holds a ``pinch_object`` cube out to the hand until it is let go;
 * :class:`ObjectScene`: puts a drawn object in a running simulation and applies the schedule.
 
-The object body carries one geom per shape; an episode enables one of them and sets its size,
-the body's mass and inertia (density 300 kg/m^3), so re-randomising needs no recompilation and
-the renderers (built for one model) keep working.
+The object body carries one geom per shape (compiled at the largest size); an episode enables
+one of them and sets its size, the body's mass and inertia (from the object's density), so
+re-randomising needs no recompilation and the renderers (built for one model) keep working.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 
 OBJECT = "object"  # body, free joint and weld name
 SHAPES = ("cube", "sphere", "cylinder")  # order of the env state's shape one-hot
-DENSITY = 300.0  # kg/m^3, like the hold_cube cube
+GRASP_DENSITY = 300.0  # kg/m^3, like the hold_cube cube
+PINCH_DENSITY = 7800.0  # a steel cube (8-120 g): a gram-light one is flicked away by the squeeze
 PALM_FACE_X = 0.012  # the palm box's face (12 mm half-thick), palm frame
 PALM_HALF_Y = 0.058  # palm box half-width
 PALM_Z = (0.0, 0.095)  # wrist edge, finger-root edge
@@ -52,6 +53,7 @@ class SceneObject:
     quat: tuple[float, float, float, float]
     held: bool = False  # True: welded in place (held out to the hand) until RELEASE
     finger: str | None = None  # pinch_object: the finger its place calls for
+    density: float = GRASP_DENSITY  # kg/m^3
 
 
 def turn_gravity(fraction: float) -> np.ndarray:
@@ -73,6 +75,17 @@ def _quat_about_x(angle: float) -> np.ndarray:
     return np.array([np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0])
 
 
+def _quat_x_to(v: np.ndarray) -> np.ndarray:
+    """The shortest rotation taking the x axis to the direction ``v``."""
+    v = np.asarray(v, dtype=float) / np.linalg.norm(v)
+    axis = np.cross([1.0, 0.0, 0.0], v)
+    s, c = np.linalg.norm(axis), v[0]
+    if s < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 0.0, 0.0, 1.0])
+    half = np.arctan2(s, c) / 2
+    return np.concatenate([[np.cos(half)], np.sin(half) * axis / s])
+
+
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = np.zeros(4)
     mujoco.mju_mulQuat(out, a, b)
@@ -83,20 +96,29 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # palm normal), a sphere diameter, or a cylinder lying on the palm (diameter, length) whose axis
 # points anywhere in the palm plane; the centre anywhere that keeps the footprint on the palm and
 # clear of the open hand (the thumb's base stands out of the palm near the wrist) by
-# PLACE_MARGIN. pinch_object: a 10-25 mm ball held out within PINCH_BOX of the place where the
-# thumb meets the finger the place calls for (PINCH_PLACES: near the midpoints of the fingertips
-# of the pinch tasks' poses, moved toward the palm where the far side is out of reach; the
-# finger's boxes are 10 mm or more apart, so the place names the finger).
+# PLACE_MARGIN. pinch_object: a 10-25 mm steel cube held out within PINCH_BOX of the place where
+# the thumb meets the finger the place calls for (PINCH_PLACES: the middle's near its pinch
+# task's pose; the index's and ring's where this hand's thumb meets them side-on, as their
+# fingertip-to-fingertip poses drop a squeezed cube; the boxes are 10 mm or more apart, so the
+# place names the finger), two faces across that pinch's line (PINCH_AXES), any roll.
 GRASP_SIZE = (0.030, 0.060)
 CYLINDER_LENGTH = (0.040, 0.060)
 PLACE_MARGIN = 0.006
+GRASP_BANDS = ((-0.058, -0.015), (-0.015, 0.015), (0.015, 0.058))  # ring side, middle, index side
 PINCH_SIZE = (0.010, 0.025)
 PINCH_PLACES = {
-    "index": (0.102, 0.046, 0.145),
+    "index": (0.088, 0.044, 0.124),
     "middle": (0.118, 0.066, 0.030),
-    "ring": (0.090, 0.072, 0.148),
+    "ring": (0.086, 0.070, 0.140),
 }
 PINCH_BOX = 0.008
+# Thumb-to-finger direction of the pinch at each place (the end caps' line of the expert's pinch
+# of a 17 mm object there): the held cube turns two faces across it.
+PINCH_AXES = {
+    "index": (0.543, -0.828, 0.136),
+    "middle": (0.502, -0.677, 0.538),
+    "ring": (0.759, -0.511, 0.402),
+}
 
 
 def sample_object(kind: str, seed: int) -> SceneObject:
@@ -107,25 +129,39 @@ def sample_object(kind: str, seed: int) -> SceneObject:
     PLACE_MARGIN (the thumb's fixed base stands out of the palm near the wrist)."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0B1EC7]))
     if kind == "grasp":
-        for _ in range(1000):
-            obj = _draw_grasp(rng)
-            if _clearance(obj, open_hand_points()) >= PLACE_MARGIN:
-                return obj
+        # Shape, then size and lateral band (uniform), then turn and place until it fits;
+        # a size and band with no room (a large object beside the thumb's base; a cube over
+        # about 50 mm anywhere) are redrawn. So the places the thumb's base leaves free (near
+        # the finger roots on its side) come up as often as the open side of the palm, and
+        # sizes stay spread: no one cage covers most episodes.
+        shape = SHAPES[int(rng.integers(len(SHAPES)))]
+        for _ in range(100):
+            d = float(rng.uniform(*GRASP_SIZE))
+            length = float(rng.uniform(*CYLINDER_LENGTH))
+            band = GRASP_BANDS[int(rng.integers(len(GRASP_BANDS)))]
+            for _ in range(200):
+                obj = _draw_grasp(rng, shape, d, length, band)
+                if obj is not None and _clearance(obj, open_hand_points()) >= PLACE_MARGIN:
+                    return obj
         raise RuntimeError("no grasp object placement clears the hand")  # pragma: no cover
     if kind == "pinch":
         finger = tuple(PINCH_PLACES)[int(rng.integers(len(PINCH_PLACES)))]
         pos = np.asarray(PINCH_PLACES[finger]) + rng.uniform(-PINCH_BOX, PINCH_BOX, 3)
         d = float(rng.uniform(*PINCH_SIZE))
-        quat = (1.0, 0.0, 0.0, 0.0)
-        return SceneObject("sphere", (d, d, d), tuple(float(v) for v in pos), quat, True, finger)
+        # Two faces across the thumb-to-finger line, any roll about it.
+        axis = np.asarray(PINCH_AXES[finger])
+        quat = _quat_mul(_quat_x_to(axis), _quat_about_x(rng.uniform(0.0, np.pi / 2)))
+        place, q = tuple(float(v) for v in pos), tuple(float(v) for v in quat)
+        return SceneObject("cube", (d, d, d), place, q, True, finger, PINCH_DENSITY)
     raise ValueError(f"object kind must be 'grasp' or 'pinch', got {kind!r}")
 
 
-def _draw_grasp(rng: np.random.Generator) -> SceneObject:
-    shape = SHAPES[int(rng.integers(len(SHAPES)))]
-    d = float(rng.uniform(*GRASP_SIZE))
+def _draw_grasp(
+    rng: np.random.Generator, shape: str, d: float, length: float, band: tuple[float, float]
+) -> SceneObject | None:
+    """One draw of turn and place; None where it does not fit on the palm that way."""
     if shape == "cylinder":
-        size = (d, d, float(rng.uniform(*CYLINDER_LENGTH)))
+        size = (d, d, length)
         # Lying down: the body's z (the axis) turned into the palm plane, then about x.
         lie = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])  # z -> -y
         quat = _quat_mul(_quat_about_x(rng.uniform(0.0, np.pi)), lie)
@@ -138,7 +174,10 @@ def _draw_grasp(rng: np.random.Generator) -> SceneObject:
     half_y, half_z = _footprint(size, quat)
     y_max = PALM_HALF_Y - half_y - PLACE_MARGIN
     z_lo, z_hi = PALM_Z[0] + half_z + PLACE_MARGIN, PALM_Z[1] - half_z - PLACE_MARGIN
-    y = float(rng.uniform(-y_max, y_max))
+    y_lo, y_hi = max(-y_max, band[0]), min(y_max, band[1])
+    if y_hi <= y_lo or z_hi <= z_lo:
+        return None
+    y = float(rng.uniform(y_lo, y_hi))
     z = float(rng.uniform(z_lo, z_hi))
     x = PALM_FACE_X + d / 2 + 0.0005  # resting on the palm (0.5 mm drop)
     return SceneObject(shape, size, (x, y, z), tuple(float(v) for v in quat))
@@ -153,6 +192,7 @@ def _footprint(size: tuple[float, float, float], quat: np.ndarray) -> tuple[floa
 
 
 HOLDER = "object_holder"  # the mocap body the weld holds a held object to
+MAX_HALF = max(GRASP_SIZE[1], CYLINDER_LENGTH[1], PINCH_SIZE[1]) / 2
 
 
 def add_object(spec: mujoco.MjSpec) -> None:
@@ -168,8 +208,10 @@ def add_object(spec: mujoco.MjSpec) -> None:
         body.add_geom(
             name=f"{OBJECT}_{shape}",
             type=gtype,
-            size=[0.02, 0.02, 0.02],
-            density=DENSITY,
+            # Compiled at the largest size: MuJoCo's bounding volumes (bvh_aabb) are fixed at
+            # compile time, so a geom grown past them would be found in contact too late.
+            size=[MAX_HALF] * 3,
+            density=GRASP_DENSITY,
             rgba=list(COLORS[shape]),
             contype=1,
             conaffinity=1,
@@ -190,18 +232,18 @@ def add_object(spec: mujoco.MjSpec) -> None:
     )
 
 
-def _mass_inertia(shape: str, size: tuple[float, float, float]) -> tuple[float, np.ndarray]:
-    """Mass (kg) and principal inertia (kg m^2) of a solid of DENSITY, axes of the body."""
-    a, b, c = size
+def _mass_inertia(obj: SceneObject) -> tuple[float, np.ndarray]:
+    """Mass (kg) and principal inertia (kg m^2) of the solid ``obj``, axes of the body."""
+    shape, (a, b, c), density = obj.shape, obj.size, obj.density
     if shape == "cube":
-        m = DENSITY * a * b * c
+        m = density * a * b * c
         return m, m / 12 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
     if shape == "sphere":
         r = a / 2
-        m = DENSITY * 4 / 3 * np.pi * r**3
+        m = density * 4 / 3 * np.pi * r**3
         return m, np.full(3, 0.4 * m * r * r)
     r, length = a / 2, c
-    m = DENSITY * np.pi * r * r * length
+    m = density * np.pi * r * r * length
     side = m * (3 * r * r + length * length) / 12
     return m, np.array([side, side, 0.5 * m * r * r])
 
@@ -225,6 +267,7 @@ class ObjectScene:
                 self._chain_of[g] = name
         self.current: SceneObject | None = None
         self.start = np.zeros(3)
+        self._scratch = mujoco.MjData(model)
 
     def place(self, obj: SceneObject) -> None:
         """Put ``obj`` in the scene at rest (after the hand's reset; runs mj_forward)."""
@@ -244,11 +287,15 @@ class ObjectScene:
                 m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
             m.geom_contype[g] = m.geom_conaffinity[g] = 1 if on else 0
             m.geom_rgba[g, 3] = 1.0 if on else 0.0
-        mass, inertia = _mass_inertia(obj.shape, obj.size)
+        mass, inertia = _mass_inertia(obj)
         m.body_mass[self.body] = mass
         m.body_inertia[self.body] = inertia
         m.body_ipos[self.body] = 0.0
         m.body_iquat[self.body] = [1.0, 0.0, 0.0, 0.0]
+        # The constants derived from masses (subtree masses, inverse weights) at qpos0: without
+        # this the object would move as if it had the compiled (largest) mass. It computes on
+        # scratch data (it would put the hand back at qpos0).
+        mujoco.mj_setConst(m, self._scratch)
         d.qpos[self.qadr : self.qadr + 3] = obj.pos
         d.qpos[self.qadr + 3 : self.qadr + 7] = obj.quat
         d.qvel[self.dadr : self.dadr + 6] = 0.0
