@@ -7,9 +7,9 @@ handedness corrected for mirroring), ``ms_per_frame`` (tracking time), ``capture
 ``timestamps`` and ``detection_rate``. On Ctrl-C the frames processed so far are written.
 
 A video that ends before the frame count its container declares (a file cut short, a damaged
-stream; more than 1 % short, as some containers only estimate the count) is an error (exit 2): the frames read are written, ``frames_expected`` and
-``undecoded_frames`` say how many are missing, and the message says so, instead of reporting
-success on the part that could be read.
+stream; more than 1 % short, as some containers only estimate the count) is an error (exit 2):
+the frames read are written, ``frames_expected`` and ``undecoded_frames`` say how many are
+missing, and the message says so, instead of reporting success on the part that could be read.
 """
 
 from __future__ import annotations
