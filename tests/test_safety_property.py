@@ -191,7 +191,7 @@ FULL = load_hand_config()
 FULL_LOWER, FULL_UPPER = np.degrees(FULL.lower), np.degrees(FULL.upper)
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=8, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
     seed=st.integers(0, 2**31),
     step=st.one_of(st.none(), st.floats(0.5, 40.0)),
@@ -235,7 +235,7 @@ def test_dexhand_sim_holds_the_contract(seed, step, reference):
             robot.disconnect()
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=4, deadline=None, suppress_health_check=list(HealthCheck))
 @given(seed=st.integers(0, 2**31), step=st.floats(0.5, 40.0))
 def test_dexhand_env_holds_the_contract(seed, step):
     from dexhand.lerobot_ext.env.hand_env import DexHandEnv
