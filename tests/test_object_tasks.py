@@ -187,6 +187,28 @@ def test_scene_is_seeded_and_redrawn_every_episode(envs, task):
     assert len({tuple(np.round(p, 6)) for p in places}) == 40  # every episode its own
 
 
+def test_objects_rest_on_the_palm_and_fall_freely(envs):
+    """Any size rests on the palm face (x = 12 mm) without sinking in, and a let-go cube falls
+    at g: the physics follows each episode's size and mass."""
+    env = envs["grasp_hold"]
+    sizes = []
+    for seed in range(30):
+        env.reset(seed=seed)
+        for _ in range(10):
+            env.sim.tick()
+        x = env.objects.pose()[0][0]
+        sizes.append(env.scene_object.size[0])
+        assert abs(x - (0.012 + sizes[-1] / 2)) < 0.001
+    assert max(sizes) > 0.05  # large ones among them
+    env = envs["pinch_object"]
+    env.reset(seed=0)
+    env.objects.apply_schedule(45)  # let go, palm up: gravity -x
+    v0 = env.sim.data.qvel[env.objects.dadr]
+    env.sim.tick()  # one 1/30 s tick, nothing touching the cube
+    dv = env.sim.data.qvel[env.objects.dadr] - v0
+    assert dv == pytest.approx(-9.81 / 30, rel=0.02)
+
+
 def test_pixels_show_the_object():
     env = DexHandEnv("grasp_hold", obs_type="pixels_agent_pos", init_noise_deg=0.0)
     imgs = [env.reset(seed=s)[0]["pixels"]["front"].astype(int) for s in (0, 1)]

@@ -208,8 +208,9 @@ def add_object(spec: mujoco.MjSpec) -> None:
         body.add_geom(
             name=f"{OBJECT}_{shape}",
             type=gtype,
-            # Compiled at the largest size: MuJoCo's bounding volumes (bvh_aabb) are fixed at
-            # compile time, so a geom grown past them would be found in contact too late.
+            # Compiled at the largest size: MuJoCo's compile-time bounding volumes then cover
+            # every episode's size (grown past them, a geom sank up to 10 mm into the palm
+            # before place() also ran mj_setConst; kept as the margin that does not rely on it).
             size=[MAX_HALF] * 3,
             density=GRASP_DENSITY,
             rgba=list(COLORS[shape]),
