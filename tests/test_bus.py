@@ -228,6 +228,21 @@ def test_late_reply_of_a_failed_read_never_answers_the_next_one(emulator_factory
     assert bus.stats.bad_replies >= 1  # the stale reply was seen as one too many
 
 
+def test_a_servo_that_keeps_answering_late_is_waited_for(emulator_factory):  # noqa: F811
+    """Replies 5 margins late: each late window is twice the last, so the third catches one.
+
+    Margin 20 ms (late windows 10, 20, 40 ms): the first reply arrives at 100 ms, inside the
+    third window (about 70-110 ms); with windows of a constant 10 ms the three attempts would
+    all be over by about 90 ms.
+    """
+    emu = emulator_factory("feetech-sts")
+    bus = checked_bus(emu, timeout_margin_ms=20, retries=2)
+    emu.set_joint_angles_deg(np.full(16, 25.0))
+    emu.faults = [FaultSpec("late", rate=1.0, delay_ms=100, motor=3)]
+    assert bus.read("Present_Position", "index_pip", normalize=False) == emu.present_ticks(3)
+    assert bus.stats.per_motor[3].timeouts >= 2
+
+
 def _frame_stream(dynamixel: bool) -> tuple[bytes, list[tuple[int, int, bytes]]]:
     """Status packets with one corrupted, one cut in half and some junk among intact ones."""
     from dexhand.robots.bus.emulator_packets import status_packet

@@ -479,7 +479,7 @@ def test_persistent_fault_names_the_servo_then_reads_recover(
     # A servo whose every reply is late (beyond the timeout) is slow, not broken: its late
     # replies to this transaction's requests are taken.
     emu.set_joint_angles_deg(random_pose(robot.hand, rng))
-    emu.faults = [FaultSpec("late", rate=1.0, motor=9, delay_ms=late_delay_ms(robot) + 8)]
+    emu.faults = [FaultSpec("late", rate=1.0, motor=9, delay_ms=late_delay_ms(robot) + 4)]
     before = robot.bus.stats.per_motor.get(9, MotorErrors()).timeouts
     obs = robot.get_observation()
     assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 1.01 * tick_deg(emu)

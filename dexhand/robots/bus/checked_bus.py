@@ -7,19 +7,18 @@ only the transaction methods (``ping``, ``_read``, ``_write``, ``_sync_read``, `
 with checked ones:
 
 * each reply must pass its checksum/CRC, come from a motor asked, carry exactly the number of
-  bytes asked for, and arrive in the order asked; a reply from a motor not asked (or asked and
-  already answered) means the line is out of step, and then nothing of that attempt is kept;
-* a transaction runs in rounds: the verified replies of a round are kept and the next round
-  re-asks only the motors that failed (a smaller sync read), so one bad reply out of 16 costs
-  one short re-ask, not the whole read; each motor has ``1 + retries`` attempts of its own;
-* a round waits for its replies until the wire time of the transaction (baud rate, bytes out
-  and bytes expected back) plus ``timeout_margin_ms``, not a fixed 50 ms;
-* after a round that timed out or fell out of step the line is "dirty": the next round first
-  drains it until it has been quiet for ``resync_ms``, and then accepts its replies only if no
-  further bytes follow them (late bytes of the timed-out request would);
-* a status error is re-checked on the next attempt (transient flags pass, persistent ones
+  bytes asked for, and arrive in the order asked (framing: :mod:`dexhand.robots.bus.frames`);
+* a transaction keeps its verified replies and re-asks only the motors that failed (a smaller
+  sync read), so one bad reply out of 16 costs one short re-ask, not the whole read; each motor
+  has ``1 + retries`` attempts of its own (:mod:`dexhand.robots.bus.exchange`);
+* a reply is waited for during the wire time of the transaction (baud rate, bytes out and
+  bytes expected back) plus ``timeout_margin_ms``, not a fixed 50 ms; a late reply to the same
+  transaction is still taken;
+* replies are counted per motor: after a failed transaction its late replies may still come,
+  and one reply too many means the line is out of step (SPEC §5), so the read starts over;
+* a status error is checked again on the next attempt (transient flags pass, persistent ones
   raise, by name: Feetech error byte, Dynamixel Hardware_Error_Status);
-* every failure counts per motor in ``BusStats.per_motor``;
+* every failed attempt counts per motor in ``BusStats.per_motor``;
 * the Feetech SDK's module-global byte order is re-asserted before every transaction, so buses
   of different protocols can live in one process; bytes are encoded here with an explicit order.
 
@@ -54,7 +53,9 @@ class BusOptions:
     # latency timer is 16 ms; 1-2 ms for CH34x or latency_timer=1) and servo return delays.
     timeout_margin_ms: float = 20.0
     retries: int = 5  # extra attempts per motor after a failed reply
-    resync_ms: float | None = None  # quiet time that ends a drain (default: the margin)
+    # Quiet time that ends a late window or a drain (default: half the margin); it doubles
+    # after each late window that ends with replies still missing in the same transaction.
+    resync_ms: float | None = None
     guard_ms: float = 1.0  # quiet time required after the replies while the line is suspect
     on_servo_error: str = "raise"  # "raise" | "warn"
 
@@ -72,7 +73,7 @@ class BusOptions:
 
     @property
     def resync_s(self) -> float:
-        return (self.timeout_margin_ms if self.resync_ms is None else self.resync_ms) / 1000.0
+        return (self.timeout_margin_ms / 2 if self.resync_ms is None else self.resync_ms) / 1000.0
 
 
 @dataclass

@@ -8,8 +8,10 @@ each motor has answered with a verified reply or used up its ``1 + retries`` att
   from a motor further down the list means the ones before it stayed silent;
 * verified replies are kept: the next round re-asks only the motors that failed;
 * after the deadline the round keeps listening while replies still arrive (a *late window*
-  that ends after ``resync_ms`` of silence): a late reply to a request of this exchange is as
-  good as a prompt one (same registers, asked after the exchange began);
+  that ends after ``resync_ms`` of silence, twice as long after each window that ended with
+  replies missing, up to 16 times): a late reply to a request of this exchange is as good as a
+  prompt one (same registers, asked after the exchange began), and a servo that keeps answering
+  late is not asked again while its answer may still be on the wire;
 * every reply is counted against the replies owed per motor: a reply from a motor not asked,
   one too many, or one of the wrong size means bytes of an earlier transaction are on the
   line; then everything this exchange received is dropped, the line drained, and the
@@ -33,6 +35,7 @@ from dexhand.robots.bus.errors import AttemptFailed, BadReplyError, NoReplyError
 from dexhand.robots.bus.frames import CORRUPT
 
 Reply = tuple[int, bytes]  # (error byte, data)
+MAX_PATIENCE = 16  # the longest late window, in resync_ms
 
 
 class OutOfStep(Exception):
@@ -63,6 +66,7 @@ class Exchange:
         self.owed = dict.fromkeys(self.ids, 0)  # replies asked for and not seen yet
         self.foreign = bus._suspect  # late replies of an earlier transaction may still come
         self._charged: set[int] = set()
+        self._patience = 1  # the late window, in resync_ms
 
     # -- the rounds ------------------------------------------------------------------------------
     def run(self) -> dict[int, Reply]:
@@ -139,6 +143,7 @@ class Exchange:
         queue = list(pending)
         self._charged = set()
         if not (self._collect(queue, deadline, in_step) or self._collect(queue, None, in_step)):
+            self._patience = min(2 * self._patience, MAX_PATIENCE)
             return  # waited out: the motors left are asked again
         guard = bus.options.guard_ms / 1000.0
         if self.foreign:  # an earlier transaction's reply would pass for one of these
@@ -153,7 +158,7 @@ class Exchange:
         """
         bus = self.bus
         late = deadline is None
-        quiet = bus.options.resync_s
+        quiet = bus.options.resync_s * self._patience
         if deadline is None:
             deadline = time.monotonic() + quiet
         corrupt = False  # a corrupted frame since the last good one
