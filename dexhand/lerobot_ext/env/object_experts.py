@@ -1,5 +1,7 @@
 """Scripted experts of the object tasks: they read the object from the observation and plan.
 
+Reason for the length (about 400 lines): both experts share the rehearsal in a private scene.
+
 * ``grasp_hold``: each finger's pose is picked from a joint grid by the geometry of the object
   as observed (shape, size, pose: signed distances from the finger's capsules): the finger that
   can reach the object presses on its upper side by a few millimetres, fingers that cannot stay
