@@ -66,8 +66,13 @@ def robot_factory(tmp_path: Path):
         if robot.is_connected:
             try:
                 robot.disconnect()
-            except Exception:  # a lost port (tests of issue 10): at least release the fd
+            except Exception:  # whatever the test left behind: at least release the fd
                 robot.bus.port_handler.closePort()
+
+
+def positions(obs: dict, robot) -> np.ndarray:
+    """The joint positions of an observation, in the hand's joint order."""
+    return np.array([obs[f"{j}.pos"] for j in robot.hand.joint_names])
 
 
 def tick_deg(emu: ServoEmulator) -> float:

@@ -426,3 +426,26 @@ def test_disconnect_releases_the_port_when_torque_off_fails(emulator_factory, ca
     assert emu.register(1, "Torque_Enable") == 1
     assert all(emu.register(i, "Torque_Enable") == 0 for i in range(2, 17))
     assert "torque off failed on index_mcp_flex" in caplog.text
+
+
+def test_writes_wait_while_the_port_takes_no_bytes(emulator_factory):  # noqa: F811
+    """Goal writes faster than the servos read them fill the OS buffer: wait, do not fail."""
+    import threading
+
+    emu = emulator_factory("feetech-sts")
+    bus = checked_bus(emu)
+    held = threading.Event()
+
+    def stall() -> None:  # the emulator stops reading after its next chunk, for 0.3 s
+        with emu._lock:
+            held.set()
+            time.sleep(0.3)
+
+    threading.Thread(target=stall).start()
+    held.wait()
+    t0 = time.monotonic()
+    for k in range(800):  # 800 x 56 bytes: twice what the pty holds (20 KB here)
+        bus.write_goal_ticks({i: 1000 + k for i in bus.ids})
+    assert time.monotonic() - t0 > 0.1  # the writes did have to wait
+    read_positions(bus, emu)  # replies come after the writes were handled
+    assert all(emu.register(i, "Goal_Position") == 1799 for i in bus.ids)

@@ -125,11 +125,10 @@ class CheckedBusMixin:
         self._suspect = False  # replies of an earlier transaction may still arrive
         self.line = SerialLine(self.port_handler, self.port)
         self._tx_bytes = 0
-        write = self.port_handler.writePort
 
         def write_port(packet: list[int]) -> int:  # the wire time of a request needs its size
             self._tx_bytes = len(packet)
-            return write(packet)
+            return self.line.write(packet)
 
         self.port_handler.writePort = write_port
 

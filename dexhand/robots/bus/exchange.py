@@ -102,25 +102,28 @@ class Exchange:
         raise BadReplyError(f"{self.what}: the line kept falling out of step ({max_rounds} rounds)")
 
     def _start(self, drain: bool) -> None:
+        """Flush the line; drain it (wait for quiet) when replies of earlier requests may come."""
         bus = self.bus
         bus._assert_byte_order()
-        if drain:
-            quiet = bus.options.resync_s
+        if drain or self.foreign:
+            quiet = bus.options.resync_s * self._patience
             bus.stats.stale_bytes += bus.line.drain(quiet, 4 * quiet)
         else:
-            if self.foreign:
-                bus.stats.stale_bytes += bus.line.pending()
             bus.line.flush()
         bus.port_handler.is_using = False
 
     def _restart(self, reason: str) -> None:
-        """Unexplained bytes: nothing received so far can be trusted."""
+        """Unexplained bytes: nothing received so far can be trusted; what is owed still is.
+
+        The line gets more time to fall quiet each time (a line this busy is congested: asking
+        again at once would only add to it).
+        """
         self.bus.stats.bad_replies += 1
         self.got.clear()
-        self.owed = dict.fromkeys(self.ids, 0)
         for id_ in self.ids:
             self.last.setdefault(id_, AttemptFailed("bad", reason))
         self.foreign = True
+        self._patience = min(2 * self._patience, MAX_PATIENCE)
         self._start(drain=True)
 
     def _round(self, pending: list[int]) -> None:

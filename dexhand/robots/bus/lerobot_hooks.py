@@ -41,6 +41,8 @@ class LerobotHooksMixin(CheckedBusMixin):
     ) -> tuple[int, int, int]:
         try:
             data = self.read_block(motor_id, address, length, err_msg)
+        except PortLostError:
+            raise  # whatever the caller tolerates, a dead port is not a missing reply
         except (BusError, ServoStatusError):
             if raise_on_error:
                 raise
@@ -60,6 +62,8 @@ class LerobotHooksMixin(CheckedBusMixin):
     ) -> tuple[int, int]:
         try:
             self.write_block(motor_id, addr, self._to_bytes(value, length), err_msg)
+        except PortLostError:
+            raise
         except (BusError, ServoStatusError):
             if raise_on_error:
                 raise

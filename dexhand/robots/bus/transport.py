@@ -23,6 +23,8 @@ from dexhand.robots.bus.errors import BusError, PortLostError
 from dexhand.robots.bus.frames import Frame, Parser
 
 BITS_PER_BYTE = 10  # start bit, 8 data bits, stop bit
+SPIN_MAX_S = 0.0003  # replies usually slower than this are waited for in select only
+WRITE_TIMEOUT_S = 1.0  # a port that takes no bytes for this long is lost
 PORT_ERRORS = (OSError, serial.SerialException, termios.error)
 
 
@@ -39,6 +41,7 @@ class SerialLine:
         self.port = port
         self.buf = bytearray()
         self.lost: str | None = None  # why the port was lost, once it was
+        self._usual_wait = 0.0  # running mean of the waits that ended with bytes (s)
 
     # -- lost port ------------------------------------------------------------------------------
     def check(self, what: str) -> None:
@@ -63,6 +66,21 @@ class SerialLine:
     # -- timing ---------------------------------------------------------------------------------
     def wire_ms(self, n_bytes: int) -> float:
         return wire_ms(n_bytes, self.handler.baudrate)
+
+    # -- output ---------------------------------------------------------------------------------
+    def write(self, packet: list[int]) -> int:
+        """Write a packet straight to the descriptor (pyserial's write adds its own select)."""
+        data = bytes(packet)
+        fd = self._fd()
+        sent = 0
+        while sent < len(data):
+            try:
+                sent += os.write(fd, data[sent:])
+            except BlockingIOError:  # the OS buffer is full: wait until it takes bytes again
+                _, ready, _ = select.select([], [fd], [], WRITE_TIMEOUT_S)
+                if not ready:
+                    raise OSError(f"the port took no bytes for {WRITE_TIMEOUT_S:g} s") from None
+        return sent
 
     # -- input ----------------------------------------------------------------------------------
     def _fd(self) -> int:
@@ -94,19 +112,35 @@ class SerialLine:
     def wait(self, deadline: float) -> bool:
         """Read what arrives until ``deadline``; False when nothing came by then.
 
-        Blocking in ``select`` (not polling, as the SDKs do): on a loaded 2-core host polling
-        for even 0.2 ms before blocking cost 25-45 % of the robot loop's rate, measured.
+        Bytes that come within ``2 x`` the usual wait (at most ``SPIN_MAX_S``) are polled for,
+        because waking from ``select`` costs tens of microseconds per reply (16 replies, or 16
+        round trips on SCS, per observation); longer waits block. The usual wait adapts: on a
+        loaded host replies take longer and the polling stops (polling 0.2 ms regardless cost
+        25-45 % of the loop's rate there, measured).
         """
         if self._read_available():
             return True
+        start = time.monotonic()
+        if self._usual_wait < SPIN_MAX_S:
+            spin_end = min(deadline, start + 2 * self._usual_wait)
+            while time.monotonic() < spin_end:
+                if self._read_available():
+                    self._note_wait(start)
+                    return True
         timeout = max(0.0, deadline - time.monotonic())
         ready, _, _ = select.select([self._fd()], [], [], timeout)
-        return bool(ready) and self._read_available(ready=True) > 0
+        if not (ready and self._read_available(ready=True)):
+            return False
+        self._note_wait(start)
+        return True
+
+    def _note_wait(self, start: float) -> None:
+        self._usual_wait += 0.1 * (time.monotonic() - start - self._usual_wait)
 
     def next_frame(self, parse: Parser, deadline: float) -> Frame | str | None:
         """The next frame ``parse`` finds (or its CORRUPT marker); None at the deadline."""
         while True:
-            frame = parse(self.buf)
+            frame = parse(self.buf) if self.buf else None
             if frame is not None:
                 return frame
             if not self.wait(deadline):

@@ -201,6 +201,9 @@ class DexHand(Robot):
         self.joints = make_joint_maps(
             self.calibration, self.hand, self.protocol, self.resolution, self.ticks_per_deg
         )
+        # The calibrated limits, once (send_action needs them on every call).
+        self._lower_deg = np.array([j.lower_deg for j in self.joints])
+        self._upper_deg = np.array([j.upper_deg for j in self.joints])
 
     @property
     def is_calibrated(self) -> bool:
@@ -360,9 +363,9 @@ class DexHand(Robot):
             reference = np.array([j.to_deg(present[j.id]) for j in self.joints])
         else:
             reference = previous
-        lower = np.array([j.lower_deg for j in self.joints])
-        upper = np.array([j.upper_deg for j in self.joints])
-        los, his = step_window(reference, lower, upper, self.config.max_relative_target)
+        los, his = step_window(
+            reference, self._lower_deg, self._upper_deg, self.config.max_relative_target
+        )
         ticks: dict[int, int] = {}
         sent: dict[str, float] = {}
         for j, goal, lo, hi, ref in zip(self.joints, wanted, los, his, reference, strict=True):

@@ -1,0 +1,282 @@
+"""The ``dexhand`` robot under bus faults: the fault matrix, persistent faults, a lost port.
+
+Every reply fault the emulator injects (drop, corrupt, truncate, late, error_bits) at 5 % and
+20 % of replies, for every protocol, from connect on: no wrong value ever, connect succeeds,
+and the share of observations that succeed and (5 %) the loop rate hold. Then one servo always
+faulty, a servo missing, the cable pulled and the emulator process killed mid-loop.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from bus_fixtures import (  # noqa: F401
+    FAST_TIMEOUT_MS,
+    emulator_factory,
+    positions,
+    protocol,
+    random_pose,
+    robot_factory,
+    tick_deg,
+    true_goal_deg,
+    wait_for,
+)
+
+from dexhand.robots.bus.checked_bus import MotorErrors
+from dexhand.robots.bus.emulator_faults import FAULT_KINDS, FaultSpec
+from dexhand.robots.bus.errors import (
+    BadReplyError,
+    MissingMotorsError,
+    NoReplyError,
+    PortLostError,
+    ServoStatusError,
+)
+from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
+from dexhand.robots.real.servo_settings import extra_register
+
+# -- the fault matrix, through the robot ----------------------------------------------------------
+
+MATRIX_MARGIN_MS = 5.0  # timeout margin of the matrix robots (a low-latency adapter's)
+REPLY_FAULTS = ("drop", "corrupt", "truncate", "late", "error_bits")
+# share of replies affected -> (observations made, share that must succeed)
+MATRIX_RATES = {0.05: (100, 0.99), 0.20: (40, 0.95)}
+# 5 %: the robot loop (observe + act) must keep this rate. A loaded 2-core host (the suite runs
+# beside other jobs) measured 35-150 Hz; idle it is >= 100 Hz (benchmarks/bench_bus.py).
+LOADED_MIN_HZ = 20.0
+MISSING_ID, MISSING_LABEL = 6, r"motor 6 \(middle_mcp_abd\)"
+EXTRAS = {"use_velocity": True, "use_load": True, "use_temperature": True}
+
+
+def limp_robot(emulator_factory, robot_factory, protocol: str, **config):  # noqa: F811
+    """A connected robot with torque off, so the joints stay where the test puts them."""
+    emu = emulator_factory(protocol, seed=11)
+    config.setdefault("timeout_margin_ms", FAST_TIMEOUT_MS)
+    robot = robot_factory(emu, **config)
+    robot.connect()
+    robot.bus.disable_torque()
+    return emu, robot
+
+
+def late_delay_ms(robot) -> float:
+    """A delay 2 ms beyond the timeout of the robot's observation read: a late reply."""
+    bus = robot.bus
+    regs = ["Present_Position"] + [extra_register(robot.family, s) for s in robot._extras]
+    spans = [bus._register_span(r) for r in regs]
+    block = max(a + n for a, n in spans) - min(a for a, _ in spans)
+    if bus.has_sync_read:
+        n_out = (14 if robot.family == "dynamixel" else 8) + len(bus.ids)
+        n_back = len(bus.ids) * (bus._status_overhead + block)
+    else:
+        n_out, n_back = 8, bus._status_overhead + block
+    return bus.line.wire_ms(n_out + n_back) + bus.options.timeout_margin_ms + 2.0
+
+
+def assert_goals_landed(emu, robot, sent: dict[str, float], absent: tuple[int, ...] = ()) -> None:
+    """Each present servo's Goal_Position is exactly the tick behind what send_action returned."""
+
+    def exact() -> bool:
+        return all(
+            j.to_deg(emu.register(j.id, "Goal_Position")) == sent[f"{j.name}.pos"]
+            for j in robot.joints
+            if j.id not in absent
+        )
+
+    assert wait_for(exact), "the servos' goals are not what send_action returned"
+    present = [k for k, sid in enumerate(robot.hand.servo_ids) if sid not in absent]
+    sent_arr = np.array([sent[f"{n}.pos"] for n in robot.hand.joint_names])
+    err = np.abs(true_goal_deg(emu) - sent_arr)[present]
+    assert err.max() <= 1.01 * tick_deg(emu), "goal angle differs from the emulator's mounting"
+
+
+def assert_observation_is_true(emu, robot, obs: dict) -> None:
+    """Every value is the servo's state now: positions within one tick, the rest exactly."""
+    truth = emu.joint_angles_deg()
+    got = positions(obs, robot)
+    assert np.abs(got - truth).max() <= 1.01 * tick_deg(emu), f"read {got}, servos hold {truth}"
+    for j in robot.joints:
+        assert obs[f"{j.name}.temp"] == emu.register(j.id, "Present_Temperature"), j.name
+        assert emu.register(j.id, "Present_Velocity") == 0 and obs[f"{j.name}.vel"] == 0.0, j.name
+        load_reg = "Present_Current" if emu.protocol == "dynamixel" else "Present_Load"
+        assert emu.register(j.id, load_reg) == 0 and obs[f"{j.name}.load"] == 0.0, j.name
+
+
+def test_fault_matrix_covers_every_fault_the_emulator_injects():
+    assert set(REPLY_FAULTS) | {"missing", "disconnect"} == set(FAULT_KINDS)
+
+
+@pytest.mark.parametrize("rate", list(MATRIX_RATES))
+@pytest.mark.parametrize("kind", REPLY_FAULTS)
+def test_fault_matrix_through_the_robot(emulator_factory, robot_factory, protocol, kind, rate):  # noqa: F811
+    """Under each reply fault, from connect on: never a wrong value, and the hand stays usable.
+
+    Connect must succeed; every observation either returns the servos' true state or raises
+    one of the project's bus errors naming a motor, and at most 1 % (5 % of replies
+    affected) or 5 % (20 %) of them may raise. A broadcast goal write has no reply, so it
+    must land exactly on every servo.
+    """
+    n_obs, min_share = MATRIX_RATES[rate]
+    emu = emulator_factory(protocol, seed=11)
+    robot = robot_factory(emu, timeout_margin_ms=MATRIX_MARGIN_MS, **EXTRAS)
+    emu.faults = [FaultSpec(kind, rate=rate, delay_ms=late_delay_ms(robot), bits=("overheat",))]
+    robot.connect()
+    robot.bus.disable_torque()  # limp: the joints stay where the test puts them
+    rng = np.random.default_rng(5)
+    names = robot.hand.joint_names
+    ok, busy_s = 0, 0.0
+    for _ in range(n_obs):
+        emu.set_joint_angles_deg(random_pose(robot.hand, rng))
+        action = {f"{n}.pos": v for n, v in zip(names, random_pose(robot.hand, rng), strict=True)}
+        t0 = time.perf_counter()
+        sent = robot.send_action(action)
+        busy_s += time.perf_counter() - t0
+        assert_goals_landed(emu, robot, sent)
+        t0 = time.perf_counter()
+        try:
+            obs = robot.get_observation()
+        except (NoReplyError, BadReplyError, ServoStatusError) as err:
+            assert re.search(r"motor \d+ \(", str(err)), err
+            continue
+        finally:
+            busy_s += time.perf_counter() - t0
+        assert_observation_is_true(emu, robot, obs)
+        ok += 1
+    assert emu.stats.faults.get(kind, 0) >= 10, "the fault was not exercised"
+    stats = robot.bus.stats
+    caught = sum(m.timeouts + m.bad_replies + m.status_errors for m in stats.per_motor.values())
+    assert caught >= 10, "the checks did not see the faults"
+    if kind == "late":  # the delay is beyond the timeout: the replies did come late
+        assert sum(m.timeouts for m in stats.per_motor.values()) >= 5
+    assert ok >= min_share * n_obs, f"{kind} {rate:.0%}: {ok} of {n_obs} observations"
+    if rate == 0.05:
+        hz = n_obs / busy_s
+        assert hz >= LOADED_MIN_HZ, f"{kind} {rate:.0%}: robot loop at {hz:.0f} Hz"
+
+
+def test_missing_servo_is_named_at_connect_and_at_every_read(
+    emulator_factory,  # noqa: F811
+    robot_factory,  # noqa: F811
+    protocol,  # noqa: F811
+):
+    emu = emulator_factory(protocol, seed=11, faults=[FaultSpec("missing", motor=MISSING_ID)])
+    robot = robot_factory(emu, timeout_margin_ms=MATRIX_MARGIN_MS, retries=2)
+    with pytest.raises(MissingMotorsError, match=rf"missing motor IDs \[6\]: {MISSING_LABEL}"):
+        robot.connect()
+    assert not robot.bus.is_connected
+    emu.faults = []
+    robot.connect()
+    robot.bus.disable_torque()
+    emu.faults = [FaultSpec("missing", motor=MISSING_ID)]  # the servo drops off the bus
+    names = robot.hand.joint_names
+    for _ in range(3):
+        sent = robot.send_action({f"{n}.pos": 1.0 for n in names})
+        assert_goals_landed(emu, robot, sent, absent=(MISSING_ID,))
+        with pytest.raises(NoReplyError, match=MISSING_LABEL):
+            robot.get_observation()
+
+
+PERSISTENT = {  # one servo always faulty -> the error that names it
+    "drop": (NoReplyError,),
+    "corrupt": (BadReplyError,),
+    "truncate": (NoReplyError, BadReplyError),
+    "error_bits": (ServoStatusError,),
+}
+
+
+def test_persistent_fault_names_the_servo_then_reads_recover(
+    emulator_factory,  # noqa: F811
+    robot_factory,  # noqa: F811
+    protocol,  # noqa: F811
+):
+    emu, robot = limp_robot(emulator_factory, robot_factory, protocol, use_temperature=True)
+    rng = np.random.default_rng(9)
+    for kind, errors in PERSISTENT.items():
+        emu.set_joint_angles_deg(random_pose(robot.hand, rng))
+        emu.faults = [FaultSpec(kind, rate=1.0, motor=9)]
+        with pytest.raises(errors, match=r"motor 9 \(ring_mcp_flex\)"):
+            robot.get_observation()
+        emu.faults = []
+        obs = robot.get_observation()  # the servo is healthy again: the next read is right
+        assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 1.01 * tick_deg(emu)
+    # A servo whose every reply is late (beyond the timeout) is slow, not broken: its late
+    # replies to this transaction's requests are taken.
+    emu.set_joint_angles_deg(random_pose(robot.hand, rng))
+    emu.faults = [FaultSpec("late", rate=1.0, motor=9, delay_ms=late_delay_ms(robot) + 4)]
+    before = robot.bus.stats.per_motor.get(9, MotorErrors()).timeouts
+    obs = robot.get_observation()
+    assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 1.01 * tick_deg(emu)
+    assert robot.bus.stats.per_motor[9].timeouts > before
+    # With on_servo_error=warn a flagged but valid reply comes back, flags kept.
+    robot.bus.options.on_servo_error = "warn"
+    emu.faults = [FaultSpec("error_bits", rate=1.0, motor=9, bits=("overload",))]
+    obs = robot.get_observation()
+    assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 1.01 * tick_deg(emu)
+    assert "overload" in robot.bus.stats.servo_errors[9]
+
+
+@pytest.mark.parametrize("call", ["get_observation", "send_action"])
+def test_every_call_after_a_lost_port_is_port_lost_error(
+    emulator_factory,  # noqa: F811
+    robot_factory,  # noqa: F811
+    protocol,  # noqa: F811
+    call,
+):
+    emu, robot = limp_robot(emulator_factory, robot_factory, protocol)
+    emu.faults = [FaultSpec("disconnect", rate=1.0)]
+    with pytest.raises(PortLostError):
+        robot.get_observation()  # the read during which the cable is pulled
+    for _ in range(3):
+        with pytest.raises(PortLostError, match=re.escape(emu.port)):
+            if call == "get_observation":
+                robot.get_observation()
+            else:
+                robot.send_action({"index_pip.pos": 1.0})
+
+
+def test_disconnect_after_a_lost_port_releases_it(emulator_factory, robot_factory, caplog):  # noqa: F811
+    emu, robot = limp_robot(emulator_factory, robot_factory, "feetech-sts")
+    emu.faults = [FaultSpec("disconnect", rate=1.0)]
+    with pytest.raises(PortLostError):
+        robot.get_observation()
+    robot.disconnect()  # tries torque off, says it could not, releases the port
+    assert not robot.bus.is_connected
+    assert "torque off failed" in caplog.text and emu.port in caplog.text
+
+
+def test_killing_the_emulator_mid_loop_is_port_lost_error(tmp_path):
+    """``dexhand emulate`` killed while the robot loops: PortLostError, then a clean disconnect."""
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    cmd = [sys.executable, "-m", "dexhand", "emulate", "--protocol", "feetech-sts"]
+    cmd += ["--calibration-dir", str(tmp_path), "--id", "emu"]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
+    )
+    try:
+        port = proc.stdout.readline().strip()
+        robot = DexHand(DexHandConfig(port=port, id="emu", calibration_dir=tmp_path))
+        robot.connect()
+        action = {f"{j}.pos": 0.0 for j in robot.hand.joint_names}
+        errors = []
+        for step in range(200):
+            if step == 20:
+                proc.kill()
+                proc.wait(timeout=10)
+            try:
+                robot.get_observation()
+                robot.send_action(action)
+            except PortLostError as err:
+                errors.append(err)
+                if len(errors) == 3:
+                    break
+            assert step < 40, "the loop went on after the emulator was killed"
+        assert len(errors) == 3 and all(port in str(e) for e in errors)
+        robot.disconnect()
+        assert not robot.bus.is_connected
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
