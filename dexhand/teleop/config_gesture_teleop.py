@@ -12,7 +12,8 @@ from lerobot.teleoperators import TeleoperatorConfig
 from dexhand.teleop.hand_pose import check_hand
 
 SOURCES_HELP = (
-    "synthetic[:SEED] | webcam[:INDEX] | realsense[:SERIAL] | video:PATH | keypoints:PATH"
+    "synthetic[:SEED] | operator[:SEED] | webcam[:INDEX] | realsense[:SERIAL] | video:PATH | "
+    "keypoints:PATH"
 )
 
 
@@ -22,7 +23,8 @@ class DexHandGestureConfig(TeleoperatorConfig):
     """Camera (or synthetic) human hand -> filter -> retargeter -> ``<joint>.pos`` degrees."""
 
     # Hand-pose source: synthetic[:SEED], webcam[:INDEX], realsense[:SERIAL], video:PATH,
-    # keypoints:PATH.npy.
+    # keypoints:PATH.npy, operator[:SEED] (a synthetic person doing dexhand_sim's object task:
+    # --robot.task=grasp_hold|pinch_object; dexhand.teleop.scene_operator).
     source: str = "synthetic"
     # The human hand that is tracked; a left hand drives the (right) robot hand as its mirror.
     hand: str = "right"
@@ -41,7 +43,7 @@ class DexHandGestureConfig(TeleoperatorConfig):
     loop: bool = False
     # Raise SourceEnded from get_action when a finite source ends (``dexhand teleop`` uses it).
     stop_at_end: bool = False
-    # Synthetic source: seed and the probability that a frame is reported lost.
+    # Synthetic and operator sources: seed and the probability that a frame is reported lost.
     seed: int = 0
     dropout: float = 0.0
     # Filter on the human keypoints (in the palm frame): none, lowpass[:alpha=A|cutoff_hz=F],

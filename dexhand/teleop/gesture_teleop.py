@@ -53,10 +53,9 @@ def _smoothstep(s: float) -> float:
     return s * s * (3.0 - 2.0 * s)
 
 
-def build_retargeter(cfg: DexHandGestureConfig, hand_config: Any) -> Any:
-    """The retargeter of the config: YAML preset (or packaged default) plus overrides."""
+def retarget_settings(cfg: DexHandGestureConfig) -> Any:
+    """The ``RetargetConfig`` of the config: YAML preset (or packaged default) plus overrides."""
     from dexhand.teleop.retarget.config import load_retarget_config
-    from dexhand.teleop.retarget.retargeter import Retargeter
 
     rcfg = load_retarget_config(cfg.retarget_config)
     overrides = {k: getattr(cfg, k) for k in ("alpha", "beta") if getattr(cfg, k) is not None}
@@ -69,7 +68,14 @@ def build_retargeter(cfg: DexHandGestureConfig, hand_config: Any) -> Any:
         )
     if overrides:
         rcfg = dataclasses.replace(rcfg, **overrides)
-    return Retargeter(rcfg, hand_config)
+    return rcfg
+
+
+def build_retargeter(cfg: DexHandGestureConfig, hand_config: Any) -> Any:
+    """The retargeter of the config: YAML preset (or packaged default) plus overrides."""
+    from dexhand.teleop.retarget.retargeter import Retargeter
+
+    return Retargeter(retarget_settings(cfg), hand_config)
 
 
 class LatencyStats:
@@ -129,6 +135,8 @@ class DexHandGesture(Teleoperator):
         self.last_pose: HandPose | None = None
         self.state = "rest"  # tracking | holding | easing | rest | reacquiring
         self.keypoints = np.full((21, 3), np.nan, np.float32)  # behind the last action
+        self.robot: Any = None  # the robot a scene-reading source looks at (bind_robot)
+        self._person: int | None = None  # the source's episode (a new person: start afresh)
         self._reset_state()
 
     # -- setup ------------------------------------------------------------------------------
@@ -157,11 +165,14 @@ class DexHandGesture(Teleoperator):
         cfg = self.config
         kind = cfg.source.strip().partition(":")[0].lower()
         opts: dict[str, Any] = dict(cfg.source_options)
-        if kind == "synthetic":
+        if kind in ("synthetic", "operator"):
             if not cfg.source.strip().partition(":")[2]:  # synthetic:SEED names its own seed
                 opts.setdefault("seed", cfg.seed)
             opts.setdefault("dropout", cfg.dropout)
             opts.setdefault("realtime", cfg.realtime)
+        if kind == "operator":  # it checks its hand through this teleoperator's retargeting
+            opts.setdefault("retarget", retarget_settings(cfg))
+            opts.setdefault("hand_config", self.hand_config)
         elif kind in ("video", "keypoints"):
             opts.setdefault("realtime", cfg.realtime)
             if kind == "keypoints":
@@ -204,6 +215,14 @@ class DexHandGesture(Teleoperator):
     def calibrate(self) -> None:
         """Nothing to calibrate: the retargeter estimates the human hand size online."""
 
+    def bind_robot(self, robot: Any) -> None:
+        """The robot this teleoperator drives, for a source that looks at its scene
+        (``operator``); other sources ignore it. lerobot-record's recording patch calls it."""
+        self.robot = robot
+        bind = getattr(self.source, "bind_robot", None)
+        if callable(bind):
+            bind(robot)
+
     def configure(self) -> None:
         """Nothing to configure beyond the config."""
 
@@ -212,8 +231,11 @@ class DexHandGesture(Teleoperator):
         self.retargeter = build_retargeter(self.config, self.hand_config)
         self.retargeter.reset(np.radians(self.rest))
         source = self._make_source()
+        if self.robot is not None and callable(getattr(source, "bind_robot", None)):
+            source.bind_robot(self.robot)
         source.connect()
         self.source = source
+        self._person = None
         self.filter.reset()
         self.stats = LatencyStats(self.config.stats_window)
         self._reset_state()
@@ -222,6 +244,7 @@ class DexHandGesture(Teleoperator):
     def get_action(self) -> dict[str, float]:
         start = time.perf_counter()
         pose = self._read()
+        self._new_person()
         timings = dict(pose.timings_ms) if pose is not None else {}
         if pose is not None and pose.detected and np.isfinite(pose.keypoints).all():
             self.keypoints = np.asarray(pose.keypoints, np.float32).reshape(21, 3).copy()
@@ -244,6 +267,17 @@ class DexHandGesture(Teleoperator):
         source.close()
 
     # -- pipeline -----------------------------------------------------------------------------
+    def _new_person(self) -> None:
+        """A source whose ``episode`` changed shows another person (the operator draws one per
+        robot episode, the robot reset to rest): estimate the hand size anew, from rest."""
+        person = getattr(self.source, "episode", None)
+        if person is None or person == self._person:
+            return
+        self._person = person
+        self.retargeter.reset(np.radians(self.rest))
+        self.filter.reset()
+        self._reset_state()
+
     def _read(self) -> HandPose | None:
         """Next pose; at the end of a finite source: restart (loop), raise, or None (lost)."""
         if self._ended:

@@ -7,7 +7,9 @@ Public API (stable):
   ``webcam`` / ``webcam:INDEX`` / ``webcam:/dev/videoN`` (LeRobot ``OpenCVCamera`` + MediaPipe),
   ``realsense`` / ``realsense:SERIAL`` (LeRobot ``RealSenseCamera`` RGB + MediaPipe; needs
   ``pyrealsense2``), ``video:PATH`` (a video file + MediaPipe), ``keypoints:PATH.npy``
-  (recorded (T, 21, 3) metres, NaN rows = not detected). ``options`` go to the source or its
+  (recorded (T, 21, 3) metres, NaN rows = not detected), ``operator`` / ``operator:SEED``
+  (:class:`~dexhand.teleop.scene_operator.SceneOperator`: a synthetic person doing the
+  object task of the robot it is bound to). ``options`` go to the source or its
   frame reader (e.g. ``model_complexity``, ``mirrored``, ``width``, ``fps``, ``realtime``,
   ``loop``, ``seed``); unknown options raise ``TypeError``.
 - ``MediaPipeSource(frames, hand="right", model_complexity=1, mirrored=False, ...)``: runs
@@ -311,8 +313,8 @@ class ThreadedSource:
 
 # -- factory --------------------------------------------------------------------------------
 _FRAME_OPTIONS = {"width", "height", "fps", "realtime", "prefetch"}
-SPEC_HELP = ("synthetic[:SEED], webcam[:INDEX|DEVICE], realsense[:SERIAL], video:PATH, "
-             "keypoints:PATH.npy")  # fmt: skip
+SPEC_HELP = ("synthetic[:SEED], operator[:SEED], webcam[:INDEX|DEVICE], realsense[:SERIAL], "
+             "video:PATH, keypoints:PATH.npy")  # fmt: skip
 
 
 def make_source(spec: str, hand: str = "right", **options: Any) -> HandPoseSource:
@@ -324,6 +326,12 @@ def make_source(spec: str, hand: str = "right", **options: Any) -> HandPoseSourc
         if arg:
             options.setdefault("seed", _int(arg, spec))
         return SyntheticSource(hand=hand, **options)
+    if kind == "operator":
+        from dexhand.teleop.scene_operator import SceneOperator
+
+        if arg:
+            options.setdefault("seed", _int(arg, spec))
+        return SceneOperator(hand=hand, **options)
     if kind == "keypoints":
         if not arg:
             raise ValueError(f"source {spec!r}: give a file, keypoints:PATH.npy")

@@ -1,0 +1,101 @@
+"""Demonstration quality: the scene operator through the gesture teleoperator vs the expert.
+
+Each episode runs the recording's own closed loop on ``dexhand_sim`` (one ``get_action`` and one
+``send_action`` per tick, as lerobot-record on a virtual clock, without the dataset writer) for
+the env's 150 ticks, and scores it with the env's success rule (the object's drift after the
+turn, for ``pinch_object`` also the fingers touching it, held ``HOLD_STEPS`` ticks). The robot
+draws the object of ``scene_seed + episode``, the operator the person of ``(seed, episode)``.
+
+Usage: ``python benchmarks/bench_operator.py [--episodes N] [--tasks grasp_hold pinch_object]
+[--out FILE.json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dexhand.lerobot_ext.tasks import EPISODE_STEPS, THUMB, get_task
+from dexhand.robots.sim.objects import turn_fraction
+from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
+
+
+def success(robot: DexHandSim, held: int) -> int:
+    """The env's rule after this tick: consecutive ticks the success condition has held."""
+    spec = get_task(robot.config.task)
+    turned = turn_fraction(robot.episode_step) >= 1.0
+    ok = turned and robot.scene.drift() <= spec.success_m
+    if ok and spec.scene == "pinch":
+        ok = robot.scene.touching() == {robot.scene_object.finger, THUMB}
+    return held + 1 if ok else 0
+
+
+def make_teleop(kind: str, seed: int) -> Any:
+    if kind == "expert":
+        from dexhand.teleop.expert_teleop import DexHandExpert, DexHandExpertConfig
+
+        return DexHandExpert(DexHandExpertConfig())
+    from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig
+
+    return DexHandGesture(DexHandGestureConfig(source=f"operator:{seed}"))
+
+
+def run(task: str, kind: str, episodes: int, seed: int = 0, scene_seed: int = 0) -> dict:
+    """Success per episode of one teleoperator kind on one task."""
+    robot = DexHandSim(DexHandSimConfig(task=task, scene_seed=scene_seed))
+    robot.connect()
+    teleop = make_teleop(kind, seed)
+    teleop.connect()
+    out: dict[str, Any] = {"success": [], "objects": [], "plan_s": [], "first_action_s": []}
+    for ep in range(episodes):
+        if ep:
+            robot.start_episode()
+        teleop.bind_robot(robot)  # as lerobot-record's patch does before the episode's clock
+        plan_s = getattr(getattr(getattr(teleop, "source", None), "current", None), "plan_s", 0.0)
+        held, best = 0, 0
+        for tick in range(EPISODE_STEPS):
+            t0 = time.perf_counter()
+            action = teleop.get_action()
+            if tick == 0:
+                out["first_action_s"].append(time.perf_counter() - t0)
+            robot.send_action(action)
+            held = success(robot, held)
+            best = max(best, held)
+        out["success"].append(best >= get_task(task).hold_steps)
+        obj = robot.scene_object
+        out["objects"].append(f"{obj.shape} {1000 * max(obj.size):.0f}mm")
+        out["plan_s"].append(plan_s)
+    robot.disconnect()
+    out["success_rate"] = float(np.mean(out["success"]))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--tasks", nargs="+", default=["grasp_hold", "pinch_object"])
+    parser.add_argument("--kinds", nargs="+", default=["operator", "expert"])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    result: dict[str, Any] = {"episodes": args.episodes, "seed": args.seed, "tasks": {}}
+    for task in args.tasks:
+        for kind in args.kinds:
+            start = time.perf_counter()
+            r = run(task, kind, args.episodes, args.seed)
+            r["wall_s"] = time.perf_counter() - start
+            result["tasks"].setdefault(task, {})[kind] = r
+            n = sum(r["success"])
+            rate = f"{r['success_rate']:.2f} ({n}/{args.episodes})"
+            print(f"{task:13s} {kind:9s} success {rate} {r['wall_s']:.0f} s", flush=True)
+    if args.out:
+        args.out.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,207 @@
+"""The human hand pose whose retargeting gives a wanted robot pose: the scene operator's hand.
+
+Why it exists: the scene operator (:mod:`dexhand.teleop.scene_operator`) stands in for a person
+at a webcam who watches the robot and corrects their hand until the robot does what they want.
+:class:`OperatorHand` does that correction for one seeded human hand (a
+:class:`~dexhand.teleop.synthetic_hand.HandShape`):
+
+1. **inverse of the objective**: the retargeter (paper eq. (1)) matches ``alpha`` times the
+   human fingertip-to-wrist and fingertip-to-DIP vectors (palm frame) with the robot's. So for a
+   wanted robot pose ``q*`` the human angles of each digit are fitted (a small bounded least
+   squares on the human hand's own joints, kept near a relaxed pose) so that ``alpha`` times its
+   vectors equal the robot's at ``q*``;
+2. **fixed-point correction**: the hand's keypoints are retargeted with the teleoperator's own
+   retargeter settings (fixed human size, warm start from the previous pose as the live loop
+   has it, ``frames`` solves per keyframe as the live loop makes them), the robot vectors of the
+   result are compared with those of ``q*`` and the human targets moved by the difference
+   (over ``alpha``); a few steps, the best kept. This also undoes what the pinch terms add when
+   the thumb comes near a fingertip.
+
+Angles are radians for the human hand (``HandAngles``) and degrees for the robot (as the plan).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from dexhand.teleop.keypoints import FINGERS
+from dexhand.teleop.palm_frame import _axes
+from dexhand.teleop.pinch import hand_size
+from dexhand.teleop.retarget.config import RetargetConfig
+from dexhand.teleop.retarget.retargeter import Retargeter
+from dexhand.teleop.retarget.terms import MM
+from dexhand.teleop.synthetic_hand import (
+    _THUMB_HI,
+    _THUMB_LO,
+    HandAngles,
+    HandShape,
+    finger_points,
+    hand_points,
+    thumb_points,
+)
+
+ROBOT_DIGITS = ("index", "middle", "ring", "thumb")  # the digits the retargeter reads
+# Human joint bounds (rad): fingers (mcp_flex, mcp_abd, pip, dip), the thumb its own.
+FINGER_LO = np.radians([-25.0, -30.0, -5.0, -5.0])
+FINGER_HI = np.radians([100.0, 30.0, 115.0, 95.0])
+FINGER_RELAXED = np.radians([10.0, 0.0, 10.0, 5.0])
+THUMB_RELAXED = np.radians([0.0, 0.0, 5.0, 5.0])
+REG = 0.02  # pull toward the relaxed pose (residual per radian, vs. mm / hand size)
+
+
+class OperatorHand:
+    """Human angles for wanted robot poses, for one human hand; see the module docstring."""
+
+    def __init__(self, shape: HandShape, retarget: RetargetConfig, hand_config, steps: int = 4):
+        self.shape = shape
+        open_kp = hand_points(shape, self.relaxed())
+        self.size = hand_size(open_kp)
+        # The operator's retargeter: the teleoperator's settings with this hand's size known.
+        self.retargeter = Retargeter(dataclasses.replace(retarget, human_size=self.size),
+                                     hand_config)  # fmt: skip
+        self.alpha = self.retargeter.alpha()
+        # The palm frame: wrist, index, middle and pinky MCP do not move with the angles.
+        self.axes = _axes(open_kp - open_kp[0], "right")
+        self.steps = steps
+        ph = retarget.phalanx_weight if "dip" in retarget.phalanx else 0.0
+        self.w_dip = float(np.sqrt(ph))
+
+    # -- poses --------------------------------------------------------------------------
+    @staticmethod
+    def relaxed() -> HandAngles:
+        return HandAngles({f: FINGER_RELAXED.copy() for f in FINGERS}, THUMB_RELAXED.copy())
+
+    def keypoints(self, angles: HandAngles) -> np.ndarray:
+        """(21, 3) m, the hand's own frame (wrist at the origin)."""
+        return hand_points(self.shape, angles)
+
+    def robot_vectors(self, q_deg: np.ndarray) -> dict[str, np.ndarray]:
+        """Per digit (2, 3) mm: fingertip-to-wrist and fingertip-to-DIP (IP) of the robot."""
+        pts = self.retargeter.robot_points(np.radians(q_deg))
+        return {d: np.array([pts[d][4], pts[d][4] - pts[d][3]]) for d in ROBOT_DIGITS}
+
+    def _digit_points(self, digit: str, a: np.ndarray) -> np.ndarray:
+        if digit == "thumb":
+            return thumb_points(self.shape, a)
+        return finger_points(self.shape, digit, a)
+
+    def _fit_digit(self, digit: str, target: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """Human angles of one digit whose scaled palm-frame vectors reach ``target`` (mm)."""
+        scale = self.alpha * MM
+        norm = 1.0 / (scale * self.size)  # residuals in hand sizes
+
+        def residual(a: np.ndarray) -> np.ndarray:
+            pts = self._digit_points(digit, a) @ self.axes * scale
+            tip, dip = pts[3], pts[3] - pts[2]
+            return np.r_[(tip - target[0]) * norm, self.w_dip * (dip - target[1]) * norm,
+                         REG * (a - self._rest(digit))]  # fmt: skip
+
+        lo, hi = (_THUMB_LO, _THUMB_HI) if digit == "thumb" else (FINGER_LO, FINGER_HI)
+        sol = least_squares(residual, np.clip(x0, lo, hi), bounds=(lo, hi), xtol=1e-8)
+        return sol.x
+
+    @staticmethod
+    def _rest(digit: str) -> np.ndarray:
+        return THUMB_RELAXED if digit == "thumb" else FINGER_RELAXED
+
+    def fit(self, targets: dict[str, np.ndarray], start: HandAngles) -> HandAngles:
+        """Human angles reaching per-digit target vectors (mm); the pinky follows the ring."""
+        fingers = dict(start.fingers)
+        thumb = start.thumb
+        for d in ROBOT_DIGITS:
+            if d == "thumb":
+                thumb = self._fit_digit(d, targets[d], start.thumb)
+            else:
+                fingers[d] = self._fit_digit(d, targets[d], start.fingers[d])
+        ring = fingers["ring"]
+        fingers["pinky"] = np.array([0.9 * ring[0], 0.0, 0.9 * ring[2], 0.9 * ring[3]])
+        return HandAngles(fingers, thumb)
+
+    # -- the correction loop --------------------------------------------------------------
+    def simulate(self, frames: list[HandAngles], q0_deg: np.ndarray) -> np.ndarray:
+        """(T, 16) degrees: the live retargeter's output for these hand poses, one solve per
+        frame, warm-started from the frame before (from ``q0_deg`` at the first)."""
+        r = self.retargeter
+        r.q = np.clip(np.radians(q0_deg), r.lower, r.upper)
+        return np.degrees([r.retarget(self.keypoints(a), "right") for a in frames])
+
+    def points_error(self, q_deg: np.ndarray, goal_deg: np.ndarray) -> float:
+        """Largest distance (mm) between the robot's joint origins (F1..F4 of every chain) at
+        ``q_deg`` and at ``goal_deg``: where the links are, which is what touches the object."""
+        a = self.retargeter.robot_points(np.radians(q_deg))
+        b = self.retargeter.robot_points(np.radians(goal_deg))
+        return max(float(np.linalg.norm(a[d][1:] - b[d][1:], axis=-1).max()) for d in a)
+
+    def follow(self, plan_deg: np.ndarray, keys: list[int], settle: int) -> PlanHand:
+        """Human hand poses for every tick of ``plan_deg`` (T, 16 degrees): a pose per keyframe
+        tick in ``keys`` (linear between them, held after the last), corrected ``steps`` times
+        by what the simulated live retargeter made of the whole sequence (the last keyframe is
+        judged ``settle`` ticks after it, once the hand has been still)."""
+        n = len(plan_deg)
+        goals = [self.robot_vectors(plan_deg[k]) for k in keys]
+        targets = [{d: v.copy() for d, v in g.items()} for g in goals]
+        poses: list[HandAngles] = []
+        start = self.relaxed()
+        for t in targets:
+            start = self.fit(t, start)
+            poses.append(start)
+        judge = [*keys[:-1], min(n - 1, keys[-1] + settle)]
+        best: PlanHand | None = None
+        for step in range(self.steps + 1):
+            frames = _interpolate(poses, keys, n)
+            robot = self.simulate(frames, plan_deg[0])
+            pairs = zip(judge, keys, strict=True)
+            errors = [self.points_error(robot[j], plan_deg[k]) for j, k in pairs]
+            score = errors[-1] + float(np.mean(errors))
+            if best is None or score < best.score:
+                best = PlanHand(frames, robot, errors, score)
+            if step == self.steps:
+                break
+            for i, (j, goal) in enumerate(zip(judge, goals, strict=True)):
+                got = self.robot_vectors(robot[j])
+                for d in ROBOT_DIGITS:
+                    shift = targets[i][d] + (goal[d] - got[d]) - goal[d]
+                    targets[i][d] = goal[d] + np.clip(shift, -MAX_SHIFT_MM, MAX_SHIFT_MM)
+                poses[i] = self.fit(targets[i], poses[i])
+        assert best is not None
+        return best
+
+
+MAX_SHIFT_MM = 40.0  # the correction of a target vector stays within this (robot mm)
+
+
+@dataclass
+class PlanHand:
+    """The operator's hand for one plan: a pose per tick and the simulated robot's answer."""
+
+    frames: list[HandAngles]
+    robot_deg: np.ndarray  # (T, 16) the live retargeter's output, noise-free, no filter
+    errors_mm: list[float]  # per keyframe: points_error at its judging tick
+    score: float
+
+
+def _interpolate(poses: list[HandAngles], keys: list[int], n: int) -> list[HandAngles]:
+    """One pose per tick: linear between the keyframes, the first before, the last after."""
+    out = []
+    for t in range(n):
+        i = int(np.searchsorted(keys, t, side="right"))
+        if i == 0:
+            out.append(poses[0])
+        elif i >= len(keys):
+            out.append(poses[-1])
+        else:
+            s = (t - keys[i - 1]) / (keys[i] - keys[i - 1])
+            out.append(poses[i - 1].lerp(poses[i], s))
+    return out
+
+
+def plan_keyframes(plan_deg: np.ndarray, every: int = 5, tol_deg: float = 0.05) -> list[int]:
+    """Keyframe ticks of a plan: every ``every`` ticks up to its last change, and that tick."""
+    moving = np.nonzero(np.abs(np.diff(plan_deg, axis=0)).max(axis=1) > tol_deg)[0]
+    last = int(moving[-1]) + 1 if len(moving) else 0
+    keys = list(range(0, last, every))
+    return [*keys, last] if not keys or keys[-1] != last else keys

@@ -1,0 +1,204 @@
+"""A synthetic person at a webcam who looks at the scene and forms the hand pose that does the task.
+
+``SceneOperator`` (``--teleop.source=operator`` or ``operator:SEED`` of
+``--teleop.type=dexhand_gesture``) is a hand-pose source for demonstrations of the object tasks
+(``grasp_hold``, ``pinch_object``) on ``dexhand_sim``, so that what records is the real path
+human keypoints -> filter -> retargeting -> robot, as with a person. Like the expert teleoperator
+it is handed the robot (``bind_robot``: lerobot-record's recording patch binds the teleoperator,
+which passes the robot on). At each new robot episode (its ``episode_index`` changed: the sim
+drew a new object) it
+
+1. reads the scene the expert reads (the joint state and ``robot.scene_object``, the object of
+   ``environment_state()``) and plans the robot's motion with the env's
+   :class:`~dexhand.lerobot_ext.env.object_experts.ObjectExpert`;
+2. draws a new person: a human hand of its own size and proportions
+   (:class:`~dexhand.teleop.synthetic_hand.HandShape`, seeded by ``(seed, episode)``), a camera
+   pose, a slow wrist wobble and the tracker noise, as :class:`~dexhand.teleop.sources.
+   SyntheticSource` does;
+3. turns the plan into that hand's poses, corrected until the retargeted robot follows it
+   (:class:`~dexhand.teleop.operator_hand.OperatorHand`, with the teleoperator's retargeter
+   settings), once per episode (cached).
+
+Planning runs in ``bind_robot``, which lerobot-record calls after the new object is drawn and
+before the episode's clock starts, so a recorded episode loses no frame to it (when nothing
+binds it first, the first ``read`` of an episode plans, and lerobot-record's wall-clock loop
+drops the frames that take). Each ``read`` then gives the hand pose for the robot's next tick
+(``robot.episode_step``, ``lead`` ticks ahead: a person anticipates the filter's lag).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from dexhand.teleop.hand_pose import HandPose, check_hand
+from dexhand.teleop.operator_hand import OperatorHand, PlanHand, plan_keyframes
+from dexhand.teleop.synthetic_hand import HandShape, hand_points
+
+SETTLE_TICKS = 10  # the last keyframe is judged this long after it, once the hand is still
+_NAN_KP = np.full((21, 3), np.nan)
+SCENE_HELP = "--robot.type=dexhand_sim with --robot.task=grasp_hold|pinch_object"
+
+
+@dataclass
+class OperatorEpisode:
+    """What the operator prepared for one robot episode."""
+
+    index: int  # the robot's episode_index
+    shape: HandShape
+    plan_deg: np.ndarray  # (T, 16) the expert's joint targets
+    hand: PlanHand  # a human pose per tick and the simulated robot's answer
+    camera: np.ndarray  # (4, 4) camera_from_palm at rest
+    phase: np.ndarray  # (6,) the wobble's phases
+    rng: np.random.Generator  # tracker noise and dropouts of this episode
+    plan_s: float  # seconds spent planning and solving
+
+
+def check_robot(robot: Any) -> None:
+    """A clear error unless ``robot`` is a ``dexhand_sim`` with an object scene."""
+    if not callable(getattr(robot, "environment_state", None)):
+        raise ValueError(
+            f"teleop.source=operator looks at an object scene: it needs {SCENE_HELP} "
+            f"(got a {type(robot).__name__})"
+        )
+    task = getattr(getattr(robot, "config", None), "task", None)
+    if task is None:
+        raise ValueError(f"teleop.source=operator has no scene to look at: it needs {SCENE_HELP}")
+
+
+class SceneOperator:
+    """Hand-pose source of a synthetic person doing an object task; see the module docstring.
+
+    ``motion`` scales the wrist wobble (1.0: about 15 deg and 4 cm), ``noise_m`` the tracker's
+    Gaussian keypoint noise, ``dropout`` the probability that a frame is reported lost;
+    ``steps`` is the number of correction rounds per episode; ``retarget`` and ``hand_config``
+    are the teleoperator's (default: the packaged ones).
+    """
+
+    def __init__(
+        self,
+        seed: int = 0,
+        hand: str = "right",
+        fps: float = 30.0,
+        motion: float = 0.3,
+        noise_m: float = 0.001,
+        dropout: float = 0.0,
+        lead: int = 2,
+        steps: int = 4,
+        realtime: bool = False,
+        retarget: Any = None,
+        hand_config: Any = None,
+    ) -> None:
+        from dexhand.robots.model.hand_config import load_hand_config
+        from dexhand.teleop.retarget.config import load_retarget_config
+
+        self.seed = int(seed)
+        self.hand = check_hand(hand)
+        if not fps > 0:
+            raise ValueError(f"operator fps must be > 0, got {fps}")
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"operator dropout must be in [0, 1), got {dropout}")
+        if motion < 0 or noise_m < 0 or lead < 0 or steps < 0:
+            raise ValueError("operator motion, noise_m, lead and steps must be >= 0")
+        self.fps, self.motion, self.noise_m = float(fps), float(motion), float(noise_m)
+        self.dropout, self.lead, self.steps = float(dropout), int(lead), int(steps)
+        self.realtime = realtime
+        self.retarget = retarget if retarget is not None else load_retarget_config()
+        self.hand_config = hand_config if hand_config is not None else load_hand_config()
+        self.robot: Any = None
+        self.current: OperatorEpisode | None = None
+        self._expert: Any = None
+        self._frame = 0
+        self._t0 = 0.0
+
+    @property
+    def episode(self) -> int | None:
+        """The robot episode the current person and plan are for (None before the first):
+        the teleoperator starts afresh (hand size, filter) when it changes."""
+        return None if self.current is None else self.current.index
+
+    # -- the robot -----------------------------------------------------------------------
+    def bind_robot(self, robot: Any) -> None:
+        """The ``dexhand_sim`` robot whose scene to look at; plans its episode if new."""
+        check_robot(robot)
+        task = robot.config.task
+        if self._expert is None or self._expert.task != task or self.robot is not robot:
+            from dexhand.lerobot_ext.env.object_experts import ObjectExpert
+
+            self._expert = ObjectExpert(task, hand=robot.hand)
+            self.current = None
+        self.robot = robot
+        if robot.is_connected:
+            self._prepare()
+
+    def _prepare(self) -> OperatorEpisode:
+        """The current robot episode's plan and hand: made at its first call, then cached."""
+        robot = self.robot
+        if self.current is not None and self.current.index == robot.episode_index:
+            return self.current
+        if robot.scene_object is None:
+            raise ValueError(f"the robot has no object in its scene: {SCENE_HELP}")
+        start = time.perf_counter()
+        index = int(robot.episode_index)
+        rng = np.random.default_rng([self.seed, index, 0x0BE7])
+        shape = HandShape.sample(rng)
+        camera = np.eye(4)
+        camera[:3, :3] = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
+        camera[:3, 3] = np.array([0.0, 0.0, 0.45]) + rng.normal(0, 0.05, 3)
+        phase = rng.uniform(0, 2 * np.pi, 6)
+        q0 = np.degrees(robot.sim.q)
+        self._expert.reset()
+        plan = self._expert.plan(q0, robot.scene_object)
+        solver = OperatorHand(shape, self.retarget, self.hand_config, steps=self.steps)
+        hand = solver.follow(plan, plan_keyframes(plan), SETTLE_TICKS)
+        self.current = OperatorEpisode(index, shape, plan, hand, camera, phase, rng,
+                                       time.perf_counter() - start)  # fmt: skip
+        return self.current
+
+    # -- HandPoseSource ---------------------------------------------------------------------
+    def connect(self) -> None:
+        self._frame = 0
+        self._t0 = time.monotonic()
+
+    def _camera_pose(self, ep: OperatorEpisode, t: float) -> np.ndarray:
+        """camera_from_palm at time ``t``: the rest pose and a slow wobble (SyntheticSource's)."""
+        pose = ep.camera.copy()
+        if self.motion > 0:
+            w = 2 * np.pi * np.array([0.13, 0.21, 0.17, 0.11, 0.19, 0.23])
+            wave = np.sin(w * t + ep.phase)
+            rot = Rotation.from_rotvec(self.motion * np.radians(15.0) * wave[:3]).as_matrix()
+            pose[:3, :3] = ep.camera[:3, :3] @ rot
+            pose[:3, 3] += self.motion * 0.04 * wave[3:]
+        return pose
+
+    def read(self) -> HandPose | None:
+        if self.robot is None:
+            raise RuntimeError(
+                "teleop.source=operator has no robot to look at: lerobot-record binds it "
+                "(the teleoperator's bind_robot); call bind_robot(robot) first"
+            )
+        ep = self._prepare()
+        if self.realtime:
+            from dexhand.teleop.streaming import pace
+
+            pace(self._t0, self._frame, self.fps)
+        stamp = self._frame / self.fps
+        self._frame += 1
+        tick = min(int(self.robot.episode_step) + self.lead, len(ep.hand.frames) - 1)
+        local = hand_points(ep.shape, ep.hand.frames[tick])
+        if self.hand == "left":
+            local[:, 1] *= -1.0
+        pose = self._camera_pose(ep, stamp)
+        kp = local @ pose[:3, :3].T + pose[:3, 3]
+        if self.noise_m > 0:
+            kp = kp + ep.rng.normal(0.0, self.noise_m, kp.shape)
+        if self.dropout > 0 and ep.rng.random() < self.dropout:
+            return HandPose(_NAN_KP.copy(), self.hand, 0.0, stamp, detected=False)
+        return HandPose(kp, self.hand, 1.0, stamp, timings_ms={"tracking": 0.0})
+
+    def close(self) -> None:
+        """Nothing to release; the plan of the current episode stays cached."""
