@@ -49,6 +49,9 @@ def inputs(tmp_path_factory) -> Path:
     from toy_dataset import make_toy_dataset
 
     make_toy_dataset(d / "toy", episodes_per_task=1, n_frames=5, tasks=("pinch_index",))
+    (d / "not_a_video.mp4").write_text("not a video")
+    (d / "damaged" / "meta").mkdir(parents=True)
+    (d / "damaged" / "meta" / "info.json").write_text("{cut short")
     return d
 
 
@@ -89,12 +92,71 @@ CASES = {
     ),
     "an option no fault uses": ("emulate --motor 3", "--motor has no effect"),
     "a lerobot option that does not parse": (
-        "record --dataset {d}/ds2 --task pinch_index --fps 0 --episodes 1",
+        "record --dataset {d}/ds2 --task pinch_index --episodes 1 -- --robot.control_hz=0",
         "DexHandSimConfig using the given arguments: control_hz must be a positive number",
     ),
     "an empty recording": (
         "record --dataset {d}/ds --task pinch_index --episodes 0",
         "--episodes must be at least 1",
+    ),
+    # issue 10's remaining red-team cases, and the bad inputs tried after them
+    "no training steps (was a ZeroDivisionError)": (
+        "train --dataset {d}/toy --steps 0",
+        "--steps must be at least 1, got 0",
+    ),
+    "an empty batch": ("train --dataset {d}/toy --batch-size 0", "--batch-size must be at least 1"),
+    "negative torch threads (was a RuntimeError)": (
+        "train --dataset {d}/toy --threads -1",
+        "--threads must be at least 1, got -1",
+    ),
+    "an episode of no time": (
+        "record --dataset {d}/ds3 --task pinch_index --episode-s 0",
+        "--episode-s must be greater than 0, got 0",
+    ),
+    "a recording at 0 fps": (
+        "record --dataset {d}/ds4 --task pinch_index --fps 0",
+        "--fps must be at least 1, got 0",
+    ),
+    "a negative reset time (was accepted)": (
+        "record --dataset {d}/ds5 --task pinch_index --reset-s -1",
+        "--reset-s must be at least 0, got -1",
+    ),
+    "the real hand without a port (was exit 1, draccus's words)": (
+        "record --dataset {d}/ds6 --task pinch_index --preset real",
+        "--preset real records on the real hand: give its serial port with --port",
+    ),
+    "a video source that is not a video (was a traceback)": (
+        "record --dataset {d}/ds7 --task pinch_index --source video:{d}/not_a_video.mp4",
+        "cannot open {d}/not_a_video.mp4 as a video",
+    ),
+    "teleop of the real hand without a port": (
+        "teleop --robot dexhand",
+        "--robot dexhand needs --port",
+    ),
+    "teleop at 0 fps (was a ZeroDivisionError)": ("teleop --fps 0", "--fps must be at least 1"),
+    "a negative duration (was exit 0, nothing run)": (
+        "teleop --duration -1",
+        "--duration must be greater than 0, got -1",
+    ),
+    "an unknown eval task": (
+        "eval --policy {d}/toy --tasks pinch_index,pinch_foo",
+        "--tasks: unknown task(s) ['pinch_foo']; the tasks are ['pinch_index',",
+    ),
+    "no envs per batch (was clamped silently)": (
+        "eval --policy {d}/toy --batch-size 0",
+        "--batch-size must be at least 1, got 0",
+    ),
+    "an unknown servo model (was a KeyError)": (
+        "emulate --protocol feetech-scs --model nope",
+        "--model 'nope': not a feetech-scs servo; choose from ['scs0009']",
+    ),
+    "a calibration folder that is a file (was 'File exists')": (
+        "emulate --calibration-dir {d}/a_file --id x",
+        "--calibration-dir {d}/a_file is not a folder",
+    ),
+    "retarget output that np.save renames (was exit 0, another file written)": (
+        "retarget --input {d}/nan_kp.npy --output {d}/q.txt",
+        "--output must end in .npy, got {d}/q.txt",
     ),
 }
 
@@ -104,7 +166,15 @@ CASES = {
 LEROBOT_CASES = {  # opening the dataset probes the video backend
     "an episode the dataset lacks": (
         "replay --dataset {d}/toy --episode 99",
-        "dexhand replay: error: ",
+        "dexhand replay: error: no episode 99 in {d}/toy: it has 1 episode (--episode 0)",
+    ),
+    "a damaged dataset to resume (DatasetDamaged: was a traceback)": (
+        "record --dataset {d}/damaged --task pinch_index",
+        "dexhand record: error: {d}/damaged/meta/info.json: unreadable",
+    ),
+    "a report path under a file (was 'File exists' after the replay)": (
+        "replay --dataset {d}/toy --report {d}/a_file/r.json",
+        "dexhand replay: error: --report {d}/a_file/r.json: {d}/a_file is a file, not a folder",
     ),
 }
 
@@ -196,3 +266,31 @@ def test_no_torchcodec_noise_once_the_backend_is_chosen(tmp_path):
     assert retried == "False"  # decided once: lerobot's probe does not try the loader again
     if chosen == "pyav":  # torchcodec cannot load here
         assert plain == "pyav" and noisy == "True"
+
+
+def test_servo_and_dataset_faults_are_user_errors_still_caught_as_runtime_errors():
+    """A flagged servo and an unrepairable dataset are fixed by the user (one line from the
+    CLI), while the code that catches them as ``RuntimeError`` keeps working."""
+    from dexhand.errors import DexHandUserError
+    from dexhand.lerobot_ext.cli import is_user_error
+    from dexhand.lerobot_ext.repair import DatasetDamaged
+    from dexhand.robots.bus.errors import ServoStatusError
+
+    for err in (ServoStatusError("motor 3 reports overload", 3, ["overload"]), DatasetDamaged("x")):
+        assert is_user_error(err) and isinstance(err, DexHandUserError)
+        with pytest.raises(RuntimeError):
+            raise err
+
+
+@pytest.mark.parametrize(
+    ("value", "minimum", "ok"),
+    [(None, 1, True), (1, 1, True), (0, 1, False), (-3, 0, False), (math.nan, 0, False)],
+)
+def test_require_at_least(value, minimum, ok):
+    from dexhand.errors import OptionError, require_at_least
+
+    if ok:
+        require_at_least("--n", value, minimum)
+    else:
+        with pytest.raises(OptionError, match=r"^--n must be at least"):
+            require_at_least("--n", value, minimum)

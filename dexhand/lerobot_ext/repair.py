@@ -24,6 +24,7 @@ import numpy as np
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from dexhand.errors import DexHandUserError
 from dexhand.lerobot_ext.durable import PARTIAL, atomic_write_json, commit, partial_path
 
 INFO = Path("meta/info.json")
@@ -32,8 +33,11 @@ EPISODES_GLOB = "meta/episodes/*/*.parquet"
 UNFINISHED = "no parquet footer: its write never finished"
 
 
-class DatasetDamaged(RuntimeError):
-    """The dataset cannot be repaired automatically (its ``info.json`` is unreadable)."""
+class DatasetDamaged(DexHandUserError, RuntimeError):
+    """The dataset cannot be repaired automatically (its ``info.json`` is unreadable).
+
+    A user error (one line from the ``dexhand`` CLI, the file named); still a ``RuntimeError``.
+    """
 
 
 @dataclass

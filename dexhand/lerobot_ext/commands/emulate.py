@@ -77,9 +77,37 @@ def build_faults(args: argparse.Namespace) -> list[FaultSpec]:
     ]
 
 
+def servo_models(protocol: str) -> list[str]:
+    """The servo models of ``protocol`` whose registers lerobot's control tables fully describe
+    (the ``*_series`` placeholders lack a resolution or a model number)."""
+    from lerobot.motors.dynamixel import tables as dxl
+    from lerobot.motors.feetech import tables as ft
+
+    from dexhand.robots.bus.emulator_servo import RegisterLayout
+
+    models = []
+    for model in sorted((dxl if protocol == "dynamixel" else ft).MODEL_CONTROL_TABLE):
+        try:
+            RegisterLayout(protocol, model)
+        except (KeyError, ValueError):  # incomplete tables, or the other Feetech protocol
+            continue
+        models.append(model)
+    return models
+
+
+def check_model(protocol: str, model: str | None) -> None:
+    """A ``--model`` the protocol has no register table for is named with the choices
+    (it used to be a ``KeyError`` deep in the emulator)."""
+    if model is not None and model not in (models := servo_models(protocol)):
+        raise DexHandUserError(f"--model {model!r}: not a {protocol} servo; choose from {models}")
+
+
 def run(args: argparse.Namespace) -> int:
     if (args.calibration_dir is None) != (args.id is None):
         raise DexHandUserError("--calibration-dir and --id go together: give both or neither")
+    if args.calibration_dir is not None and args.calibration_dir.exists():
+        if not args.calibration_dir.is_dir():
+            raise DexHandUserError(f"--calibration-dir {args.calibration_dir} is not a folder")
     from dexhand.robots.model.hand_config import load_hand_config
 
     faults = build_faults(args)  # a ValueError names a fault the bus cannot inject
@@ -87,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
     check_faults(faults, args.protocol, hand.servo_ids)  # before the slow lerobot import
     from dexhand.robots.bus.emulator import ServoEmulator
 
+    check_model(args.protocol, args.model)
     emu = ServoEmulator(args.protocol, model=args.model, hand=hand, faults=faults, seed=args.seed)
     emu.start()
     if args.calibration_dir is not None:  # before the port line: a client may connect at once

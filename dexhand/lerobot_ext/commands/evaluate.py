@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from dexhand.errors import OptionError, require_at_least
 from dexhand.lerobot_ext import compat
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
@@ -21,7 +22,7 @@ from dexhand.lerobot_ext.commands.pipeline_common import (
     run_lerobot,
     torch_threads,
 )
-from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
+from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES, TASKS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,10 +59,13 @@ def eval_args(
     seed: int = 1000,
     extra: list[str] | None = None,
 ) -> list[str]:
-    if episodes < 1:
-        raise SystemExit(f"--episodes must be >= 1, got {episodes}")
+    require_at_least("--episodes", episodes, 1)
+    require_at_least("--batch-size", batch_size, 1)
     if not tasks:
         raise SystemExit("--tasks is empty")
+    unknown = [t for t in tasks if t not in TASKS]
+    if unknown:
+        raise OptionError(f"--tasks: unknown task(s) {unknown}; the tasks are {list(TASKS)}")
     if not (Path(policy) / "config.json").is_file():
         raise SystemExit(f"{policy} is not a trained policy folder (no config.json)")
     options: dict[str, Any] = {
@@ -89,6 +93,7 @@ def evaluate(
     extra: list[str] | None = None,
 ) -> dict[str, Any]:
     """Run lerobot-eval; returns ``{"tasks": {task: {success_rate, episodes}}, ...}``."""
+    require_at_least("--videos", videos, 0)
     policy = Path(policy)
     output = Path(output) if output else OUTPUTS_ROOT / "eval" / policy.parent.parent.parent.name
     args = eval_args(policy, list(tasks), episodes, batch_size, output, seed, extra)

@@ -20,6 +20,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from dexhand.errors import OptionError, require_at_least, require_positive
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     add_passthrough,
@@ -30,6 +31,7 @@ from dexhand.lerobot_ext.commands.pipeline_common import (
     resolve_dataset,
     run_lerobot,
 )
+from dexhand.lerobot_ext.commands.track import check_video_source
 from dexhand.lerobot_ext.tasks import TASK_DESCRIPTIONS, TASKS
 
 
@@ -94,6 +96,9 @@ def record_args(
     if not str(task).strip():
         raise SystemExit("--task must not be empty")
     refuse_empty_recording(episodes)
+    require_positive("--episode-s", episode_s, ": an episode needs at least one frame")
+    require_at_least("--reset-s", reset_s, 0)
+    require_at_least("--fps", fps, 1)
     options: dict[str, Any] = dict(load_preset("record", preset))
     options.update(
         {
@@ -114,7 +119,21 @@ def record_args(
     options.update({k: v for k, v in optional.items() if v is not None})
     if str(options.get("robot.type")) == "dexhand_sim" and "dataset.fps" in options:
         options.setdefault("robot.control_hz", options["dataset.fps"])  # one tick per frame
-    return lerobot_args(options, extra), root
+    args = lerobot_args(options, extra)
+    given = dict(a[2:].split("=", 1) for a in args if a.startswith("--") and "=" in a)
+    require_port(given, preset)
+    check_video_source(given.get("teleop.source"))
+    return args, root
+
+
+def require_port(given: dict[str, str], preset: str | Path) -> None:
+    """The real hand needs its serial port: say which option gives it (lerobot's draccus
+    reports "`robot`: Missing required field(s) `port`" and exits 1 without the command)."""
+    if given.get("robot.type") == "dexhand" and given.get("robot.port", "null") == "null":
+        raise OptionError(
+            f"--preset {preset} records on the real hand: give its serial port with --port "
+            "(e.g. /dev/ttyUSB0, or the pty `dexhand emulate` prints)"
+        )
 
 
 def record(dataset: str | Path, task: str, **kwargs: Any) -> Path:

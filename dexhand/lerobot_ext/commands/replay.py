@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from dexhand.errors import OptionError
 from dexhand.lerobot_ext import compat
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
@@ -115,6 +116,30 @@ def tracking_report(
     return report
 
 
+def writable_parent(option: str, path: Path) -> None:
+    """The folder ``path`` goes into must be a folder (or creatable): checked before the replay
+    runs, not after it as a bare "File exists"."""
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OptionError(f"{option} {path}: {parent} is a file, not a folder")
+            return
+
+
+def check_episode(repo_id: str, root: Path, episode: int) -> None:
+    """Raise an :class:`OptionError` naming ``episode`` and the dataset's episode count when the
+    dataset lacks it (lerobot only says "Instruction 'train' corresponds to no data!")."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    meta = LeRobotDatasetMetadata(repo_id, root=root)
+    total = int(meta.total_episodes)
+    if not 0 <= episode < total or episode not in set(meta.episodes["episode_index"]):
+        have = {0: "no episodes", 1: "1 episode (--episode 0)"}.get(
+            total, f"{total} episodes (--episode 0 to {total - 1})"
+        )
+        raise OptionError(f"no episode {episode} in {root}: it has {have}")
+
+
 def replay(
     dataset: str | Path,
     episode: int = 0,
@@ -129,9 +154,10 @@ def replay(
     repo_id, root = resolve_dataset(dataset)
     if not dataset_exists(root):
         raise SystemExit(f"no LeRobot dataset at {root}")
+    check_episode(repo_id, root, episode)
+    if report is not None:
+        writable_parent("--report", Path(report))
     ds = LeRobotDataset(repo_id, root=root, episodes=[episode])
-    if episode not in set(ds.meta.episodes["episode_index"]):
-        raise SystemExit(f"{root} has no episode {episode} ({ds.meta.total_episodes} episodes)")
     options: dict[str, Any] = {
         "robot.type": robot,
         "dataset.repo_id": repo_id,

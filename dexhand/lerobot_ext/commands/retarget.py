@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dexhand.errors import OptionError
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -78,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
         check_keypoints,
     )
 
+    if args.output.suffix != ".npy":  # np.save would write OUTPUT.npy, not the name printed
+        raise OptionError(f"--output must end in .npy, got {args.output}")
     kp, _ = load_keypoints(args.input)  # errors name the file (user errors: see cli.py)
     cfg = load_retarget_config(args.config)
     if args.alpha is not None:

@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from dexhand.errors import OptionError, require_at_least, require_positive
+
 FINITE_SOURCES = ("video", "keypoints")
 
 
@@ -102,10 +104,35 @@ def build_configs(args: argparse.Namespace) -> tuple[Any, Any]:
     robot_args = _pairs(args.robot_opt, "--robot-opt")
     if args.port:
         robot_args.append(f"--port={args.port}")
+    require_port(robot_class, robot_args, args.robot)
     return teleop_cfg, _parse(robot_class, robot_args, f"robot {args.robot!r}")
 
 
+def require_port(robot_class: type, robot_args: list[str], robot: str) -> None:
+    """A robot whose config has a required ``port`` (the real hand) needs ``--port``: say so
+    (draccus only says "Missing required field(s) `port` for DexHandConfig")."""
+    import dataclasses
+
+    port = next((f for f in dataclasses.fields(robot_class) if f.name == "port"), None)
+    required = port is not None and dataclasses.MISSING is port.default is port.default_factory
+    if required and not any(a.startswith("--port=") for a in robot_args):
+        raise OptionError(
+            f"--robot {robot} needs --port: the hand's serial port (e.g. /dev/ttyUSB0, or the "
+            "pty `dexhand emulate` prints)"
+        )
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Ranges lerobot's loop does not check (``--fps 0`` was a ZeroDivisionError in it)."""
+    require_at_least("--fps", args.fps, 1)
+    require_positive("--duration", args.duration, " (leave it out to run to the source's end)")
+    from dexhand.lerobot_ext.commands.track import check_video_source
+
+    check_video_source(args.source)
+
+
 def run(args: argparse.Namespace) -> int:
+    check_options(args)  # before the slow lerobot imports
     from lerobot.processor import make_default_processors
     from lerobot.robots import make_robot_from_config
     from lerobot.scripts.lerobot_teleoperate import teleop_loop

@@ -17,7 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -107,6 +110,22 @@ def write_keypoints(output: Path, keypoints: np.ndarray, meta: dict[str, Any]) -
     return side
 
 
+@contextmanager
+def _native_stderr_silenced() -> Iterator[None]:
+    """File descriptor 2 to /dev/null for the block: FFmpeg (inside OpenCV) logs a bad file on
+    it from C, before our one-line error; Python's ``sys.stderr`` is not involved."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 def check_video(video: Path) -> None:
     """Raise a :class:`DexHandUserError` when ``video`` is missing or cannot be opened."""
     from dexhand.teleop.frames import VideoFileFrames
@@ -115,7 +134,8 @@ def check_video(video: Path) -> None:
         raise DexHandUserError(f"video file not found: {video}")
     probe = VideoFileFrames(video, prefetch=0)
     try:
-        probe.open()
+        with _native_stderr_silenced():  # FFmpeg's own "moov atom not found" line
+            probe.open()
     except RuntimeError as err:
         raise DexHandUserError(
             f"cannot open {video} as a video (not a video, or damaged: a file cut short loses "
@@ -123,6 +143,14 @@ def check_video(video: Path) -> None:
         ) from err
     finally:
         probe.close()
+
+
+def check_video_source(source: str | None) -> None:
+    """A ``video:PATH`` hand-pose source (``record``, ``teleop``) must open as a video: checked
+    up front, as OpenCV's "cannot open video" would otherwise surface from lerobot's loop."""
+    kind, _, path = str(source or "").partition(":")
+    if kind.strip().lower() == "video" and path:
+        check_video(Path(path))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from dexhand.errors import require_at_least
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
@@ -71,6 +72,8 @@ def train_args(
     extra: list[str] | None = None,
 ) -> tuple[list[str], Path]:
     """The lerobot-train arguments for a run, and its output folder."""
+    require_at_least("--steps", steps, 1)
+    require_at_least("--batch-size", batch_size, 1)
     repo_id, root = resolve_dataset(dataset)
     if not dataset_exists(root):
         raise SystemExit(f"no LeRobot dataset at {root} (record one with `dexhand record`)")
@@ -104,6 +107,7 @@ def train(
 
     The policy folder is ``<output>/checkpoints/last/pretrained_model``.
     """
+    require_at_least("--threads", threads, 1)
     args, output = train_args(dataset, preset, **options)
     if output.exists() and not options.get("resume", False):
         if not overwrite:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dexhand.errors import DexHandUserError
+
 
 class BusError(ConnectionError):
     """A transaction that failed after all retries; the message names motor and register."""
@@ -27,8 +29,12 @@ class MissingMotorsError(BusError):
         self.missing = missing
 
 
-class ServoStatusError(RuntimeError):
-    """A servo answered but flags a fault (overload, overheat, voltage, ...)."""
+class ServoStatusError(DexHandUserError, RuntimeError):
+    """A servo answered but flags a fault (overload, overheat, voltage, ...).
+
+    A user error (the ``dexhand`` CLI reports it in one line): the fix is on the hand (unload,
+    cool down, check the supply), not in the code; still a ``RuntimeError`` for its callers.
+    """
 
     def __init__(self, message: str, motor_id: int, flags: list[str]):
         super().__init__(message)
