@@ -172,6 +172,7 @@ class DexHandGesture(Teleoperator):
             opts.setdefault("realtime", cfg.realtime)
         if kind == "operator":  # it checks its hand through this teleoperator's retargeting
             opts.setdefault("retarget", retarget_settings(cfg))
+            opts.setdefault("filter", cfg.filter)
             opts.setdefault("hand_config", self.hand_config)
         elif kind in ("video", "keypoints"):
             opts.setdefault("realtime", cfg.realtime)

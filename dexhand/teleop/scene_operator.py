@@ -28,6 +28,7 @@ drops the frames that take). Each ``read`` then gives the hand pose for the robo
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from dexhand.lerobot_ext.tasks import EPISODE_STEPS, THUMB
 from dexhand.teleop.hand_pose import HandPose, check_hand
 from dexhand.teleop.operator_hand import OperatorHand, PlanHand, plan_keyframes
 from dexhand.teleop.synthetic_hand import HandShape, hand_points
@@ -54,8 +56,10 @@ class OperatorEpisode:
     hand: PlanHand  # a human pose per tick and the simulated robot's answer
     camera: np.ndarray  # (4, 4) camera_from_palm at rest
     phase: np.ndarray  # (6,) the wobble's phases
-    rng: np.random.Generator  # tracker noise and dropouts of this episode
+    noise: np.ndarray  # (T, 21, 3) the tracker's noise per episode tick (m)
+    lost: np.ndarray  # (T,) the ticks whose frame the tracker loses
     plan_s: float  # seconds spent planning and solving
+    tries: int = 1  # plans tried until one held in rehearsal
 
 
 def check_robot(robot: Any) -> None:
@@ -89,7 +93,9 @@ class SceneOperator:
         dropout: float = 0.0,
         lead: int = 2,
         steps: int = 4,
+        tries: int = 6,
         realtime: bool = False,
+        filter: str = "one_euro:min_cutoff=2,beta=40",
         retarget: Any = None,
         hand_config: Any = None,
     ) -> None:
@@ -107,11 +113,14 @@ class SceneOperator:
         self.fps, self.motion, self.noise_m = float(fps), float(motion), float(noise_m)
         self.dropout, self.lead, self.steps = float(dropout), int(lead), int(steps)
         self.realtime = realtime
+        self.filter = filter  # the teleoperator's, for the rehearsal of its output
         self.retarget = retarget if retarget is not None else load_retarget_config()
         self.hand_config = hand_config if hand_config is not None else load_hand_config()
         self.robot: Any = None
         self.current: OperatorEpisode | None = None
         self._expert: Any = None
+        self._rehearsal: Any = None
+        self.tries = max(1, int(tries))
         self._frame = 0
         self._t0 = 0.0
 
@@ -150,14 +159,61 @@ class SceneOperator:
         camera[:3, :3] = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
         camera[:3, 3] = np.array([0.0, 0.0, 0.45]) + rng.normal(0, 0.05, 3)
         phase = rng.uniform(0, 2 * np.pi, 6)
+        noise = rng.normal(0.0, self.noise_m, (EPISODE_STEPS, 21, 3))
+        lost = rng.random(EPISODE_STEPS) < self.dropout
         q0 = np.degrees(robot.sim.q)
         self._expert.reset()
         plan = self._expert.plan(q0, robot.scene_object)
         solver = OperatorHand(shape, self.retarget, self.hand_config, steps=self.steps)
-        hand = solver.follow(plan, plan_keyframes(plan), SETTLE_TICKS)
-        self.current = OperatorEpisode(index, shape, plan, hand, camera, phase, rng,
-                                       time.perf_counter() - start)  # fmt: skip
-        return self.current
+        ep = OperatorEpisode(index, shape, plan, None, camera, phase, noise, lost, 0.0)  # type: ignore[arg-type]
+        ep.plan_deg, ep.hand, ep.tries = self._rehearse(solver, ep, q0, robot.scene_object)
+        ep.plan_s = time.perf_counter() - start
+        self.current = ep
+        return ep
+
+    def _candidates(self, q0: np.ndarray, obj: Any) -> Any:
+        """The expert's other plans for this object (its grasp candidates, or its pinches)."""
+        from dexhand.lerobot_ext.env import object_experts as oe
+
+        n = EPISODE_STEPS
+        if self._expert.kind == "pinch":
+            finger = oe.nearest_pinch_finger(np.asarray(obj.pos))
+            for goal in oe.pinch_object_poses(self._expert.hand, obj, finger):
+                yield oe.pinch_trajectory(q0, goal, n)
+        else:
+            for pre, goal in oe.grasp_candidates(self._expert.hand, obj):
+                yield oe.grasp_trajectory(q0, pre, goal, n)
+
+    def _rehearse(
+        self, solver: OperatorHand, ep: OperatorEpisode, q0: np.ndarray, obj: Any
+    ) -> tuple[np.ndarray, PlanHand, int]:
+        """The plan whose retargeted motion holds the object, as a person finds by trying.
+
+        The hand for the expert's plan is tried first (the retargeted robot, noise-free, in a
+        private copy of the scene: the expert's rehearsal); when the object would drift more
+        than the expert allows, the expert's other plans in turn, up to ``tries``; the least
+        drift wins."""
+        from dexhand.lerobot_ext.env.object_experts import Rehearsal
+
+        if self._rehearsal is None:
+            self._rehearsal = Rehearsal(self._expert.hand)
+        pinch = None
+        if self._expert.kind == "pinch":
+            pinch = {obj.finger, THUMB}
+        best, best_drift, tries = None, np.inf, 0
+        plans = itertools.chain([ep.plan_deg], self._candidates(q0, obj))
+        for candidate in itertools.islice(plans, self.tries):
+            tries += 1
+            hand = solver.follow(candidate, plan_keyframes(candidate), SETTLE_TICKS)
+            ep.hand = hand
+            live = self.live_actions(ep)
+            drift = self._rehearsal.drift(q0, obj, live, pinch)
+            if best is None or drift < best_drift:
+                best, best_drift = (candidate, hand), drift
+            if drift <= self._expert.drift_goal:
+                break
+        assert best is not None
+        return best[0], best[1], tries
 
     # -- HandPoseSource ---------------------------------------------------------------------
     def connect(self) -> None:
@@ -175,6 +231,39 @@ class SceneOperator:
             pose[:3, 3] += self.motion * 0.04 * wave[3:]
         return pose
 
+    def observe(self, ep: OperatorEpisode, k: int) -> np.ndarray | None:
+        """The tracked keypoints (21, 3) m, camera frame, at episode tick ``k`` (None: lost)."""
+        n = len(ep.noise)
+        if ep.lost[k % n]:
+            return None
+        tick = min(k + self.lead, len(ep.hand.frames) - 1)
+        local = hand_points(ep.shape, ep.hand.frames[tick])
+        if self.hand == "left":
+            local[:, 1] *= -1.0
+        pose = self._camera_pose(ep, k / self.fps)
+        return local @ pose[:3, :3].T + pose[:3, 3] + ep.noise[k % n]
+
+    def live_actions(self, ep: OperatorEpisode) -> np.ndarray:
+        """(T, 16) degrees: what the gesture teleoperator will send for this episode's frames
+        (its filter and retargeter, started afresh as it does for a new person; a lost frame
+        holds the last action): the operator rehearses exactly what will record."""
+        from dexhand.teleop.filters import make_filter
+        from dexhand.teleop.palm_frame import to_palm
+        from dexhand.teleop.retarget.retargeter import Retargeter
+
+        filt = make_filter(self.filter)
+        retargeter = Retargeter(self.retarget, self.hand_config)
+        q = np.zeros(len(self.hand_config.joint_names))
+        retargeter.reset(q)
+        out = []
+        for k in range(len(ep.noise)):
+            kp = self.observe(ep, k)
+            if kp is not None:
+                palm = filt(to_palm(kp, self.hand), k / self.fps)
+                q = retargeter.retarget(palm, "right")
+            out.append(np.degrees(q))
+        return np.array(out)
+
     def read(self) -> HandPose | None:
         if self.robot is None:
             raise RuntimeError(
@@ -188,15 +277,8 @@ class SceneOperator:
             pace(self._t0, self._frame, self.fps)
         stamp = self._frame / self.fps
         self._frame += 1
-        tick = min(int(self.robot.episode_step) + self.lead, len(ep.hand.frames) - 1)
-        local = hand_points(ep.shape, ep.hand.frames[tick])
-        if self.hand == "left":
-            local[:, 1] *= -1.0
-        pose = self._camera_pose(ep, stamp)
-        kp = local @ pose[:3, :3].T + pose[:3, 3]
-        if self.noise_m > 0:
-            kp = kp + ep.rng.normal(0.0, self.noise_m, kp.shape)
-        if self.dropout > 0 and ep.rng.random() < self.dropout:
+        kp = self.observe(ep, int(self.robot.episode_step))
+        if kp is None:
             return HandPose(_NAN_KP.copy(), self.hand, 0.0, stamp, detected=False)
         return HandPose(kp, self.hand, 1.0, stamp, timings_ms={"tracking": 0.0})
 
