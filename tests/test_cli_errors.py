@@ -118,7 +118,7 @@ CASES = {
         "--fps must be at least 1, got 0",
     ),
     "a negative reset time (was accepted)": (
-        "record --dataset {d}/ds5 --task pinch_index --reset-s -1",
+        "record --dataset {d}/ds5 --task pinch_index --reset-s -1 --episodes 1 --episode-s 0.1",
         "--reset-s must be at least 0, got -1",
     ),
     "the real hand without a port (was exit 1, draccus's words)": (
