@@ -5,7 +5,7 @@ STAMP := $(VENV)/.installed
 export HF_HUB_OFFLINE := 1
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench bench-learning lint clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@PY312=$$(scripts/find_python312.sh) || exit 1; \
@@ -22,6 +22,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m benchmarks.run --out outputs/bench
+
+# The learning benchmark (issue 9): about 90 min on 2 CPU cores; PRESET=gpu on a GPU machine.
+PRESET ?= cpu
+bench-learning: $(STAMP)
+	$(VENV)/bin/dexhand benchmark learning --preset $(PRESET) --out outputs/bench_learning_$(PRESET)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

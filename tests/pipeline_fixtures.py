@@ -12,6 +12,8 @@ from typing import Any
 
 import pytest
 
+from dexhand.lerobot_ext.sim_clock import SimClock, sim_time
+
 
 def require_lerobot_datasets() -> None:
     """Skip (with the reason) where lerobot's ``dataset`` extra is not installed."""
@@ -62,28 +64,22 @@ def record_args(root: Path, task: str, episodes: int, seconds: float, **extra: A
 PAUSED = "virtual-clock: paused"  # printed (stdout) when the recording stops at pause_at_frame
 
 
-class VirtualClock:
-    """lerobot-record's control loop on simulated time: every control period lasts 1/fps.
+class VirtualClock(SimClock):
+    """The product's simulated clock (:mod:`dexhand.lerobot_ext.sim_clock`) with a pause point.
 
-    Why: on the wall clock a busy machine drops frames, so a T-second episode holds a varying
-    number of them; here it holds exactly ceil(T * fps). Only lerobot_record's own ``time`` and
-    ``precise_sleep`` are replaced; the loop, the robot, the teleoperator and the dataset writer
-    run unchanged. ``pause_at_frame=N``: after the N-th recorded frame (counted over the whole
-    session) the loop announces :data:`PAUSED` and waits there, in its sleep, as a loop waiting
-    for its next tick does, until a signal ends it: a deterministic point for a Ctrl-C.
+    Every control period lasts 1/fps, so a T-second episode holds exactly ceil(T * fps) frames.
+    ``pause_at_frame=N``: after the N-th recorded frame (counted over the whole session) the
+    loop announces :data:`PAUSED` and waits there, in its sleep, as a loop waiting for its next
+    tick does, until a signal ends it: a deterministic point for a Ctrl-C.
     """
 
     def __init__(self, fps: int, pause_at_frame: int | None = None) -> None:
-        self.fps = fps
-        self.frames = 0
+        super().__init__(fps)
         self.pause_at_frame = pause_at_frame
         self.on_pause: Callable[[], None] | None = None  # replaces the announce-and-wait below
 
-    def perf_counter(self) -> float:
-        return self.frames / self.fps
-
     def precise_sleep(self, seconds: float) -> None:
-        self.frames += 1  # the loop is never late: one sleep ends one control period
+        super().precise_sleep(seconds)
         if self.frames == self.pause_at_frame:
             if self.on_pause is not None:
                 self.on_pause()
@@ -92,22 +88,12 @@ class VirtualClock:
             while True:
                 time.sleep(0.05)
 
-    def __getattr__(self, name: str) -> Any:  # anything else: the real time module
-        return getattr(time, name)
-
 
 @contextmanager
 def virtual_clock(fps: int, pause_at_frame: int | None = None) -> Iterator[VirtualClock]:
     """Inside, lerobot-record (in this process) runs on a :class:`VirtualClock`."""
-    import lerobot.scripts.lerobot_record as script
-
-    clock = VirtualClock(fps, pause_at_frame)
-    saved = script.time, script.precise_sleep
-    script.time, script.precise_sleep = clock, clock.precise_sleep
-    try:
+    with sim_time(fps, VirtualClock(fps, pause_at_frame)) as clock:
         yield clock
-    finally:
-        script.time, script.precise_sleep = saved
 
 
 def dexhand_on_virtual_clock(argv: list[str], fps: int, pause_at_frame: int | None = None) -> int:

@@ -55,9 +55,10 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("demo", "demo", "the embedded end-to-end demo"),
     ("design", "design", "optimise the hand design from human motion; compare designs"),
     ("retarget-dataset", "retarget_dataset", "re-target a dataset's keypoints to a hand config"),
+    ("benchmark", "benchmark", "the learning benchmark: record, train, evaluate, report"),
 )
 # Commands that run lerobot's scripts or open lerobot datasets (the video backend matters).
-LEROBOT_COMMANDS = frozenset({"teleop", "record", "replay", "train", "eval", "demo"})
+LEROBOT_COMMANDS = frozenset({"teleop", "record", "replay", "train", "eval", "demo", "benchmark"})
 
 USER_ERRORS: tuple[type[BaseException], ...] = (
     DexHandUserError,

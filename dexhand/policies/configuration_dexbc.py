@@ -53,6 +53,9 @@ class DexBCConfig(PreTrainedConfig):
             average pooling can still tell where in the image something is.
         image_shift_pad: random-shift augmentation in training (DrQ): each image is shifted by up
             to this many pixels, edges replicated; 0 turns it off. Inference sees the image as is.
+        image_downsample: each image is average-pooled by this factor before the CNN (2: a
+            96x128 camera is seen at 48x64, about 3x faster to train on a CPU); the shift
+            augmentation then moves the pooled image.
     """
 
     n_obs_steps: int = 1
@@ -83,6 +86,7 @@ class DexBCConfig(PreTrainedConfig):
     image_pooling: str = "spatial_softmax"
     image_coords: bool = True
     image_shift_pad: int = 4
+    image_downsample: int = 1
 
     optimizer_lr: float = 1e-3
     optimizer_weight_decay: float = 1e-4
@@ -118,6 +122,8 @@ class DexBCConfig(PreTrainedConfig):
             raise ValueError(
                 f"image_pooling must be 'avg' or 'spatial_softmax', got {self.image_pooling!r}"
             )
+        if self.image_downsample < 1:
+            raise ValueError(f"image_downsample must be >= 1, got {self.image_downsample}")
         if self.image_shift_pad < 0:
             raise ValueError(f"image_shift_pad must be >= 0, got {self.image_shift_pad}")
 

@@ -26,6 +26,7 @@ import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from .configuration_dexbc import DexBCConfig
 from .processor_dexbc import floor_stats
@@ -321,6 +322,8 @@ class DexBCPolicy(PreTrainedPolicy):
                 image = image[:, -1]
             clip = self.config.input_clip
             image = image.float().clamp(-clip, clip)
+            if self.config.image_downsample > 1:  # coarser input: a few x fewer multiply-adds
+                image = F.avg_pool2d(image, self.config.image_downsample, ceil_mode=True)
             if augment:  # training only
                 image = random_shift(image, self.config.image_shift_pad)
             feats.append(self.image_encoders[_module_key(key)](image))

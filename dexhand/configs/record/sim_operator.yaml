@@ -1,0 +1,17 @@
+# `dexhand record --preset sim_operator --task grasp_hold`: the gesture teleoperator
+# (dexhand_gesture) fed by the synthetic operator, who looks at the object scene and forms the
+# human hand pose a person would; human keypoints -> filter -> retargeting -> dexhand_sim, which
+# renders the front camera and draws a new object each episode. The human keypoints are stored
+# in the dataset (teleop.human_keypoints). Options after `--` override these.
+robot.type: dexhand_sim
+robot.camera: front
+teleop.type: dexhand_gesture
+teleop.source: operator
+dataset.fps: 30
+dataset.episode_time_s: 5
+dataset.reset_time_s: 0
+dataset.num_episodes: 50
+dataset.push_to_hub: false
+dataset.video: false
+dataset.no_stamp: true
+play_sounds: false

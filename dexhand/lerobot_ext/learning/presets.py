@@ -1,0 +1,138 @@
+"""What a learning-benchmark run does: tasks, demonstrations, policies and their budgets.
+
+Two presets: ``cpu`` fits a 2-core machine in about 90 minutes (object tasks only; ACT and
+Diffusion Policy trained briefly, on the grasp task only), ``gpu`` is the full study
+(``--policy.device=cuda``: more demonstrations, longer training, every policy on every task).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from dexhand.lerobot_ext.tasks import OBJECT_TASKS, check_task
+
+
+@dataclass(frozen=True)
+class PolicyRun:
+    """One policy trained with ``lerobot-train``: a train preset and its budget."""
+
+    name: str  # the column in the results ("dexbc", "act", "diffusion")
+    preset: str  # configs/train/<preset>.yaml
+    steps: int
+    batch_size: int
+    options: tuple[str, ...] = ()  # extra lerobot-train options, "--key=value"
+    tasks: tuple[str, ...] | None = None  # None: every task of the run
+
+
+# dexbc sees the camera at half resolution on a CPU (image_downsample=2: about 3x faster).
+_DEXBC_CPU = ("--policy.image_downsample=2", "--policy.image_shift_pad=2", "--num_workers=1")
+
+
+@dataclass(frozen=True)
+class LearningPreset:
+    """A benchmark run; every count is per task unless it says otherwise."""
+
+    name: str
+    tasks: tuple[str, ...]
+    demos: int  # expert demonstrations recorded per task
+    eval_episodes: int  # lerobot-eval episodes per task and policy (and for expert, blind)
+    policies: tuple[PolicyRun, ...]
+    # The demonstrations-from-the-gesture-teleoperator comparison: this many episodes of
+    # ``curve_task`` recorded through dexhand_gesture, trained with ``curve_policy``.
+    gesture_demos: int
+    curve_task: str = "grasp_hold"
+    curve_policy: str = "dexbc"
+    curve_demos: tuple[int, ...] = (10, 25, 50)
+    camera: str = "front"
+    teleop: str = "expert"  # who records the main demonstrations: "expert" or "gesture"
+    device: str = "cpu"
+    record_seed: int = 0  # scene seeds of the recordings: record_seed + episode index
+    eval_seed: int = 1000  # lerobot-eval seeds eval_seed .. eval_seed + episodes - 1
+    episode_s: float = 5.0
+    extra_train: tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        for task in self.tasks:
+            check_task(task)
+        if self.curve_task not in self.tasks:
+            raise ValueError(f"curve task {self.curve_task!r} is not among {self.tasks}")
+        if self.demos < 1 or self.eval_episodes < 1:
+            raise ValueError("demos and eval_episodes must be >= 1")
+        if any(n < 1 or n > self.demos for n in self.curve_demos):
+            raise ValueError(f"curve points {self.curve_demos} must lie in [1, demos={self.demos}]")
+        if self.record_seed + self.demos > self.eval_seed:
+            raise ValueError("recording seeds overlap the evaluation seeds")
+        if self.curve_policy not in {p.name for p in self.policies}:
+            raise ValueError(f"curve policy {self.curve_policy!r} is not trained in this preset")
+
+    def policy_tasks(self, run: PolicyRun) -> tuple[str, ...]:
+        return self.tasks if run.tasks is None else tuple(t for t in run.tasks if t in self.tasks)
+
+    def with_overrides(self, **changes: object) -> LearningPreset:
+        return replace(self, **changes)
+
+
+PRESETS: dict[str, LearningPreset] = {
+    "cpu": LearningPreset(
+        name="cpu",
+        tasks=OBJECT_TASKS,
+        demos=50,
+        eval_episodes=50,
+        policies=(
+            PolicyRun("dexbc", "dexbc", steps=2000, batch_size=64, options=_DEXBC_CPU),
+            PolicyRun("act", "act", steps=600, batch_size=8, tasks=("grasp_hold",)),
+            PolicyRun("diffusion", "diffusion", steps=600, batch_size=8, tasks=("grasp_hold",)),
+        ),
+        gesture_demos=50,
+    ),
+    "gpu": LearningPreset(
+        name="gpu",
+        tasks=OBJECT_TASKS,
+        demos=100,
+        eval_episodes=100,
+        policies=(
+            PolicyRun("dexbc", "dexbc", steps=10_000, batch_size=64),
+            PolicyRun("act", "act", steps=20_000, batch_size=32),
+            PolicyRun("diffusion", "diffusion", steps=20_000, batch_size=32),
+        ),
+        gesture_demos=100,
+        curve_demos=(10, 25, 50, 100),
+        device="cuda",
+    ),
+    # The few-minute run of `dexhand demo` and of the tests: the same stages, tiny budgets.
+    # `dexhand demo`'s object task: gesture-teleop demonstrations, a few minutes of training.
+    "demo": LearningPreset(
+        name="demo",
+        tasks=("grasp_hold",),
+        demos=20,
+        eval_episodes=20,
+        policies=(PolicyRun("dexbc", "dexbc", steps=800, batch_size=64, options=_DEXBC_CPU),),
+        gesture_demos=0,
+        curve_demos=(20,),
+        teleop="gesture",
+    ),
+    "smoke": LearningPreset(
+        name="smoke",
+        tasks=("grasp_hold",),
+        demos=2,
+        eval_episodes=2,
+        policies=(
+            PolicyRun(
+                "dexbc",
+                "dexbc",
+                steps=4,
+                batch_size=8,
+                options=("--policy.image_downsample=2", "--num_workers=0"),
+            ),
+        ),
+        gesture_demos=0,
+        curve_demos=(1, 2),
+        episode_s=3.0,  # the turn ends at 2 s: a demonstration that can succeed
+    ),
+}
+
+
+def get_preset(name: str) -> LearningPreset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown learning preset {name!r}; presets are {sorted(PRESETS)}")
+    return PRESETS[name]

@@ -1,0 +1,179 @@
+"""The benchmark's steps, each one lerobot script or one reference policy.
+
+* :func:`record_demos`: ``lerobot-record`` on ``dexhand_sim`` in simulated time
+  (:mod:`~dexhand.lerobot_ext.sim_clock`: whole episodes, as fast as the CPU allows) with the
+  task's scene (a new object per episode, scene seed = ``seed`` + episode index) and a rendered
+  camera, driven by the scripted expert (``dexhand_expert``) or the gesture teleoperator fed by
+  the synthetic operator who looks at the scene (``dexhand_gesture``, ``teleop.source=operator``).
+  Images are stored as frames, not video: decoding a video frame per training sample would bound
+  training on a CPU.
+* :func:`train_policy`: ``lerobot-train`` through ``dexhand train`` (the project's presets).
+* :func:`evaluate_policy`: ``lerobot-eval`` in the ``dexhand`` env on held-out seeds, the camera
+  rendered when the policy was trained on one.
+* :func:`reference_rates`: the env's scripted expert and the blind baseline (the mean recorded
+  demonstration, replayed open loop) on the same seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dexhand.lerobot_ext.commands.pipeline_common import dataset_exists
+from dexhand.lerobot_ext.sim_clock import sim_time
+from dexhand.lerobot_ext.tasks import FPS
+
+# Teleoperator -> its record preset (configs/record/): the scripted expert, or the gesture
+# teleoperator fed by the synthetic operator who looks at the scene.
+TELEOPS = {"expert": "sim_expert", "gesture": "sim_operator"}
+
+
+def episode_count(root: Path) -> int:
+    """Episodes a (finalised) dataset holds; 0 when there is none."""
+    info = Path(root) / "meta" / "info.json"
+    return int(json.loads(info.read_text())["total_episodes"]) if info.is_file() else 0
+
+
+def record_options(
+    task: str, teleop: str, camera: str, episode_s: float, seed: int
+) -> dict[str, Any]:
+    """The lerobot-record options of one benchmark recording (besides the dataset's)."""
+    if teleop not in TELEOPS:
+        raise ValueError(f"teleop must be one of {list(TELEOPS)}, got {teleop!r}")
+    return {
+        "preset": TELEOPS[teleop],
+        "fps": FPS,
+        "episode_s": episode_s,
+        "reset_s": 0,
+        "extra": [
+            f"--robot.task={task}",
+            f"--robot.camera={camera}",
+            f"--robot.scene_seed={seed}",
+        ],
+    }
+
+
+def record_demos(
+    root: Path, task: str, teleop: str, episodes: int, camera: str, episode_s: float, seed: int
+) -> dict[str, Any]:
+    """Record up to ``episodes`` demonstrations into ``root`` (a partial dataset is resumed)."""
+    from dexhand.lerobot_ext.commands.record import record
+
+    have = episode_count(root)
+    start = time.perf_counter()
+    if have < episodes:
+        # A resumed session's robot counts its episodes from 0 again: its scenes continue.
+        options = record_options(task, teleop, camera, episode_s, seed + have)
+        with sim_time(FPS):  # every episode whole, whatever the machine's load
+            record(root, task, episodes=episodes - have, resume=dataset_exists(root), **options)
+    return {"episodes": episode_count(root), "record_s": time.perf_counter() - start}
+
+
+def demonstrated_actions(root: Path) -> list[np.ndarray]:
+    """Each episode's recorded actions (T_i, n_joints), degrees, in episode order."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(f"local/{Path(root).name}", root=root)
+    columns = ds.hf_dataset.select_columns(["episode_index", "action"]).with_format("numpy")
+    episode = np.asarray(columns["episode_index"])
+    action = np.stack(columns["action"]).astype(np.float64)
+    return [action[episode == e] for e in np.unique(episode)]
+
+
+def blind_trajectory(episodes: list[np.ndarray], steps: int) -> np.ndarray:
+    """The mean demonstration (steps, n): per time step the mean over the episodes, each held
+    at its last action once it ends (episodes recorded on the wall clock differ in length)."""
+    if not episodes:
+        raise ValueError("no demonstrations to average")
+    padded = [
+        np.concatenate([e, np.repeat(e[-1:], max(0, steps - len(e)), 0)])[:steps] for e in episodes
+    ]
+    return np.mean(padded, axis=0)
+
+
+def reference_rates(
+    task: str, demos_root: Path, episodes: int, seed: int
+) -> dict[str, dict[str, Any]]:
+    """``{"expert": R, "blind": R}`` on seeds ``seed .. seed + episodes - 1``."""
+    from dexhand.lerobot_ext.env.baselines import OpenLoop, success_rate
+    from dexhand.lerobot_ext.env.experts import ScriptedExpert
+    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
+    from dexhand.lerobot_ext.tasks import EPISODE_STEPS
+
+    env = DexHandEnv(task)
+    seeds = range(seed, seed + episodes)
+    blind = OpenLoop(blind_trajectory(demonstrated_actions(demos_root), EPISODE_STEPS))
+    return {
+        "expert": {
+            "success_rate": success_rate(task, ScriptedExpert(task, env.hand), seeds, env),
+            "episodes": episodes,
+        },
+        "blind": {"success_rate": success_rate(task, blind, seeds, env), "episodes": episodes},
+    }
+
+
+def train_policy(
+    root: Path,
+    preset: str,
+    steps: int,
+    batch_size: int,
+    output: Path,
+    options: list[str],
+    demos: int | None = None,
+) -> tuple[Path, float]:
+    """lerobot-train on ``root`` (its first ``demos`` episodes when given): (policy, seconds).
+
+    A finished run in ``output`` is reused (the benchmark resumes where it stopped)."""
+    from dexhand.lerobot_ext.commands.train import PRETRAINED, train
+
+    policy = output / PRETRAINED
+    done = output / "train_s.json"
+    if done.is_file() and (policy / "config.json").is_file():
+        return policy, float(json.loads(done.read_text())["train_s"])
+    extra = list(options)
+    if demos is not None:
+        extra.append(f"--dataset.episodes=[{','.join(str(i) for i in range(demos))}]")
+    start = time.perf_counter()
+    threads = None if preset != "dexbc" else 2  # the image CNN uses both cores
+    policy = train(
+        root, preset, steps=steps, batch_size=batch_size, output=output, overwrite=True,
+        threads=threads, extra=extra,
+    )  # fmt: skip
+    seconds = time.perf_counter() - start
+    done.write_text(json.dumps({"train_s": seconds, "steps": steps}))
+    return policy, seconds
+
+
+def evaluate_policy(
+    policy: Path, task: str, episodes: int, seed: int, output: Path, device: str
+) -> dict[str, Any]:
+    """lerobot-eval of ``policy`` on ``task``: ``{"success_rate", "episodes"}``."""
+    from dexhand.lerobot_ext.commands.evaluate import evaluate
+
+    config = json.loads((policy / "config.json").read_text())
+    cameras = [k for k in config.get("input_features", {}) if k.startswith("observation.images.")]
+    extra = [f"--policy.device={device}"]
+    if cameras:
+        extra.append("--env.obs_type=pixels_agent_pos")
+    result = evaluate(
+        policy, (task,), episodes=episodes, batch_size=10, videos=0, seed=seed,
+        output=output, extra=extra,
+    )  # fmt: skip
+    return result["tasks"][task]
+
+
+def demonstration_success(root: Path, task: str, seed: int) -> float:
+    """Share of the recorded episodes that succeed when their actions are replayed in the env
+    on the same scene (seed + episode index): how good the demonstrations are."""
+    from dexhand.lerobot_ext.env.baselines import OpenLoop, run_episode
+    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
+
+    env = DexHandEnv(task)
+    episodes = demonstrated_actions(root)
+    return float(
+        np.mean([run_episode(env, OpenLoop(a), seed + i)[0] for i, a in enumerate(episodes)])
+    )
