@@ -44,12 +44,23 @@ from dexhand.teleop.synthetic_hand import (
     thumb_points,
 )
 
+
+def deadline_free(retarget: RetargetConfig, **changes: object) -> RetargetConfig:
+    """The settings without the per-frame time limit (``max_time_ms``, a safety net of the live
+    loop): on a loaded machine the limit cuts solves short at random, and the operator's
+    choice of hand must not depend on the load (episodes are reproducible)."""
+    return dataclasses.replace(retarget, max_time_ms=max(retarget.max_time_ms, 1e4), **changes)
+
+
 ROBOT_DIGITS = ("index", "middle", "ring", "thumb")  # the digits the retargeter reads
 # Human joint bounds (rad): fingers (mcp_flex, mcp_abd, pip, dip), the thumb its own.
 FINGER_LO = np.radians([-25.0, -30.0, -5.0, -5.0])
 FINGER_HI = np.radians([100.0, 30.0, 115.0, 95.0])
 FINGER_RELAXED = np.radians([10.0, 0.0, 10.0, 5.0])
 THUMB_RELAXED = np.radians([0.0, 0.0, 5.0, 5.0])
+PINKY_FOLLOWS = 0.5  # the pinky curls this much of the ring finger (away from a ring pinch)
+PINCH_GAP_MM = 45.0  # a robot fingertip this near the thumb tip: the operator pinches
+PINCH_BISECTIONS = 8
 REG = 0.02  # pull toward the relaxed pose (residual per radian, vs. mm / hand size)
 
 
@@ -61,8 +72,7 @@ class OperatorHand:
         open_kp = hand_points(shape, self.relaxed())
         self.size = hand_size(open_kp)
         # The operator's retargeter: the teleoperator's settings with this hand's size known.
-        self.retargeter = Retargeter(dataclasses.replace(retarget, human_size=self.size),
-                                     hand_config)  # fmt: skip
+        self.retargeter = Retargeter(deadline_free(retarget, human_size=self.size), hand_config)
         self.alpha = self.retargeter.alpha()
         # The palm frame: wrist, index, middle and pinky MCP do not move with the angles.
         self.axes = _axes(open_kp - open_kp[0], "right")
@@ -117,9 +127,62 @@ class OperatorHand:
                 thumb = self._fit_digit(d, targets[d], start.thumb)
             else:
                 fingers[d] = self._fit_digit(d, targets[d], start.fingers[d])
-        ring = fingers["ring"]
-        fingers["pinky"] = np.array([0.9 * ring[0], 0.0, 0.9 * ring[2], 0.9 * ring[3]])
+        fingers["pinky"] = PINKY_FOLLOWS * fingers["ring"] * np.array([1.0, 0.0, 1.0, 1.0])
         return HandAngles(fingers, thumb)
+
+    # -- pinches ----------------------------------------------------------------------------
+    def pinch_of(self, q_deg: np.ndarray) -> tuple[str, float] | None:
+        """(finger, robot tip gap mm) when the robot pose pinches: a fingertip within
+        PINCH_GAP_MM of the thumb tip (the nearest finger), else None."""
+        pts = self.retargeter.robot_points(np.radians(q_deg))
+        gaps = {f: float(np.linalg.norm(pts[f][4] - pts["thumb"][4])) for f in ROBOT_DIGITS[:3]}
+        finger = min(gaps, key=gaps.get)
+        return (finger, gaps[finger]) if gaps[finger] < PINCH_GAP_MM else None
+
+    def _thumb_at(self, angles: HandAngles, finger: str, gap_m: float) -> HandAngles:
+        """The thumb moved so its tip is ``gap_m`` from ``finger``'s tip, on the side where the
+        fit had it (a human pinch: the retargeter's pinch terms read the gap, not the place)."""
+        tip_f = finger_points(self.shape, finger, angles.fingers[finger])[3]
+        away = thumb_points(self.shape, angles.thumb)[3] - tip_f
+        target = tip_f + gap_m * away / max(float(np.linalg.norm(away)), 1e-9)
+
+        def residual(a: np.ndarray) -> np.ndarray:
+            tip = thumb_points(self.shape, a)[3]
+            return np.r_[(tip - target) / self.size, 0.01 * (a - angles.thumb)]
+
+        sol = least_squares(residual, angles.thumb, bounds=(_THUMB_LO, _THUMB_HI), xtol=1e-8)
+        return HandAngles(angles.fingers, sol.x)
+
+    def pinch(self, angles: HandAngles, q_goal_deg: np.ndarray, frames: int = 8) -> HandAngles:
+        """For a pinching robot pose: the human thumb-to-fingertip gap (bisection) at which the
+        retargeted robot's gap (``frames`` solves from the goal) is the wanted one. The pinch
+        terms shrink the robot's gap toward zero as the human's closes, so a person pinching a
+        small cube keeps their fingers apart by what the robot shows them."""
+        pinch = self.pinch_of(q_goal_deg)
+        if pinch is None:
+            return angles
+        finger, want = pinch
+        lo, hi = 0.0, PINCH_GAP_MM / (self.alpha * MM) * 1.5  # human metres
+        best = angles
+        for _ in range(PINCH_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            trial = self._thumb_at(angles, finger, mid)
+            pts = self.retargeter.robot_points(np.radians(self._settle(trial, q_goal_deg, frames)))
+            got = float(np.linalg.norm(pts[finger][4] - pts["thumb"][4]))
+            best = trial
+            if got < want:
+                lo = mid
+            else:
+                hi = mid
+        return best
+
+    def _settle(self, angles: HandAngles, q_deg: np.ndarray, frames: int) -> np.ndarray:
+        r = self.retargeter
+        r.q = np.clip(np.radians(q_deg), r.lower, r.upper)
+        kp = self.keypoints(angles)
+        for _ in range(frames):
+            q = r.retarget(kp, "right")
+        return np.degrees(q)
 
     # -- the correction loop --------------------------------------------------------------
     def simulate(self, frames: list[HandAngles], q0_deg: np.ndarray) -> np.ndarray:
@@ -146,8 +209,8 @@ class OperatorHand:
         targets = [{d: v.copy() for d, v in g.items()} for g in goals]
         poses: list[HandAngles] = []
         start = self.relaxed()
-        for t in targets:
-            start = self.fit(t, start)
+        for t, k in zip(targets, keys, strict=True):
+            start = self.pinch(self.fit(t, start), plan_deg[k])
             poses.append(start)
         judge = [*keys[:-1], min(n - 1, keys[-1] + settle)]
         best: PlanHand | None = None
@@ -166,7 +229,7 @@ class OperatorHand:
                 for d in ROBOT_DIGITS:
                     shift = targets[i][d] + (goal[d] - got[d]) - goal[d]
                     targets[i][d] = goal[d] + np.clip(shift, -MAX_SHIFT_MM, MAX_SHIFT_MM)
-                poses[i] = self.fit(targets[i], poses[i])
+                poses[i] = self.pinch(self.fit(targets[i], poses[i]), plan_deg[keys[i]])
         assert best is not None
         return best
 

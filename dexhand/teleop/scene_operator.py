@@ -17,7 +17,10 @@ drew a new object) it
    SyntheticSource` does;
 3. turns the plan into that hand's poses, corrected until the retargeted robot follows it
    (:class:`~dexhand.teleop.operator_hand.OperatorHand`, with the teleoperator's retargeter
-   settings), once per episode (cached).
+   settings), and rehearses exactly what the teleoperator will send for them (its filter and
+   retargeter on this episode's tracker noise) in a private copy of the scene; when the object
+   would not hold, it tries the expert's other plans (and each aimed a little short), as a
+   person who watches the robot tries again. Once per episode (cached).
 
 Planning runs in ``bind_robot``, which lerobot-record calls after the new object is drawn and
 before the episode's clock starts, so a recorded episode loses no frame to it (when nothing
@@ -38,9 +41,12 @@ from scipy.spatial.transform import Rotation
 
 from dexhand.lerobot_ext.tasks import EPISODE_STEPS, THUMB
 from dexhand.teleop.hand_pose import HandPose, check_hand
-from dexhand.teleop.operator_hand import OperatorHand, PlanHand, plan_keyframes
+from dexhand.teleop.operator_hand import OperatorHand, PlanHand, deadline_free, plan_keyframes
 from dexhand.teleop.synthetic_hand import HandShape, hand_points
 
+# How far the operator aims along a plan from the start: as planned, then short of it (measured
+# on grasp_hold: aiming 20 % beyond the plan dropped the object in most rehearsals).
+AIMS = (1.0, 0.85)
 SETTLE_TICKS = 10  # the last keyframe is judged this long after it, once the hand is still
 _NAN_KP = np.full((21, 3), np.nan)
 SCENE_HELP = "--robot.type=dexhand_sim with --robot.task=grasp_hold|pinch_object"
@@ -60,6 +66,7 @@ class OperatorEpisode:
     lost: np.ndarray  # (T,) the ticks whose frame the tracker loses
     plan_s: float  # seconds spent planning and solving
     tries: int = 1  # plans tried until one held in rehearsal
+    drifts: list[float] | None = None  # the object's drift (m) in each try's rehearsal
 
 
 def check_robot(robot: Any) -> None:
@@ -79,8 +86,9 @@ class SceneOperator:
 
     ``motion`` scales the wrist wobble (1.0: about 15 deg and 4 cm), ``noise_m`` the tracker's
     Gaussian keypoint noise, ``dropout`` the probability that a frame is reported lost;
-    ``steps`` is the number of correction rounds per episode; ``retarget`` and ``hand_config``
-    are the teleoperator's (default: the packaged ones).
+    ``steps`` is the number of correction rounds of a plan's hand, ``tries`` the most plans
+    rehearsed per episode, ``lead`` the ticks the hand runs ahead of the robot; ``filter``,
+    ``retarget`` and ``hand_config`` are the teleoperator's (default: the packaged ones).
     """
 
     def __init__(
@@ -93,7 +101,7 @@ class SceneOperator:
         dropout: float = 0.0,
         lead: int = 2,
         steps: int = 4,
-        tries: int = 6,
+        tries: int = 10,
         realtime: bool = False,
         filter: str = "one_euro:min_cutoff=2,beta=40",
         retarget: Any = None,
@@ -201,13 +209,17 @@ class SceneOperator:
         if self._expert.kind == "pinch":
             pinch = {obj.finger, THUMB}
         best, best_drift, tries = None, np.inf, 0
-        plans = itertools.chain([ep.plan_deg], self._candidates(q0, obj))
-        for candidate in itertools.islice(plans, self.tries):
+        ep.drifts = []
+        others = (p for p in self._candidates(q0, obj) if not np.array_equal(p, ep.plan_deg))
+        plans = itertools.chain([ep.plan_deg], others)
+        aimed = (q0 + aim * (p - q0) for p in plans for aim in AIMS)
+        for candidate in itertools.islice(aimed, self.tries):
             tries += 1
             hand = solver.follow(candidate, plan_keyframes(candidate), SETTLE_TICKS)
             ep.hand = hand
             live = self.live_actions(ep)
             drift = self._rehearsal.drift(q0, obj, live, pinch)
+            ep.drifts.append(drift)
             if best is None or drift < best_drift:
                 best, best_drift = (candidate, hand), drift
             if drift <= self._expert.drift_goal:
@@ -252,7 +264,7 @@ class SceneOperator:
         from dexhand.teleop.retarget.retargeter import Retargeter
 
         filt = make_filter(self.filter)
-        retargeter = Retargeter(self.retarget, self.hand_config)
+        retargeter = Retargeter(deadline_free(self.retarget), self.hand_config)
         q = np.zeros(len(self.hand_config.joint_names))
         retargeter.reset(q)
         out = []

@@ -1,0 +1,209 @@
+"""The scene operator (``--teleop.source=operator``): a synthetic person who reads the object scene
+drives ``dexhand_gesture`` under a native lerobot-record, so the recorded path is human
+keypoints -> filter -> retargeting -> robot; its hand reaches the expert's plan when retargeted."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pipeline_fixtures import record_args, require_lerobot_datasets, run_native, virtual_clock
+
+require_lerobot_datasets()
+
+from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+
+FPS = 30  # the plan's own tick rate: one recorded frame is one control tick
+EPISODE_S = 1.2  # 36 ticks: the expert's grasp is closed by tick 30
+SEED = 3
+KEY = "teleop.human_keypoints"
+FINGERS = ("index", "middle", "ring")
+
+
+def _column(ds: LeRobotDataset, key: str) -> np.ndarray:
+    return np.stack([np.asarray(x) for x in ds.hf_dataset[key]])
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory) -> Path:
+    """Two grasp_hold episodes by native lerobot-record, dexhand_gesture on the operator."""
+    root = tmp_path_factory.mktemp("op") / "operator_rec"
+    extra = {
+        "teleop.source": f"operator:{SEED}",
+        "robot.task": "grasp_hold",
+        "robot.camera": "front",
+        "dataset.fps": FPS,
+        "teleop.retarget_options": "{max_time_ms: 10000}",  # no wall-clock cut-off: exact data
+    }
+    with virtual_clock(FPS):
+        run_native("record", record_args(root, "grasp_hold", 2, EPISODE_S, **extra))
+    return root
+
+
+@pytest.fixture(scope="module")
+def dataset(recording) -> LeRobotDataset:
+    return LeRobotDataset(f"local/{recording.name}", root=recording)
+
+
+def _reference_keypoints(episodes: int, frames: int) -> list[np.ndarray]:
+    """The operator's keypoints read directly, on a robot of its own (same task and seeds),
+    driven by the teleoperator as lerobot-record drives it."""
+    from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
+    from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig
+
+    robot = DexHandSim(DexHandSimConfig(task="grasp_hold"))
+    robot.connect()
+    teleop = DexHandGesture(DexHandGestureConfig(source=f"operator:{SEED}"))
+    teleop.connect()
+    out = []
+    for ep in range(episodes):
+        if ep:
+            robot.start_episode()
+        teleop.bind_robot(robot)
+        kp = []
+        for _ in range(frames):
+            robot.send_action(teleop.get_action())
+            kp.append(teleop.recorded_frame()[KEY])
+        out.append(np.array(kp))
+    robot.disconnect()
+    return out
+
+
+def test_record_has_images_joint_layout_and_finite_human_keypoints(dataset, hand_config):
+    names = [f"{n}.pos" for n in hand_config.joint_names]
+    for key in ("observation.state", "action"):
+        assert dataset.features[key]["shape"] == (16,) and dataset.features[key]["names"] == names
+    assert dataset.features["observation.images.front"]["shape"][:2] == (96, 128)
+    assert tuple(dataset[0]["observation.images.front"].shape) == (3, 96, 128)
+    frames = math.ceil(EPISODE_S * FPS)
+    assert list(dataset.meta.episodes["length"]) == [frames, frames]  # exact: virtual clock
+    kp = _column(dataset, KEY)
+    assert kp.shape == (2 * frames, 21, 3) and np.isfinite(kp).all()  # dropout 0: all detected
+
+
+def test_human_keypoints_are_a_new_person_per_episode_and_reproducible(dataset):
+    from dexhand.teleop.pinch import hand_size
+
+    kp, episode = _column(dataset, KEY), _column(dataset, "episode_index")
+    frames = math.ceil(EPISODE_S * FPS)
+    sizes = [np.median([hand_size(k) for k in kp[episode == ep]]) for ep in (0, 1)]
+    assert abs(sizes[0] - sizes[1]) > 0.002  # another hand (sizes drawn N(1, 0.07) x 18.5 cm)
+    assert 0.14 < min(sizes) and max(sizes) < 0.23
+    reference = _reference_keypoints(2, frames)
+    for ep in (0, 1):
+        np.testing.assert_allclose(kp[episode == ep], reference[ep], rtol=0, atol=1e-6)
+
+
+def _offline_actions(kp: np.ndarray) -> np.ndarray:
+    """The stored keypoints retargeted offline: the teleop's default filter and retargeter,
+    from rest, one frame after the other (degrees)."""
+    from dexhand.teleop.filters import make_filter
+    from dexhand.teleop.gesture_teleop import DexHandGestureConfig
+    from dexhand.teleop.palm_frame import to_palm
+    from dexhand.teleop.retarget.config import load_retarget_config
+    from dexhand.teleop.retarget.retargeter import Retargeter
+
+    cfg = dataclasses.replace(load_retarget_config(), max_time_ms=1e4)  # as recorded
+    filt, retargeter = make_filter(DexHandGestureConfig().filter), Retargeter(cfg)
+    return np.array(
+        [np.degrees(retargeter.retarget(filt(to_palm(k), i / FPS), "right")) for i, k in
+         enumerate(kp.astype(float))]
+    )  # fmt: skip
+
+
+def _curl(actions: np.ndarray, joints: list[int]) -> float:
+    """How much the flexion joints closed from the first frame to the last (degrees)."""
+    return float(actions[-1, joints].sum() - actions[0, joints].sum())
+
+
+def test_offline_retargeting_of_the_keypoints_closes_the_fingers_the_actions_close(dataset):
+    kp, episode = _column(dataset, KEY), _column(dataset, "episode_index")
+    action = _column(dataset, "action")
+    closed_any = False
+    for ep in (0, 1):
+        offline, recorded = _offline_actions(kp[episode == ep]), action[episode == ep]
+        np.testing.assert_allclose(offline, recorded, rtol=0, atol=0.05)  # the same pipeline
+        for i in range(len(FINGERS)):
+            flexion = [4 * i, 4 * i + 2, 4 * i + 3]  # mcp_flex, pip, dip
+            if _curl(recorded, flexion) > 30.0:  # a finger the demonstration closes ...
+                closed_any = True
+                assert _curl(offline, flexion) > 0.8 * _curl(recorded, flexion)  # ... offline too
+        change = offline[-1] - offline[0], recorded[-1] - recorded[0]
+        cosine = change[0] @ change[1] / (np.linalg.norm(change[0]) * np.linalg.norm(change[1]))
+        assert cosine > 0.95
+    assert closed_any
+
+
+def test_operator_refuses_a_robot_without_an_object_scene():
+    from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
+    from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig
+    from dexhand.teleop.sources import make_source
+
+    teleop = DexHandGesture(DexHandGestureConfig(source="operator"))
+    teleop.connect()
+    with pytest.raises(RuntimeError, match="bind_robot"):
+        teleop.get_action()  # nothing bound: no scene to look at
+    with pytest.raises(ValueError, match="--robot.task=grasp_hold"):
+        teleop.bind_robot(DexHandSim(DexHandSimConfig()))
+    with pytest.raises(ValueError, match="dexhand_sim"):
+        teleop.bind_robot(object())
+    with pytest.raises(ValueError, match="not an integer"):
+        make_source("operator:x")
+    # another source ignores the robot
+    other = DexHandGesture(DexHandGestureConfig(source="synthetic"))
+    other.connect()
+    other.bind_robot(DexHandSim(DexHandSimConfig()))
+    assert np.isfinite(list(other.get_action().values())).all()
+
+
+# Stated tolerance (measured: see the report of issue 9): the operator's hand, retargeted frame
+# after frame by an independent retargeter (noise-free), ends with every robot fingertip within
+# TIP_TOL_MM of where the expert's plan puts it: 30 mm on the grasps (a human finger cannot
+# curl as deep as the robot's: 0-26 mm on these seeds), 6 mm on index pinches, whose
+# thumb-to-fingertip gap is within GAP_TOL_MM of the plan's (the cube is 10-25 mm). The
+# correction matters: without it (the inverse fit alone) the links miss the plan's by more.
+TIP_TOL_MM = {"grasp_hold": 30.0, "pinch_object": 6.0}
+GAP_TOL_MM = 1.0
+
+
+def _retargeted_end(task: str, seed: int, steps: int, hand_config):
+    """(robot points at the end of the operator's retargeted hand, at the plan's end, object)."""
+    from dexhand.lerobot_ext.env.object_experts import ObjectExpert
+    from dexhand.robots.sim.objects import sample_object
+    from dexhand.teleop.operator_hand import OperatorHand, deadline_free, plan_keyframes
+    from dexhand.teleop.retarget.config import load_retarget_config
+    from dexhand.teleop.retarget.retargeter import Retargeter
+    from dexhand.teleop.synthetic_hand import HandShape
+
+    obj = sample_object("grasp" if task == "grasp_hold" else "pinch", seed)
+    plan = ObjectExpert(task, hand_config).plan(np.zeros(16), obj)
+    shape = HandShape.sample(np.random.default_rng(seed))
+    solver = OperatorHand(shape, load_retarget_config(), hand_config, steps=steps)
+    hand = solver.follow(plan, plan_keyframes(plan), 10)
+    # told nothing but the keypoints; no time limit per frame (a loaded machine cuts it short)
+    retargeter = Retargeter(deadline_free(load_retarget_config()), hand_config)
+    q = [retargeter.retarget(solver.keypoints(a), "right") for a in hand.frames][-1]
+    return retargeter.robot_points(q), retargeter.robot_points(np.radians(plan[-1])), obj
+
+
+def _links_error(got: dict, want: dict) -> float:
+    return max(float(np.linalg.norm(got[c][1:] - want[c][1:], axis=-1).max()) for c in got)
+
+
+@pytest.mark.parametrize(("task", "seed"), [("grasp_hold", 1), ("grasp_hold", 2),
+                                            ("grasp_hold", 4), ("pinch_object", 1),
+                                            ("pinch_object", 5)])  # fmt: skip
+def test_operator_hand_retargeted_reaches_the_experts_plan(task, seed, hand_config):
+    got, want, obj = _retargeted_end(task, seed, 4, hand_config)
+    for chain in ("index", "middle", "ring", "thumb"):
+        assert np.linalg.norm(got[chain][4] - want[chain][4]) < TIP_TOL_MM[task], chain
+    if task == "pinch_object":
+        assert obj.finger == "index"
+        gap = [np.linalg.norm(p[obj.finger][4] - p["thumb"][4]) for p in (got, want)]
+        assert abs(gap[0] - gap[1]) < GAP_TOL_MM
+    else:
+        plain, _, _ = _retargeted_end(task, seed, 0, hand_config)
+        assert _links_error(got, want) < 0.8 * _links_error(plain, want)
