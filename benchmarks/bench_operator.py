@@ -45,33 +45,50 @@ def make_teleop(kind: str, seed: int) -> Any:
     return DexHandGesture(DexHandGestureConfig(source=f"operator:{seed}"))
 
 
+def env_replay(task: str, seed: int, actions: list[np.ndarray]) -> bool:
+    """The env's own success flag for these actions replayed from ``reset(seed=...)`` (no
+    start noise: dexhand_sim starts at rest), a check of the success computed above."""
+    from dexhand.lerobot_ext.env import DexHandEnv
+
+    env = DexHandEnv(task, render_mode=None, init_noise_deg=0.0, terminate_on_success=False)
+    env.reset(seed=seed)
+    ok = False
+    for a in actions:
+        ok = env.step(a)[4]["is_success"] or ok
+    env.close()
+    return ok
+
+
 def run(task: str, kind: str, episodes: int, seed: int = 0, scene_seed: int = 0) -> dict:
     """Success per episode of one teleoperator kind on one task."""
     robot = DexHandSim(DexHandSimConfig(task=task, scene_seed=scene_seed))
     robot.connect()
     teleop = make_teleop(kind, seed)
     teleop.connect()
-    out: dict[str, Any] = {"success": [], "objects": [], "plan_s": [], "first_action_s": []}
+    out: dict[str, Any] = {"success": [], "env_success": [], "objects": [], "plan_s": [],
+                           "first_action_s": []}  # fmt: skip
     for ep in range(episodes):
         if ep:
             robot.start_episode()
         teleop.bind_robot(robot)  # as lerobot-record's patch does before the episode's clock
         plan_s = getattr(getattr(getattr(teleop, "source", None), "current", None), "plan_s", 0.0)
-        held, best = 0, 0
+        held, best, sent = 0, 0, []
         for tick in range(EPISODE_STEPS):
             t0 = time.perf_counter()
             action = teleop.get_action()
             if tick == 0:
                 out["first_action_s"].append(time.perf_counter() - t0)
-            robot.send_action(action)
+            sent.append(np.array(list(robot.send_action(action).values())))
             held = success(robot, held)
             best = max(best, held)
         out["success"].append(best >= get_task(task).hold_steps)
+        out["env_success"].append(env_replay(task, scene_seed + ep, sent))
         obj = robot.scene_object
         out["objects"].append(f"{obj.shape} {1000 * max(obj.size):.0f}mm")
         out["plan_s"].append(plan_s)
     robot.disconnect()
     out["success_rate"] = float(np.mean(out["success"]))
+    out["env_success_rate"] = float(np.mean(out["env_success"]))
     return out
 
 
@@ -91,7 +108,7 @@ def main() -> None:
             r["wall_s"] = time.perf_counter() - start
             result["tasks"].setdefault(task, {})[kind] = r
             n = sum(r["success"])
-            rate = f"{r['success_rate']:.2f} ({n}/{args.episodes})"
+            rate = f"{r['success_rate']:.2f} ({n}/{args.episodes}; env {r['env_success_rate']:.2f})"
             print(f"{task:13s} {kind:9s} success {rate} {r['wall_s']:.0f} s", flush=True)
     if args.out:
         args.out.write_text(json.dumps(result, indent=1))
