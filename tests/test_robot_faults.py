@@ -282,3 +282,98 @@ def test_killing_the_emulator_mid_loop_is_port_lost_error(tmp_path):
     finally:
         proc.kill()
         proc.wait(timeout=10)
+
+
+# -- one-motor transactions (SCS: no sync read) ---------------------------------------------------
+
+
+def _first_reply_of(emu, sid: int, monkeypatch) -> None:
+    """Only the first reply of servo ``sid`` gets the emulator's faults; later ones are clean."""
+    original = emu._reply
+
+    def reply(motor, params, extra_error=0):
+        original(motor, params, extra_error)
+        if motor == sid:
+            emu.faults = []
+
+    monkeypatch.setattr(emu, "_reply", reply)
+
+
+def _late_replies_of(emu, sid: int, delays: list[float], monkeypatch) -> None:
+    """Servo ``sid``'s next replies come ``delays`` ms late, one each; then none is late."""
+    delays = list(delays)
+    emu.faults = [FaultSpec("late", rate=1.0, delay_ms=delays.pop(0), motor=sid)]
+    original = emu._reply
+
+    def reply(motor, params, extra_error=0):
+        original(motor, params, extra_error)
+        if motor == sid:
+            emu.faults = [FaultSpec("late", rate=1.0, delay_ms=d, motor=sid) for d in delays[:1]]
+            del delays[:1]
+
+    monkeypatch.setattr(emu, "_reply", reply)
+
+
+@pytest.mark.parametrize("next_motor", [3, 4])
+def test_a_reply_still_owed_never_answers_the_next_read(emulator_factory, monkeypatch, next_motor):  # noqa: F811
+    """SCS, motor 3: its Present_Position reply comes 80 ms late, past the first late window
+    (margin 40 ms: window until about 60 ms), so it is asked again; the late reply is taken in
+    the second round, and the re-ask's own reply, 10 ms late, is still owed when the read
+    returns. It comes during the next read, of Goal_Position (also 2 bytes), answered 5 ms
+    late: from the same motor that read must return the goal, not the position the owed reply
+    holds; from motor 4 the owed reply is known by its ID and dropped (no restart). The
+    guard, 50 ms here, is how long after a motor's last reply its owed replies are awaited.
+    """
+    from test_bus import checked_bus
+
+    emu = emulator_factory("feetech-scs")
+    bus = checked_bus(emu, timeout_margin_ms=40, guard_ms=50)
+    bus.disable_torque()
+    emu.set_joint_angles_deg(np.full(16, 30.0))  # torque off: Present moved, Goal stayed
+    goal, present = emu.register(next_motor, "Goal_Position"), emu.present_ticks(3)
+    assert abs(goal - emu.present_ticks(next_motor)) > 100
+    _late_replies_of(emu, 3, [80.0, 10.0, 5.0], monkeypatch)
+    assert bus.read("Present_Position", "index_pip", normalize=False) == present
+    assert bus.stats.per_motor[3].timeouts == 1  # asked twice
+    motor = bus.name_of(next_motor)
+    assert bus.read("Goal_Position", motor, normalize=False) == goal
+    assert bus.stats.bad_replies == 0  # no reply taken for another, no restart
+
+
+def test_a_cut_reply_of_one_motor_is_asked_again_at_its_deadline(emulator_factory, monkeypatch):  # noqa: F811
+    """SCS: half a reply came, so its motor answered; it is asked again at the deadline, not
+    after a late window as well (margin 300 ms: a late window would add 150 ms)."""
+    from test_bus import checked_bus, read_positions
+
+    emu = emulator_factory("feetech-scs")
+    bus = checked_bus(emu, timeout_margin_ms=300)
+    emu.set_joint_angles_deg(np.full(16, 20.0))
+    emu.faults = [FaultSpec("truncate", rate=1.0, motor=9)]
+    _first_reply_of(emu, 9, monkeypatch)
+    t0 = time.monotonic()
+    got = read_positions(bus, emu)
+    elapsed = time.monotonic() - t0
+    assert got == {i: emu.present_ticks(i) for i in bus.ids}
+    assert bus.stats.per_motor[9].bad_replies == 1
+    assert 0.3 <= elapsed < 0.3 + 0.075, f"the read took {elapsed * 1000:.0f} ms"
+
+
+def test_a_lost_reply_of_one_motor_does_not_hold_up_the_others(emulator_factory, monkeypatch):  # noqa: F811
+    """SCS: motor 9's reply is lost once; after its re-ask the reply still owed is carried (the
+    next motors know it by its ID) instead of waited out in a quiet guard after motor 9's read
+    (guard 200 ms here, margin 20 ms: lost reply + late window about 30 ms)."""
+    from test_bus import checked_bus, read_positions
+
+    emu = emulator_factory("feetech-scs")
+    bus = checked_bus(emu, timeout_margin_ms=20, guard_ms=200)
+    emu.set_joint_angles_deg(np.full(16, -10.0))
+    emu.faults = [FaultSpec("drop", rate=1.0, motor=9)]
+    _first_reply_of(emu, 9, monkeypatch)
+    t0 = time.monotonic()
+    got = read_positions(bus, emu)
+    elapsed = time.monotonic() - t0
+    assert got == {i: emu.present_ticks(i) for i in bus.ids}
+    assert bus.stats.per_motor[9].timeouts == 1
+    assert elapsed < 0.030 + 0.100, f"the read took {elapsed * 1000:.0f} ms"
+    got = read_positions(bus, emu)  # motor 9 again, well after its carried reply's time
+    assert got == {i: emu.present_ticks(i) for i in bus.ids}

@@ -123,6 +123,7 @@ class CheckedBusMixin:
         self.options = options or BusOptions()
         self.stats = BusStats()
         self._suspect = False  # replies of an earlier transaction may still arrive
+        self._strays: dict[int, tuple[int, float]] = {}  # carried replies (exchange.py)
         self.line = SerialLine(self.port_handler, self.port)
         self._tx_bytes = 0
 

@@ -21,6 +21,15 @@ each motor has answered with a verified reply or used up its ``1 + retries`` att
   its whole timeout has passed with not one reply too many. Within an exchange, a round that
   follows a timeout waits ``guard_ms`` after its replies for the same reason.
 
+One-motor transactions (every read on SCS, which has no sync read; pings; writes) do not wait
+out that guard: the motor's owed replies are *carried* (``bus._strays``) until ``guard_ms``
+after its last reply. A later transaction of other motors that receives one of them knows it
+by its ID and drops it; one that asks the same motor first waits until that time, taking
+what comes. The motors' replies are protected as before (the same quiet time after the
+motor's last reply), while the other motors need not wait: an SCS observation asks 15 other
+motors first. A reply cut short in a one-motor round is not waited for in a late window
+either (its motor has answered; the rest of a reply does not follow the deadline).
+
 A reply later than the timeout plus ``resync_ms`` plus the guard, whose fresh counterpart is
 lost too, is the one case no check can catch without sequence numbers on the wire.
 """
@@ -65,6 +74,10 @@ class Exchange:
         self.last: dict[int, AttemptFailed] = {}
         self.owed = dict.fromkeys(self.ids, 0)  # replies asked for and not seen yet
         self.foreign = bus._suspect  # late replies of an earlier transaction may still come
+        now = time.monotonic()
+        # Replies owed by earlier one-motor transactions: motor -> [count, until] (monotonic s).
+        self.strays = {i: [n, t] for i, (n, t) in bus._strays.items() if t > now and n > 0}
+        self._carry = False  # this transaction's owed replies are carried, not guarded
         self._charged: set[int] = set()
         self._patience = 1  # the late window, in resync_ms
 
@@ -75,8 +88,20 @@ class Exchange:
         except BaseException:
             self.bus._suspect = True
             raise
-        self.bus._suspect = self.foreign or any(v > 0 for v in self.owed.values())
+        self._hand_over()
         return got
+
+    def _hand_over(self) -> None:
+        """Tell the next transaction what may still come: carried replies or a suspect line."""
+        bus, owed = self.bus, {i: n for i, n in self.owed.items() if n > 0}
+        strays = {i: (n, t) for i, (n, t) in self.strays.items() if n > 0 and i not in self.ids}
+        if self._carry and not self.foreign:
+            until = time.monotonic() + bus.options.guard_ms / 1000.0
+            strays.update({i: (n, until) for i, n in owed.items()})
+            bus._suspect = False
+        else:
+            bus._suspect = self.foreign or bool(owed)
+        bus._strays = strays
 
     def _run(self) -> dict[int, Reply]:
         bus, retries = self.bus, self.bus.options.retries
@@ -105,12 +130,30 @@ class Exchange:
         """Flush the line; drain it (wait for quiet) when replies of earlier requests may come."""
         bus = self.bus
         bus._assert_byte_order()
+        asked = [self.strays[i][1] for i in self.ids if i in self.strays]
+        if asked and not (drain or self.foreign):
+            self._settle(max(asked))
+        for id_ in self.ids:  # what they owed was waited for (or is drained now)
+            self.strays.pop(id_, None)
         if drain or self.foreign:
             quiet = bus.options.resync_s * self._patience
             bus.stats.stale_bytes += bus.line.drain(quiet, 4 * quiet)
         else:
             bus.line.flush()
         bus.port_handler.is_using = False
+
+    def _settle(self, until: float) -> None:
+        """Motors of this transaction owe replies to an earlier one until ``until``: take what
+        comes until then (carried replies are dropped); anything else makes the line suspect."""
+        bus = self.bus
+        while True:
+            frame = bus.line.next_frame(bus._take_status, until)
+            if frame is None:
+                break
+            if frame == CORRUPT or not self._absorb(frame[0], len(frame[2])):
+                self.foreign = True
+        if bus.line.buf:
+            self.foreign = True
 
     def _restart(self, reason: str) -> None:
         """Unexplained bytes: nothing received so far can be trusted; what is owed still is.
@@ -145,14 +188,29 @@ class Exchange:
         deadline = time.monotonic() + (wire + bus.options.timeout_margin_ms) / 1000.0
         queue = list(pending)
         self._charged = set()
-        if not (self._collect(queue, deadline, in_step) or self._collect(queue, None, in_step)):
-            self._patience = min(2 * self._patience, MAX_PATIENCE)
-            return  # waited out: the motors left are asked again
+        if not self._collect(queue, deadline, in_step):
+            if self._ask_again_at_once():
+                return
+            if not self._collect(queue, None, in_step):
+                self._patience = min(2 * self._patience, MAX_PATIENCE)
+                return  # waited out: the motors left are asked again
         guard = bus.options.guard_ms / 1000.0
         if self.foreign:  # an earlier transaction's reply would pass for one of these
             self._guard(max(deadline, time.monotonic() + guard))
+        elif not in_step and len(self.ids) == 1:
+            self._carry = True  # its owed replies go to the next transactions (module doc)
         elif not in_step or bus.line.pending():
             self._guard(time.monotonic() + guard)
+
+    def _ask_again_at_once(self) -> bool:
+        """Whether a one-motor round that failed at its deadline re-asks without a late window:
+        part of a reply is in the buffer, so its motor answered and was cut short.
+
+        Not for a silent motor: re-asked at once, its late reply and the re-ask's may both
+        still come, the second beyond any window this transaction could carry it for (at 20 %
+        late replies, one motor's firmware-major reply was read as its firmware-minor).
+        """
+        return len(self.ids) == 1 and not self.foreign and bool(self.bus.line.buf)
 
     def _collect(self, queue: list[int], deadline: float | None, in_step: bool) -> bool:
         """Replies until ``queue`` is empty (True) or a deadline (False).
@@ -215,9 +273,21 @@ class Exchange:
             self.foreign = False
 
     # -- one reply ----------------------------------------------------------------------------
-    def _accept(self, rid: int, error: int, params: bytes) -> int:
+    def _absorb(self, rid: int, n_params: int) -> bool:
+        """Whether a frame from ``rid`` is a reply that an earlier transaction carried (it is
+        dropped then: its data belongs to that transaction's request)."""
+        entry = self.strays.get(rid)
+        if not entry or entry[0] <= 0 or time.monotonic() > entry[1]:
+            return False
+        entry[0] -= 1
+        self.bus.stats.stale_bytes += self.bus._status_overhead + n_params
+        return True
+
+    def _accept(self, rid: int, error: int, params: bytes) -> int | None:
         label = self.bus._motor_label
         if rid not in self.owed:
+            if self._absorb(rid, len(params)):
+                return None
             raise OutOfStep(f"reply from motor {rid}, which this transaction did not ask")
         if self.owed[rid] <= 0:
             raise OutOfStep(f"one reply too many from {label(rid)}")
