@@ -48,26 +48,35 @@ def dataset(recording) -> LeRobotDataset:
     return LeRobotDataset(f"local/{recording.name}", root=recording)
 
 
-def _reference_keypoints(episodes: int, frames: int) -> list[np.ndarray]:
-    """The operator's keypoints read directly, on a robot of its own (same task and seeds),
-    driven by the teleoperator as lerobot-record drives it."""
+@pytest.fixture(scope="module")
+def reference() -> dict[str, list[np.ndarray]]:
+    """Two episodes without lerobot-record: the teleoperator on the operator, on a robot of its
+    own (same task and seeds), driven as lerobot-record drives it; per episode its keypoints,
+    its actions and what the operator rehearsed for them."""
     from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
     from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig
 
     robot = DexHandSim(DexHandSimConfig(task="grasp_hold"))
     robot.connect()
-    teleop = DexHandGesture(DexHandGestureConfig(source=f"operator:{SEED}"))
+    config = DexHandGestureConfig(source=f"operator:{SEED}", retarget_options={"max_time_ms": 1e4})
+    teleop = DexHandGesture(config)
     teleop.connect()
-    out = []
-    for ep in range(episodes):
+    out: dict[str, list[np.ndarray]] = {"keypoints": [], "actions": [], "rehearsed": []}
+    frames = math.ceil(EPISODE_S * FPS)
+    for ep in range(2):
         if ep:
             robot.start_episode()
         teleop.bind_robot(robot)
-        kp = []
+        kp, actions = [], []
         for _ in range(frames):
-            robot.send_action(teleop.get_action())
+            action = teleop.get_action()
+            actions.append(list(action.values()))
+            robot.send_action(action)
             kp.append(teleop.recorded_frame()[KEY])
-        out.append(np.array(kp))
+        out["keypoints"].append(np.array(kp))
+        out["actions"].append(np.array(actions))
+        source = teleop.source
+        out["rehearsed"].append(source.live_actions(source.current)[:frames])
     robot.disconnect()
     return out
 
@@ -84,7 +93,7 @@ def test_record_has_images_joint_layout_and_finite_human_keypoints(dataset, hand
     assert kp.shape == (2 * frames, 21, 3) and np.isfinite(kp).all()  # dropout 0: all detected
 
 
-def test_human_keypoints_are_a_new_person_per_episode_and_reproducible(dataset):
+def test_human_keypoints_are_a_new_person_per_episode_and_reproducible(dataset, reference):
     from dexhand.teleop.pinch import hand_size
 
     kp, episode = _column(dataset, KEY), _column(dataset, "episode_index")
@@ -92,9 +101,17 @@ def test_human_keypoints_are_a_new_person_per_episode_and_reproducible(dataset):
     sizes = [np.median([hand_size(k) for k in kp[episode == ep]]) for ep in (0, 1)]
     assert abs(sizes[0] - sizes[1]) > 0.002  # another hand (sizes drawn N(1, 0.07) x 18.5 cm)
     assert 0.14 < min(sizes) and max(sizes) < 0.23
-    reference = _reference_keypoints(2, frames)
+    assert len(kp) == 2 * frames
     for ep in (0, 1):
-        np.testing.assert_allclose(kp[episode == ep], reference[ep], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(kp[episode == ep], reference["keypoints"][ep], rtol=0, atol=1e-6)
+
+
+def test_the_operator_rehearses_exactly_what_the_teleoperator_sends(reference):
+    """The plan the operator keeps was judged on the actions the teleoperator then sends (its
+    filter and retargeter on the episode's tracker noise), not on a noise-free idealisation."""
+    for ep in (0, 1):
+        np.testing.assert_allclose(reference["actions"][ep], reference["rehearsed"][ep], rtol=0,
+                                   atol=1e-6)  # fmt: skip
 
 
 def _offline_actions(kp: np.ndarray) -> np.ndarray:
