@@ -179,7 +179,7 @@ def test_operator_refuses_a_robot_without_an_object_scene():
 # Stated tolerance (measured: see the report of issue 9): the operator's hand, retargeted frame
 # after frame by an independent retargeter (noise-free), ends with every robot fingertip within
 # TIP_TOL_MM of where the expert's plan puts it: 30 mm on the grasps (a human finger cannot
-# curl as deep as the robot's: 0-26 mm on these seeds), 6 mm on index pinches, whose
+# curl as deep as the robot's: 0-26 mm on these seeds), 6 mm on index pinches; a pinch's
 # thumb-to-fingertip gap is within GAP_TOL_MM of the plan's (the cube is 10-25 mm). The
 # correction matters: without it (the inverse fit alone) the links miss the plan's by more.
 TIP_TOL_MM = {"grasp_hold": 30.0, "pinch_object": 6.0}
@@ -211,16 +211,17 @@ def _links_error(got: dict, want: dict) -> float:
 
 
 @pytest.mark.parametrize(("task", "seed"), [("grasp_hold", 1), ("grasp_hold", 2),
-                                            ("grasp_hold", 4), ("pinch_object", 1),
-                                            ("pinch_object", 5)])  # fmt: skip
+                                            ("grasp_hold", 4), ("pinch_object", 0),
+                                            ("pinch_object", 1), ("pinch_object", 5)])  # fmt: skip
 def test_operator_hand_retargeted_reaches_the_experts_plan(task, seed, hand_config):
     got, want, obj = _retargeted_end(task, seed, 4, hand_config)
-    for chain in ("index", "middle", "ring", "thumb"):
-        assert np.linalg.norm(got[chain][4] - want[chain][4]) < TIP_TOL_MM[task], chain
     if task == "pinch_object":
-        assert obj.finger == "index"
         gap = [np.linalg.norm(p[obj.finger][4] - p["thumb"][4]) for p in (got, want)]
         assert abs(gap[0] - gap[1]) < GAP_TOL_MM
-    else:
+        if obj.finger == "ring":  # the robot's ring pinch (its ring abducted about 70 deg)
+            return  # is out of a human ring finger's reach: only the gap is matched
+    for chain in ("index", "middle", "ring", "thumb"):
+        assert np.linalg.norm(got[chain][4] - want[chain][4]) < TIP_TOL_MM[task], chain
+    if task == "grasp_hold":
         plain, _, _ = _retargeted_end(task, seed, 0, hand_config)
         assert _links_error(got, want) < 0.8 * _links_error(plain, want)
