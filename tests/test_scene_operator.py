@@ -225,3 +225,16 @@ def test_operator_hand_retargeted_reaches_the_experts_plan(task, seed, hand_conf
     if task == "grasp_hold":
         plain, _, _ = _retargeted_end(task, seed, 0, hand_config)
         assert _links_error(got, want) < 0.8 * _links_error(plain, want)
+
+
+def test_operator_source_takes_its_seed_and_the_teleoperators_settings():
+    from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig
+    from dexhand.teleop.sources import make_source
+
+    assert make_source("operator:7").seed == 7
+    teleop = DexHandGesture(DexHandGestureConfig(source="operator", seed=4, filter="none",
+                                                 alpha=1.3))  # fmt: skip
+    teleop.connect()
+    source = teleop.source
+    assert (source.seed, source.filter, source.retarget.alpha) == (4, "none", 1.3)
+    assert source.hand_config is teleop.hand_config
