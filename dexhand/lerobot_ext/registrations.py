@@ -21,3 +21,6 @@ def register_all() -> None:
 
     install_durable_recording()  # every saved episode stays loadable (lerobot-record included)
     install_teleop_recording()  # a teleoperator's per-frame features (human keypoints) recorded
+    from dexhand.lerobot_ext import fast_columns
+
+    fast_columns.install()  # action chunks of image datasets read without decoding the images
