@@ -19,6 +19,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 FPS = 30  # the plan's own tick rate: one recorded frame is one control tick
 EPISODE_S = 1.2  # 36 ticks: the expert's grasp is closed by tick 30
 SEED = 3
+TRIES = 2  # plans the operator rehearses per episode (default 10): a short test
 KEY = "teleop.human_keypoints"
 FINGERS = ("index", "middle", "ring")
 
@@ -37,6 +38,7 @@ def recording(tmp_path_factory) -> Path:
         "robot.camera": "front",
         "dataset.fps": FPS,
         "teleop.retarget_options": "{max_time_ms: 10000}",  # no wall-clock cut-off: exact data
+        "teleop.source_options": f"{{tries: {TRIES}}}",
     }
     with virtual_clock(FPS):
         run_native("record", record_args(root, "grasp_hold", 2, EPISODE_S, **extra))
@@ -58,7 +60,11 @@ def reference() -> dict[str, list[np.ndarray]]:
 
     robot = DexHandSim(DexHandSimConfig(task="grasp_hold"))
     robot.connect()
-    config = DexHandGestureConfig(source=f"operator:{SEED}", retarget_options={"max_time_ms": 1e4})
+    config = DexHandGestureConfig(
+        source=f"operator:{SEED}",
+        retarget_options={"max_time_ms": 1e4},
+        source_options={"tries": TRIES},
+    )
     teleop = DexHandGesture(config)
     teleop.connect()
     out: dict[str, list[np.ndarray]] = {"keypoints": [], "actions": [], "rehearsed": []}
