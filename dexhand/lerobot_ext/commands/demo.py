@@ -9,7 +9,12 @@
 4. ``lerobot-eval`` runs it in the ``dexhand`` env, 20 episodes per pinch task, and a short
    rendered rollout;
 5. ``lerobot-replay`` replays one recorded episode on ``dexhand_sim`` (tracking error);
-6. plots, the success table and ``outputs/demo/summary.json``.
+6. an object task (``grasp_hold``: a new object on the palm each episode): demonstrations through
+   the gesture teleoperator fed by the synthetic operator who looks at the scene, recorded with
+   the front camera; ``dexbc`` trained on images + joint state; evaluated beside the scripted
+   expert and the blind baseline; a rollout video (the ``demo`` preset of
+   :mod:`dexhand.lerobot_ext.learning`);
+7. plots, the success table and ``outputs/demo/summary.json``.
 """
 
 from __future__ import annotations
@@ -49,6 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--steps", type=int, default=500, help="dexbc training steps")
     parser.add_argument("--eval-episodes", type=int, default=20, help="eval episodes per task")
     parser.add_argument("--skip-analysis", action="store_true")
+    parser.add_argument("--skip-object", action="store_true", help="no object-task stage")
+    parser.add_argument(
+        "--object-preset", default="demo", help="learning preset of the object stage (demo, smoke)"
+    )
     parser.add_argument(
         "--reuse-dataset", action="store_true", help="keep an existing demo dataset"
     )
@@ -237,6 +246,29 @@ def plot_results(root: Path, table: dict[str, Any], out: Path) -> list[str]:
     return paths
 
 
+def object_task(out: Path, preset_name: str = "demo") -> dict[str, dict[str, Any]]:
+    """The object-task stage: a learning preset (``demo``), then a rollout video per task."""
+    from dexhand.lerobot_ext.learning.benchmark import rollout_video, run_benchmark
+    from dexhand.lerobot_ext.learning.presets import get_preset
+
+    preset = get_preset(preset_name)
+    result = run_benchmark(preset, out, lambda text: say("      " + text))
+    rows = {}
+    for task, row in result["tasks"].items():
+        policy = out / "train" / f"dexbc_{task}_{preset.teleop}" / "checkpoints" / "last"
+        rows[task] = {
+            "row": {
+                "success_rate": row["dexbc"]["success_rate"],
+                "episodes": row["dexbc"]["episodes"],
+                "blind_success_rate": row["blind"]["success_rate"],
+                "expert_success_rate": row["expert"]["success_rate"],
+            },
+            "dataset": str(out / "datasets" / f"{task}_{preset.teleop}"),
+            "video": rollout_video(policy / "pretrained_model", task, out),
+        }
+    return rows
+
+
 # -- the command ---------------------------------------------------------------------------
 
 
@@ -249,12 +281,12 @@ def run(args: argparse.Namespace) -> int:
     timings: dict[str, float] = {}
 
     if not args.skip_analysis:
-        say("[1/6] kinematic analysis")
+        say("[1/7] kinematic analysis")
         t0 = time.perf_counter()
         say(run_analysis(out, args.samples))
         timings["analysis_s"] = time.perf_counter() - t0
 
-    say(f"[2/6] recording {args.episodes} episodes per task into {root}")
+    say(f"[2/7] recording {args.episodes} episodes per task into {root}")
     t0 = time.perf_counter()
     if root.exists() and not args.reuse_dataset:
         shutil.rmtree(root)
@@ -263,7 +295,7 @@ def run(args: argparse.Namespace) -> int:
     timings["record_s"] = time.perf_counter() - t0
     say(f"      {_episode_count(root)} episodes in {timings['record_s']:.0f} s")
 
-    say(f"[3/6] training dexbc for {args.steps} steps (lerobot-train)")
+    say(f"[3/7] training dexbc for {args.steps} steps (lerobot-train)")
     t0 = time.perf_counter()
     from dexhand.lerobot_ext.commands.train import train
 
@@ -272,7 +304,7 @@ def run(args: argparse.Namespace) -> int:
     timings["train_s"] = time.perf_counter() - t0
     say(f"      policy {policy} in {timings['train_s']:.0f} s")
 
-    say(f"[4/6] evaluating in the dexhand env ({args.eval_episodes} episodes per task)")
+    say(f"[4/7] evaluating in the dexhand env ({args.eval_episodes} episodes per task)")
     t0 = time.perf_counter()
     result = evaluate_policy(policy, out, args.eval_episodes)
     timings["eval_s"] = time.perf_counter() - t0
@@ -280,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
 
     say(format_table(result["tasks"]))
 
-    say("[5/6] replaying episode 0 on dexhand_sim (lerobot-replay)")
+    say("[5/7] replaying episode 0 on dexhand_sim (lerobot-replay)")
     t0 = time.perf_counter()
     rep = replay_one(root, out)
     timings["replay_s"] = time.perf_counter() - t0
@@ -288,12 +320,21 @@ def run(args: argparse.Namespace) -> int:
 
     say(format_report(rep))
 
-    say("[6/6] plots and summary")
+    object_rows: dict[str, Any] = {}
+    if not args.skip_object:
+        say("[6/7] object task: demonstrations with a camera, dexbc from images, evaluation")
+        t0 = time.perf_counter()
+        object_rows = object_task(out / "object", args.object_preset)
+        timings["object_s"] = time.perf_counter() - t0
+
+    say("[7/7] plots and summary")
     with logged(out / "logs" / "plots.log"):
         plots = plot_results(root, result["tasks"], out)
     timings["total_s"] = time.perf_counter() - start
     summary = {
-        "tasks": result["tasks"],
+        "tasks": {**result["tasks"], **{t: r["row"] for t, r in object_rows.items()}},
+        "datasets": {t: r["dataset"] for t, r in object_rows.items()},
+        "object_videos": {t: r["video"] for t, r in object_rows.items()},
         "dataset": str(root),
         "policy": str(policy),
         "video": result["video"],

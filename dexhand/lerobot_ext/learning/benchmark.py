@@ -154,40 +154,45 @@ def run_benchmark(preset: LearningPreset, out: Path, say: Say = print) -> dict[s
     start = time.perf_counter()
     run = Run(preset, out, say)
     teleop = preset.teleop
-    records = {task: run.record(task, teleop, preset.demos) for task in preset.tasks}
-    if preset.gesture_demos and teleop != "gesture":
-        records_gesture = run.record(preset.curve_task, "gesture", preset.gesture_demos)
-    tasks: dict[str, dict[str, Any]] = {t: dict(run.references(t)) for t in preset.tasks}
-    for policy_run in preset.policies:
-        for task in preset.policy_tasks(policy_run):
-            tasks[task][policy_run.name] = run.policy(policy_run, task, teleop)
     curve_run = next(r for r in preset.policies if r.name == preset.curve_policy)
-    points = []
-    for n in preset.curve_demos:
-        if n == preset.demos:
-            row = tasks[preset.curve_task][curve_run.name]
-        else:
-            row = run.policy(curve_run, preset.curve_task, teleop, demos=n)
-        points.append({"demos": n, "success_rate": row["success_rate"]})
+    # The most telling numbers first, so that an interrupted run already has them: the curve
+    # task's demonstrations, references and main policy, its curve and the teleop comparison;
+    # then the other tasks; then the other policies.
+    order = sorted(preset.tasks, key=lambda t: t != preset.curve_task)
+    records: dict[str, Any] = {}
+    rows: dict[str, dict[str, Any]] = {}
+    for task in order:
+        records[f"{task}/{teleop}"] = run.record(task, teleop, preset.demos)
+        rows[task] = dict(run.references(task))
+        if task in preset.policy_tasks(curve_run):
+            rows[task][curve_run.name] = run.policy(curve_run, task, teleop)
+        if task != preset.curve_task:
+            continue
+        points = []
+        for n in preset.curve_demos:
+            row = rows[task][curve_run.name] if n == preset.demos else None
+            row = row or run.policy(curve_run, task, teleop, demos=n)
+            points.append({"demos": n, "success_rate": row["success_rate"]})
+        if preset.gesture_demos and teleop != "gesture":
+            records[f"{task}/gesture"] = run.record(task, "gesture", preset.gesture_demos)
+            comparison = {
+                "task": task,
+                "policy": curve_run.name,
+                "expert": rows[task][curve_run.name],
+                "gesture": run.policy(curve_run, task, teleop="gesture"),
+            }
+    for policy_run in preset.policies:
+        if policy_run is not curve_run:
+            for task in preset.policy_tasks(policy_run):
+                rows[task][policy_run.name] = run.policy(policy_run, task, teleop)
     result: dict[str, Any] = {
         "preset": preset.name,
-        "tasks": tasks,
-        "demos_curve": {
-            "task": preset.curve_task,
-            "policy": preset.curve_policy,
-            "points": points,
-        },
-        "demonstrations": {f"{task}/expert": info for task, info in records.items()},
+        "tasks": {task: rows[task] for task in preset.tasks},
+        "demos_curve": {"task": preset.curve_task, "policy": curve_run.name, "points": points},
+        "demonstrations": records,
     }
     if preset.gesture_demos and teleop != "gesture":
-        gesture_row = run.policy(curve_run, preset.curve_task, teleop="gesture")
-        result["demonstrations"][f"{preset.curve_task}/gesture"] = records_gesture
-        result["teleop_comparison"] = {
-            "task": preset.curve_task,
-            "policy": preset.curve_policy,
-            "expert": tasks[preset.curve_task][curve_run.name],
-            "gesture": gesture_row,
-        }
+        result["teleop_comparison"] = comparison
     result["budget"] = budget(preset)
     result["wall_s"] = round(time.perf_counter() - start, 1)
     write_report(result, Path(out))

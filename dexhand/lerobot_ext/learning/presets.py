@@ -79,7 +79,7 @@ PRESETS: dict[str, LearningPreset] = {
         demos=50,
         eval_episodes=50,
         policies=(
-            PolicyRun("dexbc", "dexbc", steps=2000, batch_size=64, options=_DEXBC_CPU),
+            PolicyRun("dexbc", "dexbc", steps=1500, batch_size=64, options=_DEXBC_CPU),
             PolicyRun("act", "act", steps=600, batch_size=8, tasks=("grasp_hold",)),
             PolicyRun("diffusion", "diffusion", steps=600, batch_size=8, tasks=("grasp_hold",)),
         ),
