@@ -59,6 +59,21 @@ def record_args(root: Path, task: str, episodes: int, seconds: float, **extra: A
     return [f"--{k}={v}" for k, v in options.items()]
 
 
+def dexhand_record_args(
+    root: Path, episodes: int, seconds: float, fps: int, seed: int
+) -> list[str]:
+    """``dexhand record`` arguments: a synthetic pinch_ring hand (``seed``), no reset time.
+
+    The retargeter's wall-clock safety net (20 ms) must not cut a solve short on a busy
+    machine: recordings are compared bit for bit, so it is lifted to 10 s.
+    """
+    options = {"--dataset": root, "--task": "pinch_ring", "--episodes": episodes}
+    options.update({"--episode-s": seconds, "--reset-s": 0, "--fps": fps})
+    options["--source"] = f"synthetic:{seed}"
+    args = ["record", *(str(x) for kv in options.items() for x in kv)]
+    return [*args, "--", "--teleop.retarget_options={max_time_ms: 10000}"]
+
+
 # -- lerobot-record on a virtual clock -------------------------------------------------------
 
 PAUSED = "virtual-clock: paused"  # printed (stdout) when the recording stops at pause_at_frame

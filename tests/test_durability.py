@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 from durability_fixtures import STAGES, actions_digest
-from pipeline_fixtures import record_args, require_lerobot_datasets
+from pipeline_fixtures import dexhand_record_args, record_args, require_lerobot_datasets
 
 require_lerobot_datasets()
 
@@ -105,25 +105,7 @@ def recorder(tmp_path_factory):
 
 
 def _dexhand(root: Path, episodes: int, seed: int = 7) -> list[str]:
-    return [
-        "record",
-        "--dataset",
-        str(root),
-        "--task",
-        "pinch_ring",
-        "--episodes",
-        str(episodes),
-        "--episode-s",
-        str(EPISODE_S),
-        "--reset-s",
-        "0",
-        "--fps",
-        str(FPS),
-        "--source",
-        f"synthetic:{seed}",
-        "--",
-        "--teleop.retarget_options={max_time_ms: 10000}",  # no wall-clock cut-off: exact data
-    ]
+    return dexhand_record_args(root, episodes, EPISODE_S, FPS, seed)
 
 
 def _native(root: Path, episodes: int, seed: int = 7) -> list[str]:

@@ -14,7 +14,12 @@ from pathlib import Path
 import numpy as np
 import pipeline_fixtures
 import pytest
-from pipeline_fixtures import record_args, require_lerobot_datasets, run_native
+from pipeline_fixtures import (
+    dexhand_record_args,
+    record_args,
+    require_lerobot_datasets,
+    run_native,
+)
 
 require_lerobot_datasets()
 
@@ -88,27 +93,7 @@ EXIT_ON_CTRL_C = 130  # dexhand's documented exit status on KeyboardInterrupt (1
 
 
 def _dexhand_record(root: Path, episodes: int, seed: int) -> list[str]:
-    return [
-        "record",
-        "--dataset",
-        str(root),
-        "--task",
-        "pinch_ring",
-        "--episodes",
-        str(episodes),
-        "--episode-s",
-        str(EPISODE_S_VC),
-        "--reset-s",
-        "0",
-        "--fps",
-        str(FPS),
-        "--source",
-        f"synthetic:{seed}",
-        "--",
-        # the retargeter's wall-clock safety net (20 ms) must not cut a solve short on a busy
-        # machine: the contents are compared bit for bit
-        "--teleop.retarget_options={max_time_ms: 10000}",
-    ]
+    return dexhand_record_args(root, episodes, EPISODE_S_VC, FPS, seed)
 
 
 def _columns(ds: LeRobotDataset) -> dict[str, np.ndarray]:

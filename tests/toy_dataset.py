@@ -71,6 +71,21 @@ def toy_episode(
     return state.astype(np.float32), action.astype(np.float32)
 
 
+def _create(root: str | Path, repo_id: str, fps: int, extra: dict) -> LeRobotDataset:
+    """An empty dexhand_sim-layout dataset: 16-joint state and action, plus ``extra`` features."""
+    names = [f"{n}.pos" for n in toy_joint_names()]
+    joints = {"dtype": "float32", "shape": (len(names),), "names": names}
+    features = {"observation.state": joints, "action": dict(joints), **extra}
+    return LeRobotDataset.create(
+        repo_id=repo_id,
+        fps=fps,
+        features=features,
+        root=root,
+        robot_type="dexhand_sim",
+        use_videos=False,
+    )
+
+
 def make_toy_dataset(
     root: str | Path,
     episodes_per_task: int = 2,
@@ -81,19 +96,7 @@ def make_toy_dataset(
     repo_id: str = "local/dexbc_toy",
 ) -> LeRobotDataset:
     """Write the toy dataset under ``root`` (must not exist) and return it, finalised."""
-    names = [f"{n}.pos" for n in toy_joint_names()]
-    features = {
-        "observation.state": {"dtype": "float32", "shape": (len(names),), "names": names},
-        "action": {"dtype": "float32", "shape": (len(names),), "names": names},
-    }
-    ds = LeRobotDataset.create(
-        repo_id=repo_id,
-        fps=fps,
-        features=features,
-        root=root,
-        robot_type="dexhand_sim",
-        use_videos=False,
-    )
+    ds = _create(root, repo_id, fps, {})
     rng = np.random.default_rng(seed)
     for _ in range(episodes_per_task):
         for task in tasks:
@@ -141,22 +144,10 @@ def make_toy_vision_dataset(
     Episodes alternate between the :data:`VISION_TARGETS`; each shows its marker at a random
     place of its half, still over the episode (the scene does not move, only the hand does).
     """
-    names = [f"{n}.pos" for n in toy_joint_names()]
     h, w = VISION_IMAGE_HW
     image_key = f"observation.images.{camera}"
-    features = {
-        "observation.state": {"dtype": "float32", "shape": (len(names),), "names": names},
-        "action": {"dtype": "float32", "shape": (len(names),), "names": names},
-        image_key: {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]},
-    }
-    ds = LeRobotDataset.create(
-        repo_id=repo_id,
-        fps=fps,
-        features=features,
-        root=root,
-        robot_type="dexhand_sim",
-        use_videos=False,
-    )
+    image = {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]}
+    ds = _create(root, repo_id, fps, {image_key: image})
     rng = np.random.default_rng(seed)
     for _ in range(episodes_per_target):
         for variant, target in enumerate(VISION_TARGETS):
