@@ -104,6 +104,10 @@ CASES = {
         "train --dataset {d}/toy --steps 0",
         "--steps must be at least 1, got 0",
     ),
+    "no training steps passed through to lerobot (was a ZeroDivisionError)": (
+        "train --dataset {d}/toy -- --steps=0",
+        "--steps must be at least 1, got 0",
+    ),
     "an empty batch": ("train --dataset {d}/toy --batch-size 0", "--batch-size must be at least 1"),
     "negative torch threads (was a RuntimeError)": (
         "train --dataset {d}/toy --threads -1",

@@ -92,7 +92,22 @@ def train_args(
         options = {"config_path": config, "resume": True, **{
             k: v for k, v in options.items() if k in ("steps", "output_dir")
         }}  # fmt: skip
-    return lerobot_args(options, extra), output
+    args = lerobot_args(options, extra)
+    check_counts(args)
+    return args, output
+
+
+def check_counts(args: list[str]) -> None:
+    """The counts as lerobot-train gets them (a preset's, or passed through after ``--``):
+    ``--steps=0`` is a ZeroDivisionError in lerobot's learning-rate schedule."""
+    for arg in args:
+        key, _, value = arg.partition("=")
+        if key in ("--steps", "--batch_size"):
+            try:
+                number = int(value)
+            except ValueError:
+                continue  # draccus names a value that does not parse
+            require_at_least(key, number, 1)
 
 
 def train(
