@@ -11,7 +11,7 @@ so the rates measure the client. Per protocol:
   of the bests (goal >= 0.8), ``robot_vs_plain_median`` the ratio of the medians.
 * ``faults_5pct``: the robot loop rate and the observations that raised with 5 % of replies
   affected by each fault, from connect on, with a low-latency adapter's 5 ms timeout margin and
-  late replies 2 ms beyond the timeout (the fault matrix of ``tests/test_robot.py``).
+  late replies 2 ms beyond the timeout (the fault matrix of ``tests/test_robot_faults.py``).
 * ``issue10_table``: issue 10's table again: 16 STS servos, 200 observations, 5 % of replies,
   the robot's default configuration, late = 80 ms.
 
