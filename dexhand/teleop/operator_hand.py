@@ -23,6 +23,7 @@ Angles are radians for the human hand (``HandAngles``) and degrees for the robot
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,7 +73,9 @@ class OperatorHand:
         open_kp = hand_points(shape, self.relaxed())
         self.size = hand_size(open_kp)
         # The operator's retargeter: the teleoperator's settings with this hand's size known.
-        self.retargeter = Retargeter(deadline_free(retarget, human_size=self.size), hand_config)
+        self._settings = deadline_free(retarget, human_size=self.size)
+        self.hand_config = hand_config
+        self.retargeter = Retargeter(self._settings, hand_config)
         self.alpha = self.retargeter.alpha()
         # The palm frame: wrist, index, middle and pinky MCP do not move with the angles.
         self.axes = _axes(open_kp - open_kp[0], "right")
@@ -187,9 +190,12 @@ class OperatorHand:
     # -- the correction loop --------------------------------------------------------------
     def simulate(self, frames: list[HandAngles], q0_deg: np.ndarray) -> np.ndarray:
         """(T, 16) degrees: the live retargeter's output for these hand poses, one solve per
-        frame, warm-started from the frame before (from ``q0_deg`` at the first)."""
-        r = self.retargeter
-        r.q = np.clip(np.radians(q0_deg), r.lower, r.upper)
+        frame, warm-started from the frame before (from ``q0_deg`` at the first). A fresh
+        retargeter, as the teleoperator's for a new person: a solve depends on more than the
+        warm start (seed-table restarts wait after one that did not help, a Hessian is reused
+        near the last start), so a used one would answer as the live loop does not."""
+        r = Retargeter(self._settings, self.hand_config)
+        r.reset(np.clip(np.radians(q0_deg), r.lower, r.upper))
         return np.degrees([r.retarget(self.keypoints(a), "right") for a in frames])
 
     def points_error(self, q_deg: np.ndarray, goal_deg: np.ndarray) -> float:
@@ -199,11 +205,25 @@ class OperatorHand:
         b = self.retargeter.robot_points(np.radians(goal_deg))
         return max(float(np.linalg.norm(a[d][1:] - b[d][1:], axis=-1).max()) for d in a)
 
-    def follow(self, plan_deg: np.ndarray, keys: list[int], settle: int) -> PlanHand:
+    def follow(
+        self,
+        plan_deg: np.ndarray,
+        keys: list[int],
+        settle: int,
+        simulate: Callable[[list[HandAngles]], np.ndarray] | None = None,
+    ) -> PlanHand:
         """Human hand poses for every tick of ``plan_deg`` (T, 16 degrees): a pose per keyframe
         tick in ``keys`` (linear between them, held after the last), corrected ``steps`` times
         by what the simulated live retargeter made of the whole sequence (the last keyframe is
-        judged ``settle`` ticks after it, once the hand has been still)."""
+        judged ``settle`` ticks after it, once the hand has been still). ``simulate`` maps the
+        poses to the robot's answer (default: :meth:`simulate`, noise-free, from the plan's
+        start); the scene operator passes its exact replica of the live teleoperator."""
+        if simulate is None:
+            q0 = plan_deg[0]
+
+            def simulate(frames: list[HandAngles]) -> np.ndarray:
+                return self.simulate(frames, q0)
+
         n = len(plan_deg)
         goals = [self.robot_vectors(plan_deg[k]) for k in keys]
         targets = [{d: v.copy() for d, v in g.items()} for g in goals]
@@ -216,7 +236,7 @@ class OperatorHand:
         best: PlanHand | None = None
         for step in range(self.steps + 1):
             frames = _interpolate(poses, keys, n)
-            robot = self.simulate(frames, plan_deg[0])
+            robot = simulate(frames)
             pairs = zip(judge, keys, strict=True)
             errors = [self.points_error(robot[j], plan_deg[k]) for j, k in pairs]
             score = errors[-1] + float(np.mean(errors))

@@ -42,7 +42,7 @@ from scipy.spatial.transform import Rotation
 from dexhand.lerobot_ext.tasks import EPISODE_STEPS, THUMB
 from dexhand.teleop.hand_pose import HandPose, check_hand
 from dexhand.teleop.operator_hand import OperatorHand, PlanHand, deadline_free, plan_keyframes
-from dexhand.teleop.synthetic_hand import HandShape, hand_points
+from dexhand.teleop.synthetic_hand import HandAngles, HandShape, hand_points
 
 # How far the operator aims along a plan from the start: as planned, then short of it (measured
 # on grasp_hold: aiming 20 % beyond the plan dropped the object in most rehearsals).
@@ -215,9 +215,10 @@ class SceneOperator:
         aimed = (q0 + aim * (p - q0) for p in plans for aim in AIMS)
         for candidate in itertools.islice(aimed, self.tries):
             tries += 1
-            hand = solver.follow(candidate, plan_keyframes(candidate), SETTLE_TICKS)
+            keys = plan_keyframes(candidate)
+            hand = solver.follow(candidate, keys, SETTLE_TICKS, lambda f: self.live_actions(ep, f))
             ep.hand = hand
-            live = self.live_actions(ep)
+            live = hand.robot_deg  # the live replica's answer to the kept hand
             drift = self._rehearsal.drift(q0, obj, live, pinch)
             ep.drifts.append(drift)
             if best is None or drift < best_drift:
@@ -243,19 +244,24 @@ class SceneOperator:
             pose[:3, 3] += self.motion * 0.04 * wave[3:]
         return pose
 
-    def observe(self, ep: OperatorEpisode, k: int) -> np.ndarray | None:
-        """The tracked keypoints (21, 3) m, camera frame, at episode tick ``k`` (None: lost)."""
+    def observe(
+        self, ep: OperatorEpisode, k: int, frames: list[HandAngles] | None = None
+    ) -> np.ndarray | None:
+        """The tracked keypoints (21, 3) m, camera frame, at episode tick ``k`` (None: lost) of
+        the episode's hand (or of ``frames``, a pose per tick)."""
         n = len(ep.noise)
         if ep.lost[k % n]:
             return None
-        tick = min(k + self.lead, len(ep.hand.frames) - 1)
-        local = hand_points(ep.shape, ep.hand.frames[tick])
+        frames = ep.hand.frames if frames is None else frames
+        local = hand_points(ep.shape, frames[min(k + self.lead, len(frames) - 1)])
         if self.hand == "left":
             local[:, 1] *= -1.0
         pose = self._camera_pose(ep, k / self.fps)
         return local @ pose[:3, :3].T + pose[:3, 3] + ep.noise[k % n]
 
-    def live_actions(self, ep: OperatorEpisode) -> np.ndarray:
+    def live_actions(
+        self, ep: OperatorEpisode, frames: list[HandAngles] | None = None
+    ) -> np.ndarray:
         """(T, 16) degrees: what the gesture teleoperator will send for this episode's frames
         (its filter and retargeter, started afresh as it does for a new person; a lost frame
         holds the last action): the operator rehearses exactly what will record."""
@@ -269,7 +275,7 @@ class SceneOperator:
         retargeter.reset(q)
         out = []
         for k in range(len(ep.noise)):
-            kp = self.observe(ep, k)
+            kp = self.observe(ep, k, frames)
             if kp is not None:
                 palm = filt(to_palm(kp, self.hand), k / self.fps)
                 q = retargeter.retarget(palm, "right")
