@@ -11,17 +11,24 @@ For finger ``f`` with ``d_g`` the thumb-tip-to-fingertip distance of finger ``g`
    lacks) is 1 below ``nearest_full``, 0 above ``nearest_zero``: which finger is closest.
 3. **margin**: that other tip's distance minus ``d_f`` is 0 below ``margin_zero``, 1 above
    ``margin_full``: by how much. A loose "O" holds the thumb as near the middle tip as the
-   index tip; a thumb resting on folded fingers is near several tips at once. A real pinch
-   has the other tips a clear step further (0.08-0.3 on the shared video).
+   index tip; a thumb resting on folded fingers is near several tips at once (tracker-like
+   counting poses: half of those passing the other gates below 0.07). A real pinch has the
+   other tips a clear step further (0.084-0.3 on the shared video, above 0.07 in 99.5 % of
+   the synthetic pinches, tracked or not).
 4. **extension**: the fingertip's distance to the wrist over the finger's length (1 when
    straight, 0.33-0.57 folded) is 0 below ``tuck_zero`` and 1 above ``tuck_full``.
-5. **behind**: the thumb tip's distance to the wrist minus the fingertip's is 1 below
-   ``behind_full`` and 0 above ``behind_zero``. It tells which part of the finger the thumb
-   is on: in a pinch the thumb meets the fingertip, so the tip is as far out as the thumb
-   (-0.11 to 0.01); a thumb resting on a folded finger's middle phalanx has that finger's
-   tip curled in past it toward the wrist (0.1-0.23). Unlike the extension alone it does not
-   depend on how folded the tracker thinks the finger is, so the extension ramp can sit low
-   enough to keep deep real pinches (fingers flexed to 0.6).
+5. **behind**: how far the fingertip lies back toward the wrist from the thumb tip, along
+   the hand's axis (wrist to middle knuckle), is 1 below ``behind_full`` and 0 above
+   ``behind_zero``. It tells which part of the finger the thumb is on: in a pinch the thumb
+   meets the fingertip, so the tip is level with the thumb tip or beyond it (-0.06 to 0.01 on
+   the synthetic hand, tracked or not; -0.05 to 0.01 on the shared video's pinches); a thumb
+   resting on a folded finger's middle phalanx has that finger's tip curled in under it. A
+   tracker reads folded fingers less folded, which brings the tip back out toward the thumb;
+   measured along the hand's axis the step stays (0.02-0.08 on tracker-like counting poses
+   that pass every other gate) where the wrist-distance difference used before shrank to
+   about 0 (it points partly across the palm, where the uncurled tip moves). Unlike the
+   extension alone it does not depend on how folded the tracker thinks the finger is, so the
+   extension ramp can sit low enough to keep deep real pinches (fingers flexed to 0.6).
 
 Looked at and left out: the curl of the *other* fingers (folded in counting "one" and in a
 pinch with the other fingers tucked alike) and the thumb's own flexion (0.7-1.0 both in
@@ -41,6 +48,7 @@ import numpy as np
 
 from dexhand.teleop.keypoints import (
     DIGIT_KEYPOINTS,
+    MIDDLE_MCP,
     SIZE_PATH,
     THUMB_TIP,
     TIPS,
@@ -59,11 +67,11 @@ class PinchThresholds:
     open: float = 0.27
     nearest_full: float = 0.8
     nearest_zero: float = 1.0
-    margin_zero: float = 0.025
-    margin_full: float = 0.06
+    margin_zero: float = 0.04
+    margin_full: float = 0.07
     tuck_zero: float = 0.52
     tuck_full: float = 0.60
-    behind_full: float = 0.0
+    behind_full: float = 0.025
     behind_zero: float = 0.05
 
     def validate(self, source: str = "pinch thresholds") -> None:
@@ -104,13 +112,18 @@ def extension(kp: np.ndarray | list, finger: str) -> float:
 
 
 def behind(kp: np.ndarray | list, finger: str, size: float | None = None) -> float:
-    """Thumb-tip-to-wrist minus fingertip-to-wrist distance, over the hand size: > 0 when the
-    fingertip is curled in past the thumb tip (the thumb on the finger, not on its tip)."""
+    """How far the fingertip lies back from the thumb tip along the hand's axis (wrist to
+    middle knuckle), over the hand size: > 0 when the fingertip is curled in past the thumb
+    tip (the thumb on the finger, not on its tip). Any rigid frame (the axis comes from the
+    keypoints)."""
     pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
     size = hand_size(pts) if size is None else size
-    wrist = pts[WRIST]
-    gap = math.dist(pts[THUMB_TIP], wrist) - math.dist(pts[TIPS[finger]], wrist)
-    return gap / max(size, 1e-9)
+    wx, wy, wz = pts[WRIST]
+    mx, my, mz = pts[MIDDLE_MCP]
+    ax, ay, az = mx - wx, my - wy, mz - wz
+    (tx, ty, tz), (fx, fy, fz) = pts[THUMB_TIP], pts[TIPS[finger]]
+    along = (tx - fx) * ax + (ty - fy) * ay + (tz - fz) * az
+    return along / max(math.sqrt(ax * ax + ay * ay + az * az) * size, 1e-12)
 
 
 def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[str, float]:

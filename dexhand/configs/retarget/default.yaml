@@ -18,12 +18,12 @@ retargeter:
     open: 0.27           # ... no pinch above
     nearest_full: 0.8    # nearest: that distance over the thumb's distance to the next tip
     nearest_zero: 1.0
-    margin_zero: 0.025   # margin: next tip's distance minus this one's, no pinch below
-    margin_full: 0.06    # ... full above (a loose "O", a thumb on several folded fingers)
+    margin_zero: 0.04    # margin: next tip's distance minus this one's, no pinch below
+    margin_full: 0.07    # ... full above (a loose "O", a thumb on several folded fingers)
     tuck_zero: 0.52      # extension: fingertip-to-wrist over finger length, folded below
     tuck_full: 0.60
-    behind_full: 0.0     # behind: thumb-tip-to-wrist minus fingertip-to-wrist, full below
-    behind_zero: 0.05    # ... none above (the fingertip curled in past the thumb tip)
+    behind_full: 0.025   # behind: fingertip back from the thumb tip along wrist->middle MCP,
+    behind_zero: 0.05    # ... full below, none above (the fingertip curled in under the thumb)
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
   seed_every: 5          # after a seed that did not help, solves to wait before another
