@@ -15,6 +15,7 @@ from dexhand.teleop.pinch import (
     PinchThresholds,
     behind,
     extension,
+    hand_size,
     pinch_activations,
     pinch_gates,
 )
@@ -138,8 +139,8 @@ def test_the_behind_gate_is_what_stops_a_thumb_on_folded_fingers(hands):
 def test_tracked_folds_that_pass_the_extension_gate_are_stopped_by_margin_and_behind(hands):
     """A tracker reads folded fingers less folded (tracked_keypoints): resting poses then pass
     the distance and extension gates (the old detector's only tests). The margin and behind
-    gates stop many of them (measured: 20 of 36 over these seeds), and a 0 gate is a 0
-    activation."""
+    gates stop most of them (measured: 29 of 36 over these seeds; 20 with the wrist-distance
+    behind and the 0.025-0.06 margin of before), and a 0 gate is a 0 activation."""
     th = PinchThresholds()
     passed, stopped = 0, 0
     for hand in hands:
@@ -156,7 +157,43 @@ def test_tracked_folds_that_pass_the_extension_gate_are_stopped_by_margin_and_be
                     stopped += act < 0.5
                     if min(gates["behind"], gates["margin"]) == 0.0:
                         assert act == 0.0, (hand.seed, g)
-    assert passed >= 20 and stopped >= 0.4 * passed, (passed, stopped)
+    assert passed >= 20 and stopped >= 0.75 * passed, (passed, stopped)
+
+
+def test_tracker_like_counting_poses_rarely_pinch_and_curled_pinches_still_do(hands):
+    """Issue 13's handshape, as a tracker reports it (tracked_keypoints, 2 mm noise): the thumb
+    resting on a curled finger makes no pinch (top activation below 0.5) in >= 90 % of frames
+    (measured 93 % / 92.5 %; 92.5 % / 87 % with the gates of before), while the pinches that look
+    most like it (the other fingers folded, or the tips 5-15 mm apart) keep >= 97 %."""
+    th = PinchThresholds()
+    right: dict[str, list[bool]] = {}
+    for hand in hands:
+        rng = np.random.default_rng([hand.seed, 13])
+        size = hand_size(hand.keypoints("open"))  # the retargeter's calibrated size
+        for g in ("count_one", "count_two", *(f"pinch_{f}_curled" for f in PINCH_FINGERS),
+                  *(f"near_miss_{f}" for f in PINCH_FINGERS)):  # fmt: skip
+            for _ in range(10):
+                act = pinch_activations(tracked_keypoints(hand, g, rng), th, size)
+                top = max(act, key=act.get)
+                right.setdefault(g, []).append((top if act[top] >= 0.5 else "none") == EXPECTED[g])
+    shares = {g: float(np.mean(v)) for g, v in right.items()}
+    assert {g: s for g, s in shares.items() if s < (0.9 if g.startswith("count") else 0.97)} == {}
+
+
+def test_behind_is_measured_along_the_wrist_to_middle_knuckle_axis():
+    """A hand laid out by hand: the axis is +z (wrist at 0, middle MCP 0.1 m up), the thumb
+    tip at z = 0.12 and the ring tip at z = 0.09 but far to the side: 0.03 m behind along the
+    axis, 0.15 over a 0.2 m hand, whatever the sideways offsets (the wrist distances differ by
+    less) and wherever the hand is turned."""
+    kp = np.zeros((21, 3))
+    kp[9] = [0.0, 0.0, 0.1]  # middle MCP
+    kp[4] = [0.03, 0.02, 0.12]  # thumb tip
+    kp[16] = [0.05, -0.06, 0.09]  # ring tip, off to the side
+    assert behind(kp, "ring", size=0.2) == pytest.approx(0.15, abs=1e-12)
+    rot = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))[0]
+    moved = kp @ rot.T + [0.3, -0.1, 0.5]
+    assert behind(moved, "ring", size=0.2) == pytest.approx(0.15, abs=1e-12)
+    assert behind(moved.tolist(), "ring", size=0.2) == pytest.approx(0.15, abs=1e-12)
 
 
 def test_every_feature_is_scale_free(hands):

@@ -20,19 +20,28 @@ For finger ``f`` with ``d_g`` the thumb-tip-to-fingertip distance of finger ``g`
 5. **behind**: how far the fingertip lies back toward the wrist from the thumb tip, along
    the hand's axis (wrist to middle knuckle), is 1 below ``behind_full`` and 0 above
    ``behind_zero``. It tells which part of the finger the thumb is on: in a pinch the thumb
-   meets the fingertip, so the tip is level with the thumb tip or beyond it (-0.06 to 0.01 on
-   the synthetic hand, tracked or not; -0.05 to 0.01 on the shared video's pinches); a thumb
-   resting on a folded finger's middle phalanx has that finger's tip curled in under it. A
-   tracker reads folded fingers less folded, which brings the tip back out toward the thumb;
-   measured along the hand's axis the step stays (0.02-0.08 on tracker-like counting poses
-   that pass every other gate) where the wrist-distance difference used before shrank to
-   about 0 (it points partly across the palm, where the uncurled tip moves). Unlike the
+   meets the fingertip, so the tip is level with the thumb tip or beyond it (-0.07 to 0.025,
+   0.5-99.5 %, on the synthetic pinches and near-misses; -0.055 to 0.009 on the shared
+   video's); a thumb resting on a folded finger's middle phalanx has that finger's tip curled
+   in under it (the video's fists: 0.12-0.2). A tracker reads folded fingers less folded,
+   which brings the tip back out toward the thumb; along the hand's axis most of the step
+   stays (tracker-like counting poses that pass the distance, nearest and extension gates:
+   median 0.06, 57 % at or above 0.05), where the wrist-distance difference used before read
+   -0.04 to 0.03 on them (the uncurled tip moves partly across the palm). Unlike the
    extension alone it does not depend on how folded the tracker thinks the finger is, so the
    extension ramp can sit low enough to keep deep real pinches (fingers flexed to 0.6).
 
-Looked at and left out: the curl of the *other* fingers (folded in counting "one" and in a
-pinch with the other fingers tucked alike) and the thumb's own flexion (0.7-1.0 both in
-pinches and resting on the fingers) do not tell the two apart.
+Looked at and left out (tracker-like synthetic poses against the shared video's pinches):
+the curl of the *other* fingers (folded in counting "one" and in a pinch with the other
+fingers tucked alike); the thumb's own flexion (0.7-1.0 both in pinches and resting on the
+fingers); whether the fingertip or the middle phalanx is nearest the thumb tip (the tracker
+puts the thumb tip of the video's real index pinches 1.7-3.8 times nearer the index's middle
+phalanx than its tip); the direction of the finger's distal phalanx and how the thumb's
+distal phalanx opposes it (the video's middle and ring pinches lie outside the synthetic
+pinches' range, and the counting poses inside it). What still passes every gate is a
+counting pose whose tracked fingertip lies 7-15 mm from the thumb tip and level with it: a
+pinch by every measure above; stricter margins (0.05-0.075) or an earlier behind ramp
+(0.02-0.045) would gain one point on count_one at half a point of curled pinches.
 
 The retargeter turns an activation ``a`` into a thumb-to-fingertip term whose target is the
 human vector shrunk by ``1 - a`` and whose weight grows with ``a``.
