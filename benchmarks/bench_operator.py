@@ -7,7 +7,9 @@ turn, for ``pinch_object`` also the fingers touching it, held ``HOLD_STEPS`` tic
 draws the object of ``scene_seed + episode``, the operator the person of ``(seed, episode)``.
 
 Usage: ``python benchmarks/bench_operator.py [--episodes N] [--tasks grasp_hold pinch_object]
-[--out FILE.json]``.
+[--out FILE.json]``. Measured (loaded 2-core CPU, 20 episodes, scene seeds 0-19, operator seed
+0): grasp_hold operator 0.80 (16/20), expert 0.95 (19/20); pinch_object operator 0.00 (0/20),
+expert 1.00 (20/20); the env's own flag on the replayed actions agrees on every episode.
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ def env_replay(task: str, seed: int, actions: list[np.ndarray]) -> bool:
     return ok
 
 
-def run(task: str, kind: str, episodes: int, seed: int = 0, scene_seed: int = 0) -> dict:
+def run_kind(task: str, kind: str, episodes: int, seed: int = 0, scene_seed: int = 0) -> dict:
     """Success per episode of one teleoperator kind on one task."""
     robot = DexHandSim(DexHandSimConfig(task=task, scene_seed=scene_seed))
     robot.connect()
@@ -92,6 +94,27 @@ def run(task: str, kind: str, episodes: int, seed: int = 0, scene_seed: int = 0)
     return out
 
 
+def run(
+    episodes: int = 5,
+    tasks: tuple[str, ...] = ("grasp_hold", "pinch_object"),
+    kinds: tuple[str, ...] = ("operator", "expert"),
+    seed: int = 0,
+) -> dict:
+    """Success of each teleoperator kind on each task (``benchmarks/run.py`` calls it bare: a
+    short preset, 5 episodes; the numbers of the report use 20)."""
+    result: dict[str, Any] = {"episodes": episodes, "seed": seed, "tasks": {}}
+    for task in tasks:
+        for kind in kinds:
+            start = time.perf_counter()
+            r = run_kind(task, kind, episodes, seed)
+            r["wall_s"] = time.perf_counter() - start
+            result["tasks"].setdefault(task, {})[kind] = r
+            n = sum(r["success"])
+            rate = f"{r['success_rate']:.2f} ({n}/{episodes}; env {r['env_success_rate']:.2f})"
+            print(f"{task:13s} {kind:9s} success {rate} {r['wall_s']:.0f} s", flush=True)
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=20)
@@ -100,16 +123,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-    result: dict[str, Any] = {"episodes": args.episodes, "seed": args.seed, "tasks": {}}
-    for task in args.tasks:
-        for kind in args.kinds:
-            start = time.perf_counter()
-            r = run(task, kind, args.episodes, args.seed)
-            r["wall_s"] = time.perf_counter() - start
-            result["tasks"].setdefault(task, {})[kind] = r
-            n = sum(r["success"])
-            rate = f"{r['success_rate']:.2f} ({n}/{args.episodes}; env {r['env_success_rate']:.2f})"
-            print(f"{task:13s} {kind:9s} success {rate} {r['wall_s']:.0f} s", flush=True)
+    result = run(args.episodes, tuple(args.tasks), tuple(args.kinds), args.seed)
     if args.out:
         args.out.write_text(json.dumps(result, indent=1))
 
