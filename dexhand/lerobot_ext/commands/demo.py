@@ -9,11 +9,10 @@
 4. ``lerobot-eval`` runs it in the ``dexhand`` env, 20 episodes per pinch task, and a short
    rendered rollout;
 5. ``lerobot-replay`` replays one recorded episode on ``dexhand_sim`` (tracking error);
-6. an object task (``grasp_hold``: a new object on the palm each episode): demonstrations through
-   the gesture teleoperator fed by the synthetic operator who looks at the scene, recorded with
-   the front camera; ``dexbc`` trained on images + joint state; evaluated beside the scripted
-   expert and the blind baseline; a rollout video (the ``demo`` preset of
-   :mod:`dexhand.lerobot_ext.learning`);
+6. an object task (``grasp_hold``: a new object on the palm each episode): demonstrations by the
+   scripted-expert teleoperator through ``lerobot-record``, with the front camera; ``dexbc``
+   trained on images + joint state; evaluated beside the scripted expert and the blind
+   baseline; a rollout video (the ``demo`` preset of :mod:`dexhand.lerobot_ext.learning`);
 7. plots, the success table and ``outputs/demo/summary.json``.
 """
 

@@ -100,7 +100,9 @@ PRESETS: dict[str, LearningPreset] = {
         device="cuda",
     ),
     # The few-minute run of `dexhand demo` and of the tests: the same stages, tiny budgets.
-    # `dexhand demo`'s object task: gesture-teleop demonstrations, a few minutes of training.
+    # `dexhand demo`'s object task: a few minutes of recording and training. The demonstrations
+    # come from the scripted-expert teleoperator: it plans in about a second, where the scene
+    # operator rehearses for 2-60 s per episode (the gesture path is the benchmark's comparison).
     "demo": LearningPreset(
         name="demo",
         tasks=("grasp_hold",),
@@ -109,7 +111,6 @@ PRESETS: dict[str, LearningPreset] = {
         policies=(PolicyRun("dexbc", "dexbc", steps=800, batch_size=64, options=_DEXBC_CPU),),
         gesture_demos=0,
         curve_demos=(20,),
-        teleop="gesture",
     ),
     "smoke": LearningPreset(
         name="smoke",
