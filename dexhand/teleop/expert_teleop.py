@@ -3,9 +3,9 @@
 ``DexHandExpert`` (``--teleop.type=dexhand_expert``) drives ``dexhand_sim`` with
 ``--robot.task=grasp_hold|pinch_object``. A teleoperator sees no robot in LeRobot's API, so
 lerobot-record hands it the robot it drives (``bind_robot``, called by the recording patch of
-:func:`dexhand.lerobot_ext.compat.install_teleop_recording` at every ``record_loop``). At the
-first ``get_action`` of each of the robot's episodes (its ``episode_index`` changed: the sim drew
-a new object) the env's :class:`~dexhand.lerobot_ext.env.object_experts.ObjectExpert` plans
+:func:`dexhand.lerobot_ext.compat.install_teleop_recording` at every ``record_loop``, before the
+episode's clock starts). When the robot's episode is new (its ``episode_index`` changed: the sim
+drew a new object) the env's :class:`~dexhand.lerobot_ext.env.object_experts.ObjectExpert` plans
 from the joint state and ``environment_state()``, the observation the env's expert gets; then
 each call returns the plan's next targets as ``<joint>.pos`` degrees.
 """
@@ -59,6 +59,21 @@ class DexHandExpert(Teleoperator):
             self.expert = ObjectExpert(task, hand=robot.hand)
             self._episode = None
         self.robot = robot
+        if robot.is_connected and robot.scene_object is not None:
+            # lerobot-record binds before an episode's clock starts: planning here loses no
+            # frame on the wall clock (planning in the first get_action lost 13-59 of 60).
+            self._begin_episode(robot)
+
+    def _observation(self, robot: Any) -> dict[str, np.ndarray]:
+        q = np.degrees(robot.sim.q).astype(np.float32)
+        return {"agent_pos": q, "environment_state": robot.environment_state()}
+
+    def _begin_episode(self, robot: Any) -> None:
+        """A new robot episode (a new object): plan again from its first observation."""
+        if self._episode != robot.episode_index:
+            self.expert.reset()
+            self._episode = robot.episode_index
+            self.expert.prepare(self._observation(robot))
 
     # -- Teleoperator interface -------------------------------------------------------------
     @property
@@ -91,12 +106,8 @@ class DexHandExpert(Teleoperator):
         robot = self.robot
         if robot is None:
             raise RuntimeError("dexhand_expert has no robot: call bind_robot(robot) first")
-        q = np.degrees(robot.sim.q)
-        if self._episode != robot.episode_index:
-            self.expert.reset()  # a new object: plan again from this first observation
-            self._episode = robot.episode_index
-        obs = {"agent_pos": q.astype(np.float32), "environment_state": robot.environment_state()}
-        action = self.expert(obs)
+        self._begin_episode(robot)
+        action = self.expert(self._observation(robot))
         return {f"{n}.pos": float(v) for n, v in zip(robot.joint_names, action, strict=True)}
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:

@@ -394,10 +394,14 @@ class ObjectExpert:
             best = np.repeat(start_deg[None], n_steps, axis=0)
         return best
 
-    def __call__(self, obs: dict[str, Any]) -> np.ndarray:
+    def prepare(self, obs: dict[str, Any]) -> None:
+        """Plan for the episode whose first observation is ``obs``, without taking a step."""
         if self._plan is None:
             start = np.asarray(obs["agent_pos"], dtype=float)
             self._plan = self.plan(start, decode_object(obs["environment_state"]))
+
+    def __call__(self, obs: dict[str, Any]) -> np.ndarray:
+        self.prepare(obs)
         action = self._plan[min(self._step, len(self._plan) - 1)]
         self._step += 1
         return action.astype(np.float32)
