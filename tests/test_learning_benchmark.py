@@ -142,3 +142,18 @@ def test_sim_time_replaces_only_lerobot_records_clock_and_restores_it():
     assert (script.time, script.precise_sleep) == saved
     with pytest.raises(ValueError, match="fps"):
         SimClock(0)
+
+
+def test_dexhand_eval_renders_the_camera_for_a_policy_that_sees(tmp_path):
+    from dexhand.lerobot_ext.commands.evaluate import eval_args
+
+    def args_for(features: dict) -> list[str]:
+        folder = tmp_path / str(len(features))
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps({"input_features": features}))
+        return eval_args(folder, ["grasp_hold"], 2, 2, tmp_path / "out")
+
+    state = {"observation.state": {"type": "STATE", "shape": [16]}}
+    camera = {**state, "observation.images.front": {"type": "VISUAL", "shape": [3, 96, 128]}}
+    assert "--env.obs_type=pixels_agent_pos" in args_for(camera)
+    assert not any(a.startswith("--env.obs_type") for a in args_for(state))

@@ -79,7 +79,15 @@ def eval_args(
         "output_dir": output,
         "seed": seed,
     }
+XX
+        options["env.obs_type"] = "pixels_agent_pos"
     return lerobot_args(options, extra)
+
+
+def policy_cameras(policy: Path) -> list[str]:
+    """The camera features (``observation.images.*``) a trained policy takes as input."""
+    config = json.loads((Path(policy) / "config.json").read_text())
+    return [k for k in config.get("input_features") or {} if k.startswith("observation.images.")]
 
 
 def evaluate(

@@ -154,11 +154,7 @@ def evaluate_policy(
     """lerobot-eval of ``policy`` on ``task``: ``{"success_rate", "episodes"}``."""
     from dexhand.lerobot_ext.commands.evaluate import evaluate
 
-    config = json.loads((policy / "config.json").read_text())
-    cameras = [k for k in config.get("input_features", {}) if k.startswith("observation.images.")]
-    extra = [f"--policy.device={device}"]
-    if cameras:
-        extra.append("--env.obs_type=pixels_agent_pos")
+    extra = [f"--policy.device={device}"]  # a camera policy gets --env.obs_type=pixels_agent_pos
     result = evaluate(
         policy, (task,), episodes=episodes, batch_size=10, videos=0, seed=seed,
         output=output, extra=extra,
