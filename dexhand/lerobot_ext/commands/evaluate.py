@@ -79,7 +79,7 @@ def eval_args(
         "output_dir": output,
         "seed": seed,
     }
-XX
+    if policy_cameras(policy):  # a policy that sees gets the env's rendered camera
         options["env.obs_type"] = "pixels_agent_pos"
     return lerobot_args(options, extra)
 
