@@ -1,6 +1,6 @@
 """What a learning-benchmark run does: tasks, demonstrations, policies and their budgets.
 
-Two presets: ``cpu`` fits a 2-core machine in about 90 minutes (object tasks only; ACT and
+Two presets: ``cpu`` takes about 110 minutes on 2 idle cores (object tasks only; ACT and
 Diffusion Policy trained briefly, on the grasp task only), ``gpu`` is the full study
 (``--policy.device=cuda``: more demonstrations, longer training, every policy on every task).
 """
