@@ -378,3 +378,40 @@ def test_a_lost_reply_of_one_motor_does_not_hold_up_the_others(emulator_factory,
     assert elapsed < 0.030 + 0.100, f"the read took {elapsed * 1000:.0f} ms"
     got = read_positions(bus, emu)  # motor 9 again, well after its carried reply's time
     assert got == {i: emu.present_ticks(i) for i in bus.ids}
+
+
+def _timed_observation_read(bus) -> tuple[dict[int, int], float]:
+    """Present_Position of every servo the way the robot reads it, and the seconds it took."""
+    t0 = time.monotonic()
+    got = bus.read_registers(["Present_Position"])["Present_Position"]
+    return got, time.monotonic() - t0
+
+
+@pytest.mark.parametrize("fault", ["drop", "late"])
+def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkeypatch, fault):  # noqa: F811
+    """SCS observation read, motor 9's first reply lost (or late by 30 ms, past its 100 ms
+    timeout): it is asked again after the other 15 motors, whose reads stand in for part of
+    its late window (50 ms): the read costs at most the timeout plus the window. A late reply
+    is known by its ID during the others' reads and dropped (no restart, no wrong value)."""
+    from test_bus import checked_bus
+
+    emu = emulator_factory("feetech-scs")
+    bus = checked_bus(emu, timeout_margin_ms=100)
+    bus.disable_torque()
+    emu.set_joint_angles_deg(np.full(16, 15.0))
+    truth = {i: emu.present_ticks(i) for i in bus.ids}
+    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + 100 + 30
+    emu.faults = [FaultSpec(fault, rate=1.0, motor=9, delay_ms=delay_ms)]
+    _first_reply_of(emu, 9, monkeypatch)
+    asked: list[int] = []
+    tx = bus._tx_instruction
+    monkeypatch.setattr(bus, "_tx_instruction", lambda i, *a: asked.append(i) or tx(i, *a))
+    got, elapsed = _timed_observation_read(bus)
+    assert got == truth
+    assert asked == [*bus.ids, 9]  # once each, then motor 9 again
+    assert bus.stats.per_motor[9].timeouts == 1 and bus.stats.failures == 0
+    assert bus.stats.bad_replies == 0  # the late reply was dropped by ID, not by a restart
+    assert elapsed < (100 + 50 + 40) / 1000, f"the read took {elapsed * 1000:.0f} ms"
+    emu.set_joint_angles_deg(np.full(16, -15.0))
+    got, _ = _timed_observation_read(bus)  # and the next read is clean
+    assert got == {i: emu.present_ticks(i) for i in bus.ids}

@@ -36,7 +36,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from dexhand.lerobot_ext import compat
-from dexhand.robots.bus.errors import AttemptFailed, BusError, ServoStatusError
+from dexhand.robots.bus.errors import AttemptFailed, BusError, PortLostError, ServoStatusError
 from dexhand.robots.bus.exchange import Exchange, Reply
 from dexhand.robots.bus.frames import Frame
 from dexhand.robots.bus.protocol import READ, WRITE
@@ -181,13 +181,30 @@ class CheckedBusMixin:
         if self.has_sync_read:
             blocks = self.sync_read_block(ids, start, length)
         else:
-            blocks = {i: self.read_block(i, start, length) for i in ids}
+            blocks = self._read_each(ids, start, length)
         out: dict[str, dict[int, int]] = {}
         for name, (addr, n) in zip(names, spans, strict=True):
             lo = addr - start
             raw = {i: self._from_bytes(b[lo : lo + n]) for i, b in blocks.items()}
             out[name] = compat.decode_sign(self, name, raw)
         return out
+
+    def _read_each(self, ids: list[int], addr: int, length: int) -> dict[int, bytes]:
+        """One read per motor (no sync read), in two passes: a motor that fails its first try
+        is asked again after the others, with all its attempts: the others' reads fill (part
+        of) its late window, which it would otherwise wait out alone before its re-ask."""
+        blocks: dict[int, bytes] = {}
+        for i in ids:
+            try:
+                blocks[i] = self.read_block(i, addr, length, first_try=True)
+            except PortLostError:
+                raise
+            except (BusError, ServoStatusError):
+                pass  # asked again below
+        for i in ids:
+            if i not in blocks:
+                blocks[i] = self.read_block(i, addr, length)
+        return {i: blocks[i] for i in ids}
 
     def write_goal_ticks(self, ticks: dict[int, int]) -> None:
         """Goal positions (servo ID -> ticks) in one sync write."""
@@ -212,14 +229,17 @@ class CheckedBusMixin:
         n_params: int,
         send: Callable[[list[int]], None],
         check_status: bool = True,
+        first_try: bool = False,
     ) -> dict[int, Reply]:
-        """Replies of ``motor_ids`` (``send(ids)`` transmits the request for those motors)."""
+        """Replies of ``motor_ids`` (``send(ids)`` transmits the request for those motors);
+        ``first_try``: one attempt, no late window (a failure is not counted: it is retried)."""
         self.stats.transactions += 1
         try:
             with self.line.guard(what):
-                return Exchange(self, what, motor_ids, n_params, send, check_status).run()
+                exchange = Exchange(self, what, motor_ids, n_params, send, check_status, first_try)
+                return exchange.run()
         except (BusError, ServoStatusError):
-            self.stats.failures += 1
+            self.stats.failures += 0 if first_try else 1
             raise
 
     def _handle_status(self, motor_id: int, error: int, what: str) -> None:
@@ -235,16 +255,28 @@ class CheckedBusMixin:
         logger.warning(message)
 
     # -- raw block transactions (used by the robot) ---------------------------------------------
-    def _single(self, what: str, motor_id: int, inst: int, params: list[int], n_back: int) -> Reply:
+    def _single(
+        self,
+        what: str,
+        motor_id: int,
+        inst: int,
+        params: list[int],
+        n_back: int,
+        first_try: bool = False,
+    ) -> Reply:
         def send(_ids: list[int]) -> None:
             self._send(self._tx_instruction(motor_id, inst, params))
 
-        return self._exchange(what, [motor_id], n_back, send)[motor_id]
+        return self._exchange(what, [motor_id], n_back, send, first_try=first_try)[motor_id]
 
-    def read_block(self, motor_id: int, addr: int, length: int, what: str = "") -> bytes:
-        """Read ``length`` bytes at ``addr`` from one motor, checked."""
+    def read_block(
+        self, motor_id: int, addr: int, length: int, what: str = "", first_try: bool = False
+    ) -> bytes:
+        """Read ``length`` bytes at ``addr`` from one motor, checked (``first_try``: once, see
+        :mod:`dexhand.robots.bus.exchange`)."""
         what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
-        error, data = self._single(what, motor_id, READ, self._addr_params(addr, length), length)
+        params = self._addr_params(addr, length)
+        error, data = self._single(what, motor_id, READ, params, length, first_try)
         self._handle_status(motor_id, error, what)
         return data
 

@@ -30,6 +30,11 @@ motor's last reply), while the other motors need not wait: an SCS observation as
 motors first. A reply cut short in a one-motor round is not waited for in a late window
 either (its motor has answered; the rest of a reply does not follow the deadline).
 
+A *first try* (``first_try=True``: the first pass of an SCS observation, see
+``CheckedBus.read_registers``) asks once and gives up at the deadline without a late window:
+the motor's owed reply is carried for the window it skipped (``resync_ms`` plus the guard), so
+the other motors are asked while it may still come, and the motor is asked again after them.
+
 A reply later than the timeout plus ``resync_ms`` plus the guard, whose fresh counterpart is
 lost too, is the one case no check can catch without sequence numbers on the wire.
 """
@@ -62,8 +67,10 @@ class Exchange:
         n_params: int,
         send: Callable[[list[int]], None],
         check_status: bool = True,
+        first_try: bool = False,
     ):
         self.bus = bus
+        self.first_try = first_try and len(motor_ids) == 1
         self.what = what
         self.ids = list(motor_ids)
         self.n_params = n_params
@@ -78,6 +85,7 @@ class Exchange:
         # Replies owed by earlier one-motor transactions: motor -> [count, until] (monotonic s).
         self.strays = {i: [n, t] for i, (n, t) in bus._strays.items() if t > now and n > 0}
         self._carry = False  # this transaction's owed replies are carried, not guarded
+        self._carry_s = bus.options.guard_ms / 1000.0  # ... for this long after it ends
         self._charged: set[int] = set()
         self._patience = 1  # the late window, in resync_ms
 
@@ -85,6 +93,12 @@ class Exchange:
     def run(self) -> dict[int, Reply]:
         try:
             got = self._run()
+        except (NoReplyError, BadReplyError, ServoStatusError):
+            if self.first_try and not self.foreign:  # gave up in step: hand over as on success
+                self._hand_over()
+            else:
+                self.bus._suspect = True
+            raise
         except BaseException:
             self.bus._suspect = True
             raise
@@ -96,7 +110,7 @@ class Exchange:
         bus, owed = self.bus, {i: n for i, n in self.owed.items() if n > 0}
         strays = {i: (n, t) for i, (n, t) in self.strays.items() if n > 0 and i not in self.ids}
         if self._carry and not self.foreign:
-            until = time.monotonic() + bus.options.guard_ms / 1000.0
+            until = time.monotonic() + self._carry_s
             strays.update({i: (n, until) for i, n in owed.items()})
             bus._suspect = False
         else:
@@ -104,7 +118,7 @@ class Exchange:
         bus._strays = strays
 
     def _run(self) -> dict[int, Reply]:
-        bus, retries = self.bus, self.bus.options.retries
+        bus, retries = self.bus, 0 if self.first_try else self.bus.options.retries
         max_rounds = 4 * (1 + retries)
         self._start(drain=False)
         for n_round in range(max_rounds):
@@ -190,6 +204,11 @@ class Exchange:
         self._charged = set()
         if not self._collect(queue, deadline, in_step):
             if self._ask_again_at_once():
+                self._carry = self.first_try  # it answered, cut short: nothing more follows
+                return
+            if self.first_try and not self.foreign:  # given up: carry what it owes instead
+                self._carry = True
+                self._carry_s += bus.options.resync_s * self._patience
                 return
             if not self._collect(queue, None, in_step):
                 self._patience = min(2 * self._patience, MAX_PATIENCE)
