@@ -337,6 +337,22 @@ def test_pixels_and_render():
     env.close()
 
 
+def test_the_palm_camera_shows_the_object_larger_than_the_front_one():
+    """Object pixels (where the rendering differs from the same scene without the object's
+    colour: the object is the only saturated thing in view) in each camera."""
+    counts = {}
+    for camera in ("front", "palm"):
+        env = DexHandEnv("grasp_hold", obs_type="pixels_agent_pos", camera=camera)
+        obs, _ = env.reset(seed=3)
+        img = obs["pixels"][camera].astype(int)
+        assert set(obs["pixels"]) == {camera}
+        saturation = img.max(axis=-1) - img.min(axis=-1)
+        counts[camera] = int((saturation > 80).sum())
+        env.close()
+    assert counts["front"] >= 20
+    assert counts["palm"] >= 6 * counts["front"], counts
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
@@ -367,6 +383,12 @@ def test_cli_parses_env_type_and_features():
     assert features[OBS_ENV_STATE].shape == (ENV_STATE_DIM_SPEC,)
     pixels = env_to_policy_features(DexHandEnvConfig(obs_type="pixels_agent_pos"))
     assert pixels[f"{OBS_IMAGES}.front"].shape == (3, 96, 128)  # channel first for policies
+    palm = DexHandEnvConfig(obs_type="pixels_agent_pos", camera="palm")
+    keys = {ACTION, OBS_STATE, OBS_ENV_STATE, f"{OBS_IMAGES}.palm"}
+    assert set(env_to_policy_features(palm)) == keys
+    assert palm.gym_kwargs["camera"] == "palm"
+    with pytest.raises(ValueError, match="--env.camera must be one of"):
+        DexHandEnvConfig(camera="top")
 
 
 class _ExpertPolicy(torch.nn.Module):

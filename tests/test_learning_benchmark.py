@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 from pipeline_fixtures import require_lerobot_datasets
 
+from dexhand.errors import OptionError
+
 require_lerobot_datasets()
 
 from dexhand.lerobot_ext.learning import stages  # noqa: E402
@@ -90,7 +92,7 @@ def test_smoke_recording_is_whole_episodes_with_the_camera(smoke):
     assert ds.meta.total_episodes == SMOKE_EPISODES
     # simulated time: every episode holds exactly ceil(T * fps) frames, planning or not
     assert list(ds.meta.episodes["length"]) == [math.ceil(SMOKE_S * FPS)] * SMOKE_EPISODES
-    assert ds.features["observation.images.front"]["shape"][:2] == (96, 128)
+    assert ds.features["observation.images.palm"]["shape"][:2] == (96, 128)
     assert ds.features["action"]["shape"] == (16,)
 
 
@@ -154,6 +156,10 @@ def test_dexhand_eval_renders_the_camera_for_a_policy_that_sees(tmp_path):
         return eval_args(folder, ["grasp_hold"], 2, 2, tmp_path / "out")
 
     state = {"observation.state": {"type": "STATE", "shape": [16]}}
-    camera = {**state, "observation.images.front": {"type": "VISUAL", "shape": [3, 96, 128]}}
-    assert "--env.obs_type=pixels_agent_pos" in args_for(camera)
-    assert not any(a.startswith("--env.obs_type") for a in args_for(state))
+    image = {"type": "VISUAL", "shape": [3, 96, 128]}
+    camera = {**state, "observation.images.palm": image}
+    assert {"--env.obs_type=pixels_agent_pos", "--env.camera=palm"} <= set(args_for(camera))
+    assert not any(a.startswith(("--env.obs_type", "--env.camera")) for a in args_for(state))
+    two = {**camera, "observation.images.front": image, "x": {}}
+    with pytest.raises(OptionError, match="takes 2 cameras"):
+        args_for(two)

@@ -240,8 +240,8 @@ def _sim(task: str, seed: int, camera: str | None = None) -> DexHandSim:
 def test_dexhand_sim_draws_the_envs_scene_per_episode(task):
     """Episode k of dexhand_sim (scene_seed S) is the env's reset(seed=S + k): the same object,
     environment state and camera image; each episode its own object."""
-    env = DexHandEnv(task, obs_type="pixels_agent_pos", init_noise_deg=0.0)
-    robot = _sim(task, 50, camera="front")
+    env = DexHandEnv(task, obs_type="pixels_agent_pos", init_noise_deg=0.0, camera="palm")
+    robot = _sim(task, 50, camera="palm")
     try:
         seen = []
         for k in range(3):
@@ -252,7 +252,7 @@ def test_dexhand_sim_draws_the_envs_scene_per_episode(task):
             obs, _ = env.reset(seed=50 + k)
             assert robot.scene_object == env.scene_object
             assert np.array_equal(robot.environment_state(), obs["environment_state"])
-            assert np.array_equal(robot.get_observation()["front"], obs["pixels"]["front"])
+            assert np.array_equal(robot.get_observation()["palm"], obs["pixels"]["palm"])
             seen.append(robot.scene_object)
         assert len(set(seen)) == 3
         robot.start_episode()  # at an episode's start (no tick yet): the same episode

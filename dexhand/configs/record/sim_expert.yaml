@@ -1,11 +1,11 @@
 # `dexhand record --preset sim_expert --task grasp_hold`: the scripted expert of an object task
-# (dexhand_expert) drives the MuJoCo twin, which renders the front camera and draws a new object
+# (dexhand_expert) drives the MuJoCo twin, which renders the palm camera and draws a new object
 # each episode (scene seed = robot.scene_seed + episode index). Images are stored as frames
 # (dataset.video: false): training decodes no video, which bounds it on a CPU.
 # `dexhand record` adds the dataset name/root, the task text and --resume=true when the dataset
 # already exists; it sets robot.task from --task. Options after `--` override these.
 robot.type: dexhand_sim
-robot.camera: front
+robot.camera: palm  # a close-up of the palm, where the object lies
 teleop.type: dexhand_expert
 dataset.fps: 30
 dataset.episode_time_s: 5

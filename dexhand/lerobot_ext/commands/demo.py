@@ -10,7 +10,7 @@
    rendered rollout;
 5. ``lerobot-replay`` replays one recorded episode on ``dexhand_sim`` (tracking error);
 6. an object task (``grasp_hold``: a new object on the palm each episode): demonstrations by the
-   scripted-expert teleoperator through ``lerobot-record``, with the front camera; ``dexbc``
+   scripted-expert teleoperator through ``lerobot-record``, with the palm camera; ``dexbc``
    trained on images + joint state; evaluated beside the scripted expert and the blind
    baseline; a rollout video (the ``demo`` preset of :mod:`dexhand.lerobot_ext.learning`);
 7. plots, the success table and ``outputs/demo/summary.json``.

@@ -79,8 +79,14 @@ def eval_args(
         "output_dir": output,
         "seed": seed,
     }
-    if policy_cameras(policy):  # a policy that sees gets the env's rendered camera
+    cameras = policy_cameras(policy)
+    if len(cameras) > 1:
+        raise OptionError(
+            f"{policy} takes {len(cameras)} cameras {cameras}; the dexhand env renders one"
+        )
+    if cameras:  # a policy that sees gets the env's rendering of the camera it was trained on
         options["env.obs_type"] = "pixels_agent_pos"
+        options["env.camera"] = cameras[0].removeprefix("observation.images.")
     return lerobot_args(options, extra)
 
 

@@ -14,7 +14,7 @@ from dexhand.lerobot_ext.env.hand_env import ENV_STATE_DIM, env_state_dim, gym_i
 from dexhand.lerobot_ext.tasks import EPISODE_STEPS, FPS, TASKS, check_task
 from dexhand.robots.model.hand_config import load_hand_config
 from dexhand.robots.safety import validate_options
-from dexhand.robots.sim.sim_robot import DEFAULT_CAMERA
+from dexhand.robots.sim.sim_robot import CAMERAS, DEFAULT_CAMERA
 
 # The module lerobot imports when a gym id is missing (EnvConfig.create_envs): importing it
 # registers DexHand/<task>-v0 for every task.
@@ -54,13 +54,15 @@ class DexHandEnvConfig(EnvConfig):
     step_reference: str = "present_position"
     init_noise_deg: float = 2.0
     terminate_on_success: bool = True
+    # The camera rendered into ``observation.images.<camera>`` with obs_type=pixels_agent_pos.
+    camera: str = DEFAULT_CAMERA
     features: dict[str, PolicyFeature] = field(default_factory=_default_features)
     features_map: dict[str, str] = field(
         default_factory=lambda: {
             ACTION: ACTION,
             "agent_pos": OBS_STATE,
             "environment_state": OBS_ENV_STATE,
-            f"pixels/{DEFAULT_CAMERA}": f"{OBS_IMAGES}.{DEFAULT_CAMERA}",
+            **{f"pixels/{cam}": f"{OBS_IMAGES}.{cam}" for cam in CAMERAS},
         }
     )
 
@@ -86,8 +88,10 @@ class DexHandEnvConfig(EnvConfig):
         validate_options(self.max_relative_target, self.step_reference, "env")
         if self.hand_config is not None:  # joint counts come from the chosen hand
             self.features.update(_joint_features(self.hand_config))
+        if self.camera not in CAMERAS:
+            raise ValueError(f"--env.camera must be one of {list(CAMERAS)}, got {self.camera!r}")
         if self.obs_type == "pixels_agent_pos":
-            self.features[f"pixels/{DEFAULT_CAMERA}"] = PolicyFeature(
+            self.features[f"pixels/{self.camera}"] = PolicyFeature(
                 type=FeatureType.VISUAL,
                 shape=(self.observation_height, self.observation_width, 3),
             )
@@ -120,6 +124,7 @@ class DexHandEnvConfig(EnvConfig):
             "step_reference": self.step_reference,
             "init_noise_deg": self.init_noise_deg,
             "terminate_on_success": self.terminate_on_success,
+            "camera": self.camera,
             "max_episode_steps": self.episode_length,
         }
 

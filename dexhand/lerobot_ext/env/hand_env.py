@@ -4,9 +4,10 @@ Tasks and their success rules are in :mod:`dexhand.lerobot_ext.tasks`. Observati
 ``agent_pos`` (the joint positions, degrees, servo-ID order: the same numbers as
 ``observation.state`` recorded from ``dexhand_sim``), ``environment_state`` (24 numbers, see
 :data:`ENV_STATE_LAYOUT`; 32 for the object tasks, whose drawn object, its shape, size and
-pose, follows in :data:`OBJECT_STATE_LAYOUT`), and ``pixels`` = ``{"front": (H, W, 3) uint8}`` with
-``obs_type="pixels_agent_pos"`` (maps to ``observation.images.front``, the key a ``dexhand_sim``
-recording with ``--robot.camera=front`` has). Actions: joint targets in degrees, made safe by
+pose, follows in :data:`OBJECT_STATE_LAYOUT`), and ``pixels`` = ``{camera: (H, W, 3) uint8}``
+with ``obs_type="pixels_agent_pos"`` (``camera`` "front" by default, or "palm", "side"; maps to
+``observation.images.<camera>``, the key a ``dexhand_sim`` recording with
+``--robot.camera=<camera>`` has). Actions: joint targets in degrees, made safe by
 the contract of :mod:`dexhand.robots.safety` exactly as ``dexhand_sim`` does (step limit from the
 present position by default, joint limits, NaN/inf rejected). Episodes time out after
 ``max_episode_steps`` (gymnasium's TimeLimit; default 150 steps = 5 s at 30 Hz).
@@ -47,7 +48,12 @@ from dexhand.robots.sim.objects import (  # noqa: E402
     turn_gravity,
 )
 from dexhand.robots.sim.scene import CUBE, CUBE_X, CUBE_Z, add_cube  # noqa: E402
-from dexhand.robots.sim.sim_robot import DEFAULT_CAMERA, HandSim, build_scene_spec  # noqa: E402
+from dexhand.robots.sim.sim_robot import (  # noqa: E402
+    CAMERAS,
+    DEFAULT_CAMERA,
+    HandSim,
+    build_scene_spec,
+)
 
 GYM_NAMESPACE = "DexHand"
 ENV_STATE_DIM = 24
@@ -115,6 +121,7 @@ class DexHandEnv(gym.Env):
         step_reference: str = "present_position",
         init_noise_deg: float = 2.0,
         terminate_on_success: bool = True,
+        camera: str = DEFAULT_CAMERA,
     ):
         self.task_spec = get_task(task)
         if obs_type not in ("state", "pixels_agent_pos"):
@@ -122,6 +129,8 @@ class DexHandEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         validate_options(max_relative_target, step_reference, "env")
+        if camera not in CAMERAS:
+            raise ValueError(f"camera must be one of {list(CAMERAS)}, got {camera!r}")
         if not init_noise_deg >= 0:
             raise ValueError(f"init_noise_deg must be >= 0, got {init_noise_deg}")
         sizes = (observation_width, observation_height, visualization_width, visualization_height)
@@ -130,6 +139,7 @@ class DexHandEnv(gym.Env):
         self.task = task
         self.task_description = self.task_spec.description
         self.obs_type = obs_type
+        self.camera = camera  # the one rendered into the observation (``pixels``)
         self.render_mode = render_mode
         self.obs_size = (observation_width, observation_height)
         self.vis_size = (visualization_width, visualization_height)
@@ -174,9 +184,7 @@ class DexHandEnv(gym.Env):
         }
         if obs_type == "pixels_agent_pos":
             w, h = self.obs_size
-            obs_spaces["pixels"] = spaces.Dict(
-                {DEFAULT_CAMERA: spaces.Box(0, 255, (h, w, 3), np.uint8)}
-            )
+            obs_spaces["pixels"] = spaces.Dict({camera: spaces.Box(0, 255, (h, w, 3), np.uint8)})
         self.observation_space = spaces.Dict(obs_spaces)
         self._steps = 0
         self._held = 0
@@ -221,7 +229,7 @@ class DexHandEnv(gym.Env):
         }
         if self.obs_type == "pixels_agent_pos":
             w, h = self.obs_size
-            obs["pixels"] = {DEFAULT_CAMERA: self.sim.render(w, h, DEFAULT_CAMERA)}
+            obs["pixels"] = {self.camera: self.sim.render(w, h, self.camera)}
         return obs
 
     def pinch_distance(self) -> float:

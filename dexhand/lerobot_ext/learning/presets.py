@@ -43,7 +43,7 @@ class LearningPreset:
     curve_task: str = "grasp_hold"
     curve_policy: str = "dexbc"
     curve_demos: tuple[int, ...] = (10, 25, 50)
-    camera: str = "front"
+    camera: str = "palm"  # the close-up of the palm: the object at 3x the pixels of "front"
     teleop: str = "expert"  # who records the main demonstrations: "expert" or "gesture"
     device: str = "cpu"
     record_seed: int = 0  # scene seeds of the recordings: record_seed + episode index

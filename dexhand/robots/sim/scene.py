@@ -18,11 +18,12 @@ from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 # on the palm; "fingers_up": the MJCF's own frame (world z = palm z).
 GRAVITY = {"palm_up": (-9.81, 0.0, 0.0), "fingers_up": (0.0, 0.0, -9.81), "zero": (0.0, 0.0, 0.0)}
 DEFAULT_CAMERA = "front"
-CAMERAS = (DEFAULT_CAMERA, "side")
+# "palm": a close-up of the palm, where the object tasks put their object (3x the pixels on it).
+CAMERAS = (DEFAULT_CAMERA, "side", "palm")
 
 
 def add_hand_scene(spec: mujoco.MjSpec, gravity: str = "palm_up") -> None:
-    """Gravity, offscreen buffer, sky, the two cameras and two lights around the hand."""
+    """Gravity, offscreen buffer, sky, the three cameras and two lights around the hand."""
     if gravity not in GRAVITY:
         raise ValueError(f"gravity {gravity!r} is not one of {sorted(GRAVITY)}")
     spec.option.gravity = GRAVITY[gravity]
@@ -41,12 +42,15 @@ def add_hand_scene(spec: mujoco.MjSpec, gravity: str = "palm_up") -> None:
         height=1536,
     )
     world = spec.worldbody
-    # Both cameras frame the open hand (about 0.3 m tall, thumb out to +y) with some margin.
+    # front and side frame the open hand (about 0.3 m tall, thumb out to +y) with some margin.
     # "front" looks at the palm side (from +x), image right = thumb side (+y), image up = +z.
     world.add_camera(
         name=DEFAULT_CAMERA, pos=[0.45, 0.05, 0.14], fovy=45.0, xyaxes=[0, 1, 0, 0, 0, 1]
     )
     world.add_camera(name="side", pos=[0.03, -0.42, 0.14], fovy=45.0, xyaxes=[1, 0, 0, 0, 0, 1])
+    # "palm" frames the palm and the finger roots (about 0.22 x 0.17 m): at 128x96 an object
+    # of the grasp tasks (10-60 mm) spans 6-35 pixels instead of 3-15 in "front".
+    world.add_camera(name="palm", pos=[0.2, 0.01, 0.07], fovy=45.0, xyaxes=[0, 1, 0, 0, 0, 1])
     directional = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
     world.add_light(name="key", pos=[0.6, 0.2, 0.5], dir=[-0.7, -0.2, -0.5], type=directional)
     world.add_light(
