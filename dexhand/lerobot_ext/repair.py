@@ -184,7 +184,10 @@ def inspect_dataset(root: Path | str) -> Inspection:
     try:
         info = json.loads((root / INFO).read_text())
     except (OSError, ValueError) as err:
-        raise DatasetDamaged(f"{root / INFO}: unreadable ({err}); cannot repair it") from err
+        raise DatasetDamaged(
+            f"{root / INFO}: unreadable ({err}); cannot repair it: restore the file from a "
+            f"backup, or move {root} away and record again (or record under another --dataset)"
+        ) from err
     found = Inspection(root, info, kept=[])
     rows = _episode_rows(root, found)
     data, start = _DataFiles(root), 0
