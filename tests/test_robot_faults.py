@@ -341,20 +341,49 @@ def test_a_reply_still_owed_never_answers_the_next_read(emulator_factory, monkey
     assert bus.stats.bad_replies == 0  # no reply taken for another, no restart
 
 
-def test_a_cut_reply_of_one_motor_is_asked_again_at_its_deadline(emulator_factory, monkeypatch):  # noqa: F811
-    """SCS: half a reply came, so its motor answered; it is asked again at the deadline, not
-    after a late window as well (margin 300 ms: a late window would add 150 ms)."""
+def _scs_read_with_fault(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+    fault: str,
+    margin_ms: float,
+    guard_ms: float = 1.0,
+    late_by_ms: float = 0.0,
+    observation: bool = False,
+):
+    """An SCS checked bus whose motor 9 gets ``fault`` on its first reply only (a late one
+    comes ``late_by_ms`` after its timeout); one read of every servo's Present_Position, one
+    motor at a time (``observation``: the robot's read, ``read_registers``), checked against
+    the emulator. Returns (emulator, bus, seconds the read took, motor IDs asked in order)."""
     from test_bus import checked_bus, read_positions
 
     emu = emulator_factory("feetech-scs")
-    bus = checked_bus(emu, timeout_margin_ms=300)
-    emu.set_joint_angles_deg(np.full(16, 20.0))
-    emu.faults = [FaultSpec("truncate", rate=1.0, motor=9)]
+    bus = checked_bus(emu, timeout_margin_ms=margin_ms, guard_ms=guard_ms)
+    bus.disable_torque()
+    emu.set_joint_angles_deg(np.full(16, 15.0))
+    truth = {i: emu.present_ticks(i) for i in bus.ids}
+    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + margin_ms + late_by_ms
+    emu.faults = [FaultSpec(fault, rate=1.0, motor=9, delay_ms=delay_ms)]
     _first_reply_of(emu, 9, monkeypatch)
+    asked: list[int] = []
+    tx = bus._tx_instruction
+    monkeypatch.setattr(bus, "_tx_instruction", lambda i, *a: asked.append(i) or tx(i, *a))
     t0 = time.monotonic()
-    got = read_positions(bus, emu)
+    if observation:
+        got = bus.read_registers(["Present_Position"])["Present_Position"]
+    else:
+        got = read_positions(bus, emu)
     elapsed = time.monotonic() - t0
-    assert got == {i: emu.present_ticks(i) for i in bus.ids}
+    assert got == truth
+    emu.set_joint_angles_deg(np.full(16, -15.0))
+    again = read_positions(bus, emu)  # the next read, after the carried replies' time: clean
+    assert again == {i: emu.present_ticks(i) for i in bus.ids}
+    return emu, bus, elapsed, asked
+
+
+def test_a_cut_reply_of_one_motor_is_asked_again_at_its_deadline(emulator_factory, monkeypatch):  # noqa: F811
+    """SCS: half a reply came, so its motor answered; it is asked again at the deadline, not
+    after a late window as well (margin 300 ms: a late window would add 150 ms)."""
+    _, bus, elapsed, _ = _scs_read_with_fault(emulator_factory, monkeypatch, "truncate", 300)
     assert bus.stats.per_motor[9].bad_replies == 1
     assert 0.3 <= elapsed < 0.3 + 0.075, f"the read took {elapsed * 1000:.0f} ms"
 
@@ -363,28 +392,9 @@ def test_a_lost_reply_of_one_motor_does_not_hold_up_the_others(emulator_factory,
     """SCS: motor 9's reply is lost once; after its re-ask the reply still owed is carried (the
     next motors know it by its ID) instead of waited out in a quiet guard after motor 9's read
     (guard 200 ms here, margin 20 ms: lost reply + late window about 30 ms)."""
-    from test_bus import checked_bus, read_positions
-
-    emu = emulator_factory("feetech-scs")
-    bus = checked_bus(emu, timeout_margin_ms=20, guard_ms=200)
-    emu.set_joint_angles_deg(np.full(16, -10.0))
-    emu.faults = [FaultSpec("drop", rate=1.0, motor=9)]
-    _first_reply_of(emu, 9, monkeypatch)
-    t0 = time.monotonic()
-    got = read_positions(bus, emu)
-    elapsed = time.monotonic() - t0
-    assert got == {i: emu.present_ticks(i) for i in bus.ids}
+    _, bus, elapsed, _ = _scs_read_with_fault(emulator_factory, monkeypatch, "drop", 20, 200)
     assert bus.stats.per_motor[9].timeouts == 1
     assert elapsed < 0.030 + 0.100, f"the read took {elapsed * 1000:.0f} ms"
-    got = read_positions(bus, emu)  # motor 9 again, well after its carried reply's time
-    assert got == {i: emu.present_ticks(i) for i in bus.ids}
-
-
-def _timed_observation_read(bus) -> tuple[dict[int, int], float]:
-    """Present_Position of every servo the way the robot reads it, and the seconds it took."""
-    t0 = time.monotonic()
-    got = bus.read_registers(["Present_Position"])["Present_Position"]
-    return got, time.monotonic() - t0
 
 
 @pytest.mark.parametrize("fault", ["drop", "late"])
@@ -393,25 +403,10 @@ def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkey
     timeout): it is asked again after the other 15 motors, whose reads stand in for part of
     its late window (50 ms): the read costs at most the timeout plus the window. A late reply
     is known by its ID during the others' reads and dropped (no restart, no wrong value)."""
-    from test_bus import checked_bus
-
-    emu = emulator_factory("feetech-scs")
-    bus = checked_bus(emu, timeout_margin_ms=100)
-    bus.disable_torque()
-    emu.set_joint_angles_deg(np.full(16, 15.0))
-    truth = {i: emu.present_ticks(i) for i in bus.ids}
-    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + 100 + 30
-    emu.faults = [FaultSpec(fault, rate=1.0, motor=9, delay_ms=delay_ms)]
-    _first_reply_of(emu, 9, monkeypatch)
-    asked: list[int] = []
-    tx = bus._tx_instruction
-    monkeypatch.setattr(bus, "_tx_instruction", lambda i, *a: asked.append(i) or tx(i, *a))
-    got, elapsed = _timed_observation_read(bus)
-    assert got == truth
-    assert asked == [*bus.ids, 9]  # once each, then motor 9 again
+    _, bus, elapsed, asked = _scs_read_with_fault(
+        emulator_factory, monkeypatch, fault, 100, late_by_ms=30, observation=True
+    )
+    assert asked[:17] == [*bus.ids, 9]  # once each, then motor 9 again
     assert bus.stats.per_motor[9].timeouts == 1 and bus.stats.failures == 0
     assert bus.stats.bad_replies == 0  # the late reply was dropped by ID, not by a restart
     assert elapsed < (100 + 50 + 40) / 1000, f"the read took {elapsed * 1000:.0f} ms"
-    emu.set_joint_angles_deg(np.full(16, -15.0))
-    got, _ = _timed_observation_read(bus)  # and the next read is clean
-    assert got == {i: emu.present_ticks(i) for i in bus.ids}
