@@ -12,8 +12,15 @@ import yaml
 
 from dexhand.design.objectives import segment_distance, synthetic_motions
 from dexhand.design.optimize import search
-from dexhand.design.space import DesignSpace, read_variables, write_design
+from dexhand.design.space import (
+    ZERO_FIELDS,
+    ZERO_RANGE_DEG,
+    DesignSpace,
+    read_variables,
+    write_design,
+)
 from dexhand.robots.model.hand_config import load_hand_config
+from dexhand.robots.model.kinematics import ChainKinematics
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -65,6 +72,7 @@ def test_search_improves_on_the_default_and_never_leaves_its_bounds(tiny_motions
         workspace_samples=2000,
         progress=False,
         link_lengths=True,
+        joint_zeros=True,
     )
     assert result.evaluations == 14 and result.stopped == "budget (evaluations)"
     assert result.best.score["total"] < result.default.score["total"] - 0.5
@@ -76,11 +84,41 @@ def test_search_improves_on_the_default_and_never_leaves_its_bounds(tiny_motions
             assert lo - 1e-9 <= values[name] <= hi + 1e-9, (name, values[name])
         for name, ref in default_links.items():
             assert abs(values[name] / ref - 1.0) <= 0.15 + 1e-3, (name, values[name])
+        for name in ZERO_FIELDS:  # a mounting angle, within +-30 degrees; the limits stay
+            assert abs(values[name]) <= ZERO_RANGE_DEG + 1e-9, (name, values[name])
         np.testing.assert_allclose([values[n] for n in result.space.names], x, atol=1e-9)
 
 
+def test_a_search_can_start_from_an_earlier_design(tiny_motions):
+    space = DesignSpace(joint_zeros=True)
+    x = space.default_vector()
+    x[space.names.index("thumb_ip_zero")] = -12.5
+    x[space.names.index("thumb_x")] = 30.0
+    result = search(
+        tiny_motions, seed=3, max_evals=4, workspace_samples=2000, progress=False,
+        joint_zeros=True, start_from=space.config(x),
+    )  # fmt: skip
+    assert any(np.array_equal(d, x) for d in result.designs), "the start was not evaluated"
+    assert result.best.score["total"] <= min(result.history) + 1e-12
+
+
+def test_a_joint_zero_turns_the_link_not_the_servo_range():
+    """thumb_ip_zero = -20: the same fingertip at q_ip 20 degrees higher; limits unchanged."""
+    space = DesignSpace(joint_zeros=True)
+    x = space.default_vector()
+    x[space.names.index("thumb_ip_zero")] = -20.0
+    design, default = space.config(x), load_hand_config()
+    np.testing.assert_array_equal(design.lower, default.lower)
+    np.testing.assert_array_equal(design.upper, default.upper)
+    q = np.radians([30.0, 20.0, 40.0, -25.0])  # a hyperextended ip, beyond the -10 limit
+    shifted = q + np.radians([0.0, 0.0, 0.0, 20.0])
+    tip = ChainKinematics(default.chain("thumb")).tip(q)
+    np.testing.assert_allclose(ChainKinematics(design.chain("thumb")).tip(shifted), tip, atol=1e-12)
+    assert read_variables(design)["thumb_ip_zero"] == -20.0
+
+
 def test_the_default_vector_is_the_packaged_hand():
-    space = DesignSpace(link_lengths=True)
+    space = DesignSpace(link_lengths=True, joint_zeros=True)
     hand, default = space.config(space.default_vector()), load_hand_config()
     for a, b in zip(hand.chains, default.chains, strict=True):
         np.testing.assert_array_equal(a.base, b.base)

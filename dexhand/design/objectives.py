@@ -52,7 +52,9 @@ OPEN_FRAMES_CHECKED = 40  # retargeted open frames per recording in the clearanc
 WEIGHTS = {
     "tip_error_mm": 1.0,  # mean over chains and recording groups
     "thumb_error_mm": 0.75,  # the thumb once more: the chain the palm layout decides
-    "saturation_pct": 0.15,
+    # A thumb pinned at a limit in pinches is the design's failure the issue names (goal <= 10 %
+    # of the video's pinch frames): at 0.15 a search traded 30 % of them for 1 mm of thumb error.
+    "saturation_pct": 0.5,
     "pinch_open_pct": 0.2,  # 100 - pinch_closed, in percent
     "open_gap_shortfall_mm": 1.0,
     "clearance_shortfall_mm": 5.0,

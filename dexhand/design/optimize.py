@@ -33,13 +33,17 @@ from dexhand.design.objectives import (
     synthetic_motions,
 )
 from dexhand.design.space import DesignSpace
+from dexhand.robots.model.hand_config import HandConfig
 
 REPO = Path(__file__).resolve().parents[2]
 VIDEO = REPO.parent / "shared" / "data" / "human_hand_video.mp4"
 KEYPOINTS_CACHE = REPO / "outputs" / "keypoints" / "human_hand_video.npy"
 LABELS = REPO / "dexhand" / "configs" / "retarget" / "human_hand_video_labels.yaml"
 DEFAULT_MINUTES = 5.0  # the command's default budget (a loaded 2-core CPU: ~150-300 designs)
-TRAIN_STRIDE = 3  # every 3rd frame of the video inside the loop (the report uses all)
+# Every frame of the video, as the report: the retargeter starts each frame from the last
+# solution, so a strided copy settles on other branches (a design scored 4 % thumb-limit
+# saturation on every 3rd frame and 28 % on all of them).
+TRAIN_STRIDE = 1
 POPSIZE = 2  # differential evolution's population, times the number of variables
 
 
@@ -172,15 +176,19 @@ def search(
     link_lengths: bool = False,
     workspace_samples: int = 20_000,
     progress: bool = True,
+    joint_zeros: bool = False,
+    start_from: HandConfig | None = None,
 ) -> SearchResult:
-    """Search the design space on ``motions`` for ``minutes`` (or ``max_evals`` designs)."""
+    """Search the design space on ``motions`` for ``minutes`` (or ``max_evals`` designs);
+    ``start_from``: a design (e.g. an earlier search's) placed in the first population beside the
+    default, so a search can continue from it."""
     if not minutes > 0:
         raise ValueError(f"the budget must be a positive number of minutes, got {minutes!r}")
     if max_evals is not None and max_evals < 1:
         raise ValueError(f"max_evals must be >= 1, got {max_evals}")
     from tqdm import tqdm
 
-    space = DesignSpace(link_lengths=link_lengths)
+    space = DesignSpace(link_lengths=link_lengths, joint_zeros=joint_zeros)
     start = time.perf_counter()
     total = max_evals if max_evals is not None else None
     bar = tqdm(total=total, desc="design", unit="design", disable=not progress)
@@ -200,7 +208,7 @@ def search(
             problem,
             Bounds(space.lower, space.upper),
             seed=seed,
-            x0=space.default_vector(),
+            x0=space.default_vector() if start_from is None else space.vector_of(start_from),
             popsize=POPSIZE,
             init="latinhypercube",
             maxiter=10_000,

@@ -15,7 +15,11 @@ in brackets):
   this angle about the palm normal x, so the fingers fan out when positive [0];
 * ``finger_drop`` (mm): index and ring bases this much lower (palm z) than the middle's [0];
 * with link lengths: the main link lengths of the finger and thumb DH tables (mm, within
-  15 % of the default's; all three fingers share one table).
+  15 % of the default's; all three fingers share one table);
+* with joint zeros: ``thumb_rot_zero`` and ``thumb_ip_zero`` (deg, within +-30) [0, 0], added
+  to the DH offset of the thumb's cmc_rot and ip rows: the servo keeps its range (the limits
+  do not change) while the link it turns is mounted at another angle, so a human thumb that
+  hyperextends in a pinch no longer drives the robot's joint onto its limit.
 
 Designs are rounded (palm layout to 0.1 mm and 0.1 deg, link lengths to 0.01 mm, the
 default's own precision) before use, so the file written is exactly the design evaluated.
@@ -35,6 +39,7 @@ from scipy.spatial.transform import Rotation
 from dexhand.robots.model.hand_config import (
     HandConfig,
     default_config_path,
+    load_hand_config,
     parse_hand_config,
 )
 
@@ -73,6 +78,18 @@ LINK_FIELDS: tuple[tuple[str, int, str], ...] = (
     ("thumb", 4, "a"),
 )
 LINK_RANGE = 0.15
+# Joint-zero variables: name -> (table, row) whose DH offset they shift; bounds in degrees.
+ZERO_FIELDS: dict[str, tuple[str, int]] = {
+    "thumb_rot_zero": ("thumb", 2),
+    "thumb_ip_zero": ("thumb", 4),
+}
+ZERO_RANGE_DEG = 30.0
+ZERO_VARIABLES: tuple[Variable, ...] = tuple(
+    Variable(
+        name, -ZERO_RANGE_DEG, ZERO_RANGE_DEG, "deg", f"DH {table} row {row + 1} offset change"
+    )
+    for name, (table, row) in ZERO_FIELDS.items()
+)
 FINGERS = ("index", "middle", "ring")
 
 
@@ -97,9 +114,18 @@ def link_variables(raw: dict[str, Any] | None = None) -> tuple[Variable, ...]:
 class DesignSpace:
     """Maps a vector of design variables to a hand description (raw YAML and HandConfig)."""
 
-    def __init__(self, link_lengths: bool = False, base: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        link_lengths: bool = False,
+        base: dict[str, Any] | None = None,
+        joint_zeros: bool = False,
+    ):
         self.base = base if base is not None else default_raw()
-        self.variables = PALM_VARIABLES + (link_variables(self.base) if link_lengths else ())
+        self.variables = (
+            PALM_VARIABLES
+            + (link_variables(self.base) if link_lengths else ())
+            + (ZERO_VARIABLES if joint_zeros else ())
+        )
         self.names = [v.name for v in self.variables]
         self.lower = np.array([v.lower for v in self.variables])
         self.upper = np.array([v.upper for v in self.variables])
@@ -130,7 +156,13 @@ class DesignSpace:
         }
         for table, row, key in LINK_FIELDS:
             values[f"{table}_row{row + 1}_{key}"] = float(self.base["dh_tables"][table][row][key])
+        values.update(dict.fromkeys(ZERO_FIELDS, 0.0))
         return np.array([values[n] for n in self.names])
+
+    def vector_of(self, hand: HandConfig) -> np.ndarray:
+        """Design ``hand`` (one this space writes) as a vector of this space, within bounds."""
+        values = read_variables(hand)
+        return self.clip_round(np.array([values[n] for n in self.names]))
 
     def clip_round(self, x: np.ndarray) -> np.ndarray:
         """``x`` rounded to each variable's decimals and kept inside the bounds."""
@@ -170,6 +202,10 @@ class DesignSpace:
             name = f"{table}_row{row + 1}_{key}"
             if name in v:
                 data["dh_tables"][table][row][key] = v[name]
+        for name, (table, row) in ZERO_FIELDS.items():
+            if name in v:
+                dh = data["dh_tables"][table][row]
+                dh["offset"] = round(float(dh["offset"]) + v[name], 1) + 0.0
         return data
 
     def config(self, x: np.ndarray, source: str = "design") -> HandConfig:
@@ -206,7 +242,8 @@ def read_variables(hand: HandConfig) -> dict[str, float]:
     finger values are the index finger's (spacing: its y, splay: its tilt toward +y, drop:
     the middle's z minus its z).
     """
-    space = DesignSpace(link_lengths=True)
+    space = DesignSpace(link_lengths=True, joint_zeros=True)
+    reference = load_hand_config()
     thumb, index, middle = (hand.chain(n).base for n in ("thumb", "index", "middle"))
     turn = thumb[:3, :3] @ space._thumb_axes.T
     rx, ry, rz = Rotation.from_matrix(turn).as_euler("xyz", degrees=True)
@@ -225,6 +262,9 @@ def read_variables(hand: HandConfig) -> dict[str, float]:
     for table, row, key in LINK_FIELDS:
         dh = hand.representative(table).dh[row]
         values[f"{table}_row{row + 1}_{key}"] = 1000 * getattr(dh, key)
+    for name, (table, row) in ZERO_FIELDS.items():
+        turn = hand.representative(table).dh[row].offset
+        values[name] = np.degrees(turn - reference.representative(table).dh[row].offset)
     return {
         k: round(float(v), space._decimals[space.names.index(k)]) + 0.0 for k, v in values.items()
     }

@@ -1,11 +1,12 @@
 """``dexhand design optimize|report``: search the palm layout on human motion; compare designs.
 
-``dexhand design optimize --out FILE.yaml [--seed S] [--minutes M] [--link-lengths]`` runs
-SciPy's differential evolution (:mod:`dexhand.design.optimize`) for ``M`` minutes (default 5
-on a CPU) and writes the best hand config found; ``FILE.yaml.json`` holds the search's
-summary and every objective term of the default and of the design. ``dexhand design report
---config FILE.yaml --out DIR`` writes ``DIR/design.json``, ``DIR/design.md`` and figures
-comparing the design with the packaged default (:mod:`dexhand.design.report`).
+``dexhand design optimize --out FILE.yaml [--seed S] [--minutes M] [--link-lengths]
+[--joint-zeros]`` runs SciPy's differential evolution (:mod:`dexhand.design.optimize`) for
+``M`` minutes (default 5 on a CPU) and writes the best hand config found; ``FILE.yaml.json``
+holds the search's summary and every objective term of the default and of the design.
+``dexhand design report --config FILE.yaml --out DIR`` writes ``DIR/design.json``,
+``DIR/design.md`` and figures comparing the design with the packaged default
+(:mod:`dexhand.design.report`).
 
 The shared video's keypoints are tracked once (MediaPipe) and cached in
 ``outputs/keypoints/human_hand_video.npy``; ``--keypoints`` names another file, and
@@ -37,6 +38,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     opt.add_argument("--max-evals", type=int, default=None, help="stop after this many designs")
     opt.add_argument(
         "--link-lengths", action="store_true", help="also search link lengths (+-15 %%)"
+    )
+    opt.add_argument(
+        "--joint-zeros",
+        action="store_true",
+        help="also search the mounting angle of the thumb's cmc_rot and ip links (+-30 deg)",
+    )
+    opt.add_argument(
+        "--start", type=Path, default=None, help="a design YAML to continue from (an earlier --out)"
     )
     _recording_options(opt)
     opt.set_defaults(func=run_optimize)
@@ -75,6 +84,7 @@ def _fail(err: Exception) -> int:
 def run_optimize(args: argparse.Namespace) -> int:
     from dexhand.design.optimize import search, training_motions
     from dexhand.design.space import write_design
+    from dexhand.robots.model.hand_config import load_hand_config
 
     try:
         if args.out.suffix not in (".yaml", ".yml"):
@@ -86,6 +96,8 @@ def run_optimize(args: argparse.Namespace) -> int:
             minutes=args.minutes,
             max_evals=args.max_evals,
             link_lengths=args.link_lengths,
+            joint_zeros=args.joint_zeros,
+            start_from=None if args.start is None else load_hand_config(args.start),
         )
     except (OSError, ValueError) as err:
         return _fail(err)
@@ -93,8 +105,9 @@ def run_optimize(args: argparse.Namespace) -> int:
     header = "\n".join(
         [
             "A DexHand design written by `dexhand design optimize` (see dexhand/design/).",
-            "Everything but the palm layout (and, with --link-lengths, the link lengths) is the",
-            "packaged default's: joint names, order, limits and servo IDs are unchanged.",
+            "Everything but the palm layout (and, with --link-lengths / --joint-zeros, the link",
+            "lengths / the thumb links' mounting angles) is the packaged default's: joint names,",
+            "order, limits and servo IDs are unchanged.",
             "",
             *(f"{k}: {v}" for k, v in summary.items() if k != "variables"),
             "variables: " + ", ".join(f"{k}={v}" for k, v in summary["variables"].items()),
