@@ -322,3 +322,25 @@ def test_retarget_dataset_names_missing_keypoints(design_file, tmp_path, capsys)
     args = ["--dataset", tmp_path / "bare", "--hand-config", design_file]
     assert _cli("retarget-dataset", *args, "--output-dataset", tmp_path / "out") == 2
     assert "episode 0 has no human keypoints" in capsys.readouterr().err
+
+
+def test_the_shipped_optimized_design_runs_the_sim_env_and_keeps_the_interface():
+    """configs/hand/optimized.yaml (issue 11's best design): the default's joints, IDs and
+    limits; the env steps it; its MJCF compiles with the thumb base where the YAML puts it."""
+    import mujoco
+
+    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
+    from dexhand.robots.model.export import build_mjcf
+
+    path = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "hand" / "optimized.yaml"
+    design, default = load_hand_config(path), load_hand_config()
+    assert design.joint_names == default.joint_names and design.servo_ids == default.servo_ids
+    np.testing.assert_array_equal(design.lower, default.lower)
+    np.testing.assert_array_equal(design.upper, default.upper)
+    assert read_variables(design)["thumb_ip_zero"] != 0.0  # it is not the default
+    env = DexHandEnv("pinch_index", hand_config=path)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.full(16, 10.0))
+    assert info["task"] == "pinch_index"
+    model = mujoco.MjModel.from_xml_string(build_mjcf(design))
+    np.testing.assert_allclose(model.body("thumb_base").pos, design.chain("thumb").base[:3, 3])
