@@ -400,13 +400,16 @@ def test_a_lost_reply_of_one_motor_does_not_hold_up_the_others(emulator_factory,
 @pytest.mark.parametrize("fault", ["drop", "late"])
 def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkeypatch, fault):  # noqa: F811
     """SCS observation read, motor 9's first reply lost (or late by 30 ms, past its 100 ms
-    timeout): it is asked again after the other 15 motors, whose reads stand in for part of
-    its late window (50 ms): the read costs at most the timeout plus the window. A late reply
-    is known by its ID during the others' reads and dropped (no restart, no wrong value)."""
+    timeout): the other 15 motors are asked while it may still come. Lost, it is asked again
+    after them at once; late, its reply comes during motor 10's read, known by its ID and kept
+    as motor 9's answer (it answers this same read), so nothing is asked again. Either way no
+    restart, no wrong value, and the read costs at most the timeout plus a late window."""
     _, bus, elapsed, asked = _scs_read_with_fault(
         emulator_factory, monkeypatch, fault, 100, late_by_ms=30, observation=True
     )
-    assert asked[:17] == [*bus.ids, 9]  # once each, then motor 9 again
+    again = [9] if fault == "drop" else []
+    assert asked[: 16 + len(again)] == [*bus.ids, *again]
+    assert bus.stats.late_taken == (fault == "late")
     assert bus.stats.per_motor[9].timeouts == 1 and bus.stats.failures == 0
     assert bus.stats.bad_replies == 0  # the late reply was dropped by ID, not by a restart
     assert elapsed < (100 + 50 + 40) / 1000, f"the read took {elapsed * 1000:.0f} ms"

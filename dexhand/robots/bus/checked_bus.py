@@ -95,6 +95,7 @@ class BusStats:
     bad_replies: int = 0
     status_errors: int = 0
     stale_bytes: int = 0
+    late_taken: int = 0  # SCS observation reads: a first try's late reply used as its answer
     failures: int = 0  # transactions that raised
     servo_errors: dict[int, list[str]] = field(default_factory=dict)  # latest flags per motor
     per_motor: dict[int, MotorErrors] = field(default_factory=dict)
@@ -124,6 +125,8 @@ class CheckedBusMixin:
         self.stats = BusStats()
         self._suspect = False  # replies of an earlier transaction may still arrive
         self._strays: dict[int, tuple[int, float]] = {}  # carried replies (exchange.py)
+        self._awaiting: dict[int, int] = {}  # first tries given up: motor -> reply size
+        self._late_answers: dict[int, tuple[int, bytes]] = {}  # their late replies, kept
         self.line = SerialLine(self.port_handler, self.port)
         self._tx_bytes = 0
 
@@ -191,9 +194,11 @@ class CheckedBusMixin:
 
     def _read_each(self, ids: list[int], addr: int, length: int) -> dict[int, bytes]:
         """One read per motor (no sync read), in two passes: a motor that fails its first try
-        is asked again after the others, with all its attempts: the others' reads fill (part
-        of) its late window, which it would otherwise wait out alone before its re-ask."""
+        is asked again after the others, with all its attempts, without waiting out its late
+        window: its late reply answers the same read (see :mod:`dexhand.robots.bus.exchange`)."""
         blocks: dict[int, bytes] = {}
+        self._awaiting.clear()
+        self._late_answers.clear()
         for i in ids:
             try:
                 blocks[i] = self.read_block(i, addr, length, first_try=True)
@@ -202,8 +207,14 @@ class CheckedBusMixin:
             except (BusError, ServoStatusError):
                 pass  # asked again below
         for i in ids:
-            if i not in blocks:
-                blocks[i] = self.read_block(i, addr, length)
+            late = self._late_answers.pop(i, None)
+            if i not in blocks and late is not None and not late[0]:
+                self.stats.late_taken += 1
+                blocks[i] = late[1]  # its first try's reply, late, to this same read
+            elif i not in blocks:
+                blocks[i] = self.read_block(i, addr, length, second_try=True)
+        self._awaiting.clear()
+        self._late_answers.clear()
         return {i: blocks[i] for i in ids}
 
     def write_goal_ticks(self, ticks: dict[int, int]) -> None:
@@ -230,13 +241,17 @@ class CheckedBusMixin:
         send: Callable[[list[int]], None],
         check_status: bool = True,
         first_try: bool = False,
+        second_try: bool = False,
     ) -> dict[int, Reply]:
         """Replies of ``motor_ids`` (``send(ids)`` transmits the request for those motors);
-        ``first_try``: one attempt, no late window (a failure is not counted: it is retried)."""
+        ``first_try``: one attempt, no late window (a failure is not counted: it is retried);
+        ``second_try``: its retry, which takes the first try's late reply as an answer too."""
         self.stats.transactions += 1
         try:
             with self.line.guard(what):
-                exchange = Exchange(self, what, motor_ids, n_params, send, check_status, first_try)
+                exchange = Exchange(
+                    self, what, motor_ids, n_params, send, check_status, first_try, second_try
+                )
                 return exchange.run()
         except (BusError, ServoStatusError):
             self.stats.failures += 0 if first_try else 1
@@ -263,20 +278,29 @@ class CheckedBusMixin:
         params: list[int],
         n_back: int,
         first_try: bool = False,
+        second_try: bool = False,
     ) -> Reply:
         def send(_ids: list[int]) -> None:
             self._send(self._tx_instruction(motor_id, inst, params))
 
-        return self._exchange(what, [motor_id], n_back, send, first_try=first_try)[motor_id]
+        replies = self._exchange(what, [motor_id], n_back, send, True, first_try, second_try)
+        return replies[motor_id]
 
     def read_block(
-        self, motor_id: int, addr: int, length: int, what: str = "", first_try: bool = False
+        self,
+        motor_id: int,
+        addr: int,
+        length: int,
+        what: str = "",
+        first_try: bool = False,
+        second_try: bool = False,
     ) -> bytes:
-        """Read ``length`` bytes at ``addr`` from one motor, checked (``first_try``: once, see
+        """Read ``length`` bytes at ``addr`` from one motor, checked (``first_try`` /
+        ``second_try``: the two passes of :meth:`_read_each`, see
         :mod:`dexhand.robots.bus.exchange`)."""
         what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
         params = self._addr_params(addr, length)
-        error, data = self._single(what, motor_id, READ, params, length, first_try)
+        error, data = self._single(what, motor_id, READ, params, length, first_try, second_try)
         self._handle_status(motor_id, error, what)
         return data
 

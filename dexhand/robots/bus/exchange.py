@@ -34,6 +34,12 @@ A *first try* (``first_try=True``: the first pass of an SCS observation, see
 ``CheckedBus.read_registers``) asks once and gives up at the deadline without a late window:
 the motor's owed reply is carried for the window it skipped (``resync_ms`` plus the guard), so
 the other motors are asked while it may still come, and the motor is asked again after them.
+That *second try* (``second_try=True``) asks at once instead of waiting the window out: the
+reply still owed answers the same registers of the same read, so it is as good as the re-ask's
+own; whichever comes first is taken, and what is owed then is carried for the whole window.
+When the first try's reply came late while another motor was asked, that transaction keeps it
+(``bus._late_answers``: only for a motor whose first try gave up, ``bus._awaiting``, and of the
+read's size) and the second try is not needed.
 
 A reply later than the timeout plus ``resync_ms`` plus the guard, whose fresh counterpart is
 lost too, is the one case no check can catch without sequence numbers on the wire.
@@ -68,9 +74,11 @@ class Exchange:
         send: Callable[[list[int]], None],
         check_status: bool = True,
         first_try: bool = False,
+        second_try: bool = False,
     ):
         self.bus = bus
         self.first_try = first_try and len(motor_ids) == 1
+        self.second_try = second_try and len(motor_ids) == 1
         self.what = what
         self.ids = list(motor_ids)
         self.n_params = n_params
@@ -86,6 +94,9 @@ class Exchange:
         self.strays = {i: [n, t] for i, (n, t) in bus._strays.items() if t > now and n > 0}
         self._carry = False  # this transaction's owed replies are carried, not guarded
         self._carry_s = bus.options.guard_ms / 1000.0  # ... for this long after it ends
+        if self.second_try and self.ids[0] in self.strays:  # the first try's reply answers too
+            self.owed[self.ids[0]] += self.strays.pop(self.ids[0])[0]
+            self._carry_s += bus.options.resync_s
         self._charged: set[int] = set()
         self._patience = 1  # the late window, in resync_ms
 
@@ -147,6 +158,8 @@ class Exchange:
         asked = [self.strays[i][1] for i in self.ids if i in self.strays]
         if asked and not (drain or self.foreign):
             self._settle(max(asked))
+        elif self.strays and not (drain or self.foreign):
+            self._settle(time.monotonic())  # carried replies already in: take them, not flush
         for id_ in self.ids:  # what they owed was waited for (or is drained now)
             self.strays.pop(id_, None)
         if drain or self.foreign:
@@ -164,7 +177,7 @@ class Exchange:
             frame = bus.line.next_frame(bus._take_status, until)
             if frame is None:
                 break
-            if frame == CORRUPT or not self._absorb(frame[0], len(frame[2])):
+            if frame == CORRUPT or not self._absorb(*frame):
                 self.foreign = True
         if bus.line.buf:
             self.foreign = True
@@ -209,6 +222,7 @@ class Exchange:
             if self.first_try and not self.foreign:  # given up: carry what it owes instead
                 self._carry = True
                 self._carry_s += bus.options.resync_s * self._patience
+                bus._awaiting[self.ids[0]] = self.n_params
                 return
             if not self._collect(queue, None, in_step):
                 self._patience = min(2 * self._patience, MAX_PATIENCE)
@@ -292,20 +306,25 @@ class Exchange:
             self.foreign = False
 
     # -- one reply ----------------------------------------------------------------------------
-    def _absorb(self, rid: int, n_params: int) -> bool:
+    def _absorb(self, rid: int, error: int, params: bytes) -> bool:
         """Whether a frame from ``rid`` is a reply that an earlier transaction carried (it is
-        dropped then: its data belongs to that transaction's request)."""
-        entry = self.strays.get(rid)
+        dropped then: its data belongs to that transaction's request; kept for a first try that
+        gave up, see the module docstring)."""
+        bus, entry = self.bus, self.strays.get(rid)
         if not entry or entry[0] <= 0 or time.monotonic() > entry[1]:
             return False
         entry[0] -= 1
-        self.bus.stats.stale_bytes += self.bus._status_overhead + n_params
+        awaited = bus._awaiting.pop(rid, None)
+        if awaited is not None and len(params) == awaited and entry[0] == 0:
+            bus._late_answers[rid] = (error, params)
+        else:
+            bus.stats.stale_bytes += bus._status_overhead + len(params)
         return True
 
     def _accept(self, rid: int, error: int, params: bytes) -> int | None:
         label = self.bus._motor_label
         if rid not in self.owed:
-            if self._absorb(rid, len(params)):
+            if self._absorb(rid, error, params):
                 return None
             raise OutOfStep(f"reply from motor {rid}, which this transaction did not ask")
         if self.owed[rid] <= 0:
