@@ -48,9 +48,9 @@ REPLY_FAULTS = ("drop", "corrupt", "truncate", "late", "error_bits")
 MATRIX_RATES = {0.05: (100, 0.99), 0.20: (40, 0.95)}
 # 5 %: the robot loop (observe + act) must keep this rate. The suite runs beside other jobs
 # on 2 cores, so this is a floor that holds under load; idle (benchmarks/bench_bus.py, the
-# same faults and margin, positions only) STS and Dynamixel keep 105-600 Hz, SCS 75-290 Hz
-# (no sync read: a lost reply costs its timeout, 5.2 ms here, and a late window, 2.5 ms; a
-# cut one its timeout only; a late one its delay, 7.2 ms).
+# same faults and margin, positions only) STS and Dynamixel keep 105-600 Hz, SCS 98-350 Hz
+# (no sync read: a lost reply costs its timeout, 5.2 ms here, its re-ask after the other
+# motors; a cut one its timeout only; a late one its delay, 7.2 ms).
 LOADED_MIN_HZ = 20.0
 MISSING_ID, MISSING_LABEL = 6, r"motor 6 \(middle_mcp_abd\)"
 EXTRAS = {"use_velocity": True, "use_load": True, "use_temperature": True}

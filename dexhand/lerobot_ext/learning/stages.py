@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import time
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -75,13 +76,21 @@ def record_demos(
 
 def demonstrated_actions(root: Path) -> list[np.ndarray]:
     """Each episode's recorded actions (T_i, n_joints), degrees, in episode order."""
+    root = Path(root).resolve()
+    return [a.copy() for a in _load_actions(root, episode_count(root))]
+
+
+@lru_cache(maxsize=4)
+def _load_actions(root: Path, episodes: int) -> tuple[np.ndarray, ...]:
+    """The dataset is read once per size (the demonstration replay and the blind baseline
+    both need it; a resumed recording has another size, so it is read again)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset(f"local/{Path(root).name}", root=root)
+    ds = LeRobotDataset(f"local/{root.name}", root=root)
     columns = ds.hf_dataset.select_columns(["episode_index", "action"]).with_format("numpy")
     episode = np.asarray(columns["episode_index"])
     action = np.stack(columns["action"]).astype(np.float64)
-    return [action[episode == e] for e in np.unique(episode)]
+    return tuple(action[episode == e] for e in np.unique(episode))
 
 
 def blind_trajectory(episodes: list[np.ndarray], steps: int) -> np.ndarray:
