@@ -413,3 +413,34 @@ def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkey
     assert bus.stats.per_motor[9].timeouts == 1 and bus.stats.failures == 0
     assert bus.stats.bad_replies == 0  # the late reply was dropped by ID, not by a restart
     assert elapsed < (100 + 50 + 40) / 1000, f"the read took {elapsed * 1000:.0f} ms"
+
+
+def test_scs_keeps_a_late_reply_already_buffered_when_the_next_motor_starts(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+):
+    """Motor 9's reply comes 5 ms past its timeout and is in the buffer before motor 10 is
+    asked (10 ms later, as on a loaded host): motor 10's read takes it as motor 9's answer
+    instead of flushing it away, so motor 9 is not asked again."""
+    from test_bus import checked_bus
+
+    emu = emulator_factory("feetech-scs")
+    bus = checked_bus(emu, timeout_margin_ms=20)
+    bus.disable_torque()
+    emu.set_joint_angles_deg(np.full(16, 25.0))
+    truth = {i: emu.present_ticks(i) for i in bus.ids}
+    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + 20 + 5
+    emu.faults = [FaultSpec("late", rate=1.0, motor=9, delay_ms=delay_ms)]
+    _first_reply_of(emu, 9, monkeypatch)
+    asked: list[int] = []
+    tx, read = bus._tx_instruction, bus.read_block
+    monkeypatch.setattr(bus, "_tx_instruction", lambda i, *a: asked.append(i) or tx(i, *a))
+
+    def slow_read(motor_id, *args, **kwargs):
+        if motor_id == 10 and not asked.count(10):
+            time.sleep(0.010)  # motor 9's late reply lands in the buffer meanwhile
+        return read(motor_id, *args, **kwargs)
+
+    monkeypatch.setattr(bus, "read_block", slow_read)
+    assert bus.read_registers(["Present_Position"])["Present_Position"] == truth
+    assert asked == bus.ids and bus.stats.late_taken == 1
