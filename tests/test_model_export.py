@@ -13,7 +13,7 @@ import yaml
 from dexhand.lerobot_ext.cli import main
 from dexhand.robots.model.export import build_mjcf, build_urdf
 from dexhand.robots.model.hand_config import HandConfigError, default_config_path, parse_hand_config
-from dexhand.robots.sim.scene import add_cube, build_scene_spec
+from dexhand.robots.sim.scene import CAMERAS, add_cube, build_scene_spec
 from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
 
@@ -155,7 +155,8 @@ def test_sim_hand_is_the_exported_hand(hand_config):
     for n in ("nbody", "njnt", "ngeom", "nsite", "nu", "nmat", "nmesh"):
         assert getattr(sim, n) == getattr(exported, n), n
     assert (exported.ncam, exported.nlight, exported.ntex) == (0, 0, 0)
-    assert (sim.ncam, sim.nlight, sim.ntex) == (2, 2, 1)
+    assert (sim.ncam, sim.nlight, sim.ntex) == (len(CAMERAS), 2, 1)
+    assert [sim.camera(i).name for i in range(sim.ncam)] == list(CAMERAS)
     for field in (
         "body_parentid", "body_pos", "body_quat", "body_mass", "body_inertia", "body_ipos",
         "geom_type", "geom_size", "geom_pos", "geom_quat", "geom_friction", "geom_contype",
