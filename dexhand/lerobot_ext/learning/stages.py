@@ -163,7 +163,7 @@ def evaluate_policy(
     """lerobot-eval of ``policy`` on ``task``: ``{"success_rate", "episodes"}``."""
     from dexhand.lerobot_ext.commands.evaluate import evaluate
 
-    extra = [f"--policy.device={device}"]  # a camera policy gets --env.obs_type=pixels_agent_pos
+    extra = [f"--policy.device={device}"]  # evaluate() adds the camera a policy was trained on
     result = evaluate(
         policy, (task,), episodes=episodes, batch_size=10, videos=0, seed=seed,
         output=output, extra=extra,

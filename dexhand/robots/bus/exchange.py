@@ -31,7 +31,7 @@ motors first. A reply cut short in a one-motor round is not waited for in a late
 either (its motor has answered; the rest of a reply does not follow the deadline).
 
 A *first try* (``first_try=True``: the first pass of an SCS observation, see
-``CheckedBus.read_registers``) asks once and gives up at the deadline without a late window:
+``CheckedBusMixin._read_each``) asks once and gives up at the deadline without a late window:
 the motor's owed reply is carried for the window it skipped (``resync_ms`` plus the guard), so
 the other motors are asked while it may still come, and the motor is asked again after them.
 That *second try* (``second_try=True``) asks at once instead of waiting the window out: the
