@@ -341,6 +341,33 @@ def test_a_reply_still_owed_never_answers_the_next_read(emulator_factory, monkey
     assert bus.stats.bad_replies == 0  # no reply taken for another, no restart
 
 
+def test_a_reply_later_than_every_window_never_answers_the_next_read(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+    protocol,  # noqa: F811
+):
+    """Motor 9 answers its next two replies 60 ms late, later than every window at a 5 ms
+    margin: the read of Present_Position takes the first one after five re-asks, and the second
+    (of the same read) queues ahead of the re-asks' replies past the carried time. The next read,
+    of Goal_Position (same size), gets the goal: the motor is pinged first and what it sends
+    before the ping's answer is dropped (before, a stale position was taken for the goal, as
+    one servo's firmware-major byte for its firmware-minor at connect)."""
+    from test_bus import checked_bus
+
+    emu = emulator_factory(protocol)
+    bus = checked_bus(emu, timeout_margin_ms=5.0)
+    bus.disable_torque()
+    emu.set_joint_angles_deg(np.full(16, 30.0))  # torque off: Present moved, Goal stayed
+    goal, present = emu.register(9, "Goal_Position"), emu.present_ticks(9)
+    assert abs(goal - present) > 100
+    _late_replies_of(emu, 9, [60.0, 60.0], monkeypatch)
+    motor = bus.name_of(9)
+    assert bus.read("Present_Position", motor, normalize=False) == present
+    assert bus.read("Goal_Position", motor, normalize=False) == goal
+    assert bus._behind == {} and bus.stats.bad_replies == 0  # in order again, no restart
+    assert bus.read("Goal_Position", motor, normalize=False) == goal
+
+
 def _scs_read_with_fault(
     emulator_factory,  # noqa: F811
     monkeypatch,

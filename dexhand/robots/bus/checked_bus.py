@@ -127,6 +127,7 @@ class CheckedBusMixin:
         self._strays: dict[int, tuple[int, float]] = {}  # carried replies (exchange.py)
         self._awaiting: dict[int, int] = {}  # first tries given up: motor -> reply size
         self._late_answers: dict[int, tuple[int, bytes]] = {}  # their late replies, kept
+        self._behind: dict[int, int] = {}  # motor -> replies given up on that it may still send
         self.line = SerialLine(self.port_handler, self.port)
         self._tx_bytes = 0
 
@@ -140,6 +141,7 @@ class CheckedBusMixin:
     _big_endian = False
     has_sync_read = True  # Feetech protocol 1 (SCS) has none
     _status_overhead = 6  # bytes of a status packet around its data
+    _ping_reply_bytes = 0  # data bytes of a ping's reply (Dynamixel: model number, firmware)
 
     def _assert_byte_order(self) -> None:
         pass

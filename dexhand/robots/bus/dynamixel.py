@@ -33,6 +33,7 @@ class CheckedDynamixelBus(LerobotHooksMixin, DynamixelMotorsBus):
         self._init_checks(options)
 
     _status_overhead = DXL_OVERHEAD
+    _ping_reply_bytes = 3
 
     def _take_status(self, buf: bytearray) -> Frame | str | None:
         return take_dynamixel_status(buf)

@@ -41,8 +41,14 @@ When the first try's reply came late while another motor was asked, that transac
 (``bus._late_answers``: only for a motor whose first try gave up, ``bus._awaiting``, and of the
 read's size) and the second try is not needed.
 
-A reply later than the timeout plus ``resync_ms`` plus the guard, whose fresh counterpart is
-lost too, is the one case no check can catch without sequence numbers on the wire.
+A reply that is owed and stops being waited for (lost, or later than every window: the guard
+gave up on it, or a carried reply did not come in its time) puts its motor *behind*
+(``bus._behind``). A servo answers in order, so the next transaction that asks that motor first
+pings it and drops whatever the motor sends before the ping's answer (a different size from
+any data reply on Feetech; three bytes on Dynamixel); a reply of a motor that is behind, seen
+in another motor's transaction, is dropped and counted off. Without it a reply later than every
+window was taken for the answer to the next read of another register of the same size (at 5 %
+replies 80 ms late, one servo's firmware-major byte was read as its firmware-minor).
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ from typing import Any
 
 from dexhand.robots.bus.errors import AttemptFailed, BadReplyError, NoReplyError, ServoStatusError
 from dexhand.robots.bus.frames import CORRUPT
+from dexhand.robots.bus.protocol import PING
 
 Reply = tuple[int, bytes]  # (error byte, data)
 MAX_PATIENCE = 16  # the longest late window, in resync_ms
@@ -92,6 +99,9 @@ class Exchange:
         now = time.monotonic()
         # Replies owed by earlier one-motor transactions: motor -> [count, until] (monotonic s).
         self.strays = {i: [n, t] for i, (n, t) in bus._strays.items() if t > now and n > 0}
+        for i, (n, t) in bus._strays.items():
+            if n > 0 and t <= now:  # not seen in their time: lost, or later still
+                self._fall_behind(i, n)
         self._carry = False  # this transaction's owed replies are carried, not guarded
         self._carry_s = bus.options.guard_ms / 1000.0  # ... for this long after it ends
         if self.second_try and self.ids[0] in self.strays:  # the first try's reply answers too
@@ -126,7 +136,13 @@ class Exchange:
             bus._suspect = False
         else:
             bus._suspect = self.foreign or bool(owed)
+            for i, n in owed.items():
+                self._fall_behind(i, n)
         bus._strays = strays
+
+    def _fall_behind(self, motor_id: int, n: int) -> None:
+        """``motor_id`` may still send ``n`` replies nobody waits for (module docstring)."""
+        self.bus._behind[motor_id] = self.bus._behind.get(motor_id, 0) + n
 
     def _run(self) -> dict[int, Reply]:
         bus, retries = self.bus, 0 if self.first_try else self.bus.options.retries
@@ -161,13 +177,55 @@ class Exchange:
         elif self.strays and not (drain or self.foreign):
             self._settle(time.monotonic())  # carried replies already in: take them, not flush
         for id_ in self.ids:  # what they owed was waited for (or is drained now)
-            self.strays.pop(id_, None)
+            left = self.strays.pop(id_, None)
+            if left is not None and left[0] > 0:
+                self._fall_behind(id_, left[0])
         if drain or self.foreign:
             quiet = bus.options.resync_s * self._patience
             bus.stats.stale_bytes += bus.line.drain(quiet, 4 * quiet)
         else:
             bus.line.flush()
         bus.port_handler.is_using = False
+        for id_ in self.ids:
+            if id_ in bus._behind:
+                self._resync(id_)
+
+    def _resync(self, motor_id: int) -> None:
+        """Ping a motor that is behind and drop what it sends before the answer (in order).
+
+        Each ping waits twice as long as the last (the stale replies may queue ahead of it);
+        after ``1 + retries`` pings the motor counts as silent.
+        """
+        bus = self.bus
+        size = bus._ping_reply_bytes
+        for n_ping in range(1 + bus.options.retries):
+            try:
+                bus._send(bus._tx_instruction(motor_id, PING, []))
+            except AttemptFailed:
+                continue
+            finally:
+                bus.port_handler.is_using = False
+            wire = bus.line.wire_ms(bus._tx_bytes + bus._status_overhead + size)
+            wait = (wire + bus.options.timeout_margin_ms) / 1000.0 * 2**n_ping
+            deadline = time.monotonic() + wait
+            while (frame := bus.line.next_frame(bus._take_status, deadline)) is not None:
+                if frame == CORRUPT:
+                    continue
+                rid, error, params = frame
+                if rid == motor_id and len(params) == size:  # in order again ...
+                    bus._behind.pop(motor_id, None)
+                    self._drop_pings(motor_id, n_ping, wire)  # ... once the other pings answer
+                    return
+                if rid == motor_id or self._absorb(rid, error, params):
+                    bus.stats.stale_bytes += bus._status_overhead + len(params)
+                else:
+                    self.foreign = True  # another motor's bytes: the rounds take care
+            bus.stats.count(motor_id, "timeout")
+        raise NoReplyError(
+            f"{self.what}: {bus._motor_label(motor_id)} answered none of "
+            f"{1 + bus.options.retries} pings sent to drop the replies it still owed "
+            f"(port '{bus.port}')"
+        )
 
     def _settle(self, until: float) -> None:
         """Motors of this transaction owe replies to an earlier one until ``until``: take what
@@ -300,19 +358,49 @@ class Exchange:
         if bus.line.buf:
             raise OutOfStep(f"{len(bus.line.buf)} unexpected bytes after the replies")
         if quiet or not any(self.owed.values()):
-            # What is still owed was waited out (late window, then this guard): a reply even
-            # later is counted against the next request and caught as one too many.
+            # What is still owed was waited out (late window, then this guard): its motors are
+            # behind, so a reply even later is dropped before their next request's answer.
+            for i, n in self.owed.items():
+                if n > 0:
+                    self._fall_behind(i, n)
             self.owed = dict.fromkeys(self.ids, 0)
             self.foreign = False
 
     # -- one reply ----------------------------------------------------------------------------
+    def _drop_pings(self, motor_id: int, n: int, wire_ms: float) -> None:
+        """The answers to the ``n`` earlier pings of a resync follow in order: drop them (the
+        motor is behind by those that do not come within a timeout each)."""
+        bus, size = self.bus, self.bus._ping_reply_bytes
+        wait = (wire_ms + bus.options.timeout_margin_ms) / 1000.0
+        while n > 0:
+            frame = bus.line.next_frame(bus._take_status, time.monotonic() + wait)
+            if frame is None:
+                self._fall_behind(motor_id, n)
+                return
+            if frame == CORRUPT:
+                continue
+            rid, error, params = frame
+            if rid == motor_id:
+                n -= len(params) == size
+                bus.stats.stale_bytes += bus._status_overhead + len(params)
+            elif not self._absorb(rid, error, params):
+                self.foreign = True
+
     def _absorb(self, rid: int, error: int, params: bytes) -> bool:
         """Whether a frame from ``rid`` is a reply that an earlier transaction carried (it is
         dropped then: its data belongs to that transaction's request; kept for a first try that
         gave up, see the module docstring)."""
         bus, entry = self.bus, self.strays.get(rid)
         if not entry or entry[0] <= 0 or time.monotonic() > entry[1]:
-            return False
+            behind = bus._behind.get(rid, 0)
+            if not behind or rid in self.ids:
+                return False
+            if behind > 1:  # one of the replies it owed from before: counted off
+                bus._behind[rid] = behind - 1
+            else:
+                del bus._behind[rid]
+            bus.stats.stale_bytes += bus._status_overhead + len(params)
+            return True
         entry[0] -= 1
         awaited = bus._awaiting.pop(rid, None)
         if awaited is not None and len(params) == awaited and entry[0] == 0:

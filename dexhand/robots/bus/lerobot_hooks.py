@@ -110,6 +110,7 @@ class LerobotHooksMixin(CheckedBusMixin):
         self.line.lost = None  # a fresh descriptor
         self.line.buf.clear()
         self._suspect = False
+        self._behind.clear()
         if handshake:
             try:
                 self._handshake()
