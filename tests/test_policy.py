@@ -42,6 +42,8 @@ def _stats(lo: float = -10.0, hi: float = 90.0) -> dict:
         ({"n_action_steps": 5}, "temporal ensembling"),
         ({"n_obs_steps": 2}, "n_obs_steps"),
         ({"loss": "huber"}, "loss"),
+        ({"action_head": "gmm"}, "action_head"),
+        ({"n_modes": 0}, "n_modes"),
     ],
 )
 def test_config_rejects_bad_values(kwargs, message):
@@ -134,6 +136,34 @@ def test_policy_learns_task_conditioned_targets(one_thread):
     act = policy.select_action({OBS_STATE: torch.zeros(3, 16), "task": TASKS})
     assert act.shape == (3, 16)
     assert torch.allclose(act[:, 0], targets[:, 0], atol=0.1)
+
+
+@pytest.mark.parametrize("head", ["regression", "modes"])
+def test_the_modes_head_commits_to_one_of_two_demonstrated_grasps(one_thread, head):
+    """The same observation, demonstrated two ways (a finger closed to +1 or left at -1,
+    one in three times): regression (MSE) lands between the two; the modes head returns one of
+    the demonstrated chunks, the more frequent."""
+    torch.manual_seed(0)
+    cfg = _config(chunk_size=2, hidden_dim=32, n_layers=2, input_noise_std=0.0, loss="mse")
+    cfg.action_head, cfg.n_modes, cfg.tasks = head, 3, []
+    policy = DexBCPolicy(cfg, dataset_stats=_stats())
+    closed = torch.tensor([1.0] * 3 + [-1.0] * 6)  # two of three demonstrations close
+    action = torch.zeros(len(closed), 2, 16)
+    action[:, :, 0] = closed[:, None]
+    batch = {OBS_STATE: torch.zeros(len(closed), 16), ACTION: action}
+    opt = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    for _ in range(300):
+        loss, _ = policy.forward(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    chunk = policy.predict_action_chunk({OBS_STATE: torch.zeros(1, 16)})
+    finger, others = chunk[0, :, 0], chunk[0, :, 1:]
+    if head == "modes":
+        assert torch.allclose(finger, torch.full((2,), -1.0), atol=0.05)
+    else:  # the mean, -1/3: a finger half way, which no demonstration did
+        assert torch.allclose(finger, torch.full((2,), -1 / 3), atol=0.1)
+    assert others.abs().max() < 0.05
 
 
 def test_predictions_are_clamped_to_the_demonstrated_range():

@@ -56,6 +56,12 @@ class DexBCConfig(PreTrainedConfig):
         image_downsample: each image is average-pooled by this factor before the CNN (2: a
             96x128 camera is seen at 48x64, about 3x faster to train on a CPU); the shift
             augmentation then moves the pooled image.
+        action_head: "regression" (one chunk) or "modes": ``n_modes`` chunks and a score each;
+            a sample trains the mode nearest to it (winner takes all, relaxed) and the score
+            learns which mode wins; inference executes the best-scored mode. Why: where the
+            demonstrations choose between grasps (a finger used or not), regression averages
+            them into a grasp nobody made.
+        mode_score_weight: weight of the scores' cross-entropy against the chunk loss.
     """
 
     n_obs_steps: int = 1
@@ -87,6 +93,9 @@ class DexBCConfig(PreTrainedConfig):
     image_coords: bool = True
     image_shift_pad: int = 4
     image_downsample: int = 1
+    action_head: str = "regression"
+    n_modes: int = 4
+    mode_score_weight: float = 0.1
 
     optimizer_lr: float = 1e-3
     optimizer_weight_decay: float = 1e-4
@@ -124,6 +133,12 @@ class DexBCConfig(PreTrainedConfig):
             )
         if self.image_downsample < 1:
             raise ValueError(f"image_downsample must be >= 1, got {self.image_downsample}")
+        if self.action_head not in ("regression", "modes"):
+            raise ValueError(
+                f"action_head must be 'regression' or 'modes', got {self.action_head!r}"
+            )
+        if self.n_modes < 1 or self.mode_score_weight < 0:
+            raise ValueError("n_modes must be >= 1 and mode_score_weight >= 0")
         if self.image_shift_pad < 0:
             raise ValueError(f"image_shift_pad must be >= 0, got {self.image_shift_pad}")
 

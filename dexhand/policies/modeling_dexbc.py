@@ -13,6 +13,11 @@ in training (plus a margin), and a non-finite prediction raises instead of reach
 With cameras (``observation.images.<cam>``) each image goes through its own :class:`ImageEncoder`
 (a 4-layer stride-2 CNN, about 61k parameters, spatial-softmax pooled) whose features join the
 state's before the MLP: the object's shape, size and place are what the joint state cannot tell.
+
+``action_head="modes"`` predicts several chunks and a score each (relaxed winner-takes-all: a
+demonstration trains the chunk nearest to it, the score learns which one that is) and executes
+the best-scored one: demonstrations that choose between grasps are not averaged into a grasp
+none of them made.
 """
 
 from __future__ import annotations
@@ -35,6 +40,9 @@ logger = logging.getLogger(__name__)
 
 _ACTION_MARGIN = 0.05  # predictions may exceed the demonstrated range by 5 % of it
 _NORM_EPS = 1e-8  # LeRobot's NormalizerProcessorStep eps, to reproduce its mapping
+# Several modes: the share of each sample's loss the modes that did not win it get, together
+# (relaxed winner-takes-all: a mode that never wins still moves toward the data, not dies).
+_LOSER_SHARE = 0.05
 
 
 def _tokens(text: str) -> frozenset[str]:
@@ -220,6 +228,8 @@ class DexBCPolicy(PreTrainedPolicy):
         self.action_dim = config.action_feature.shape[-1]
         self.image_keys = sorted(config.image_features)
         out_dim = config.chunk_size * self.action_dim
+        if config.action_head == "modes":  # per mode: a chunk and a score
+            out_dim = config.n_modes * (1 + out_dim)
         # Encoders exist only with cameras: a state-only model draws exactly the initial weights
         # (and, in training, the noise) it drew before cameras were supported.
         trunk_in = self.state_dim + self.env_dim + self.n_tasks
@@ -259,21 +269,53 @@ class DexBCPolicy(PreTrainedPolicy):
             self.ensembler.reset()
 
     def forward(self, batch: dict[str, Any]) -> tuple[Tensor, dict]:
-        """Masked L1 (or MSE) between the predicted and demonstrated normalised action chunks."""
-        pred = self._predict(batch, noise=self.training)
+        """Masked L1 (or MSE) between the predicted and demonstrated normalised action chunks;
+        with several modes, that of the nearest mode (the winner) plus its score's loss."""
         target = batch[ACTION]
         if target.dim() == 2:  # chunk_size == 1 datasets may come without the time axis
             target = target.unsqueeze(1)
-        err = (pred - target).abs() if self.config.loss == "l1" else (pred - target) ** 2
-        valid = torch.ones(err.shape[:2], dtype=err.dtype, device=err.device)
+        valid = torch.ones(target.shape[:2], dtype=target.dtype, device=target.device)
         if "action_is_pad" in batch:
-            valid = (~batch["action_is_pad"]).to(err.dtype)
+            valid = (~batch["action_is_pad"]).to(target.dtype)
+        if self.config.action_head == "modes":
+            return self._modes_loss(batch, target, valid)
+        pred = self._predict(batch, noise=self.training)
+        err = (pred - target).abs() if self.config.loss == "l1" else (pred - target) ** 2
         loss = (err.mean(-1) * valid).sum() / valid.sum().clamp(min=1.0)
         return loss, {f"{self.config.loss}_loss": float(loss.detach())}
 
+    def _modes_loss(self, batch: dict[str, Any], target: Tensor, valid: Tensor) -> tuple:
+        scores, chunks = self._modes(batch, noise=self.training)
+        err = self._chunk_error(chunks, target[:, None], valid[:, None])  # (B, K)
+        winner = err.detach().argmin(-1)
+        k = self.config.n_modes
+        share = torch.full_like(err, _LOSER_SHARE / max(k - 1, 1))  # every mode keeps learning
+        share.scatter_(1, winner[:, None], 1.0 - _LOSER_SHARE if k > 1 else 1.0)
+        fit = (share * err).sum(-1).mean()
+        pick = F.cross_entropy(scores, winner)
+        loss = fit + self.config.mode_score_weight * pick
+        fit, pick = float(fit.detach()), float(pick.detach())
+        return loss, {f"{self.config.loss}_loss": fit, "mode_ce": pick}
+
+    def _chunk_error(self, pred: Tensor, target: Tensor, valid: Tensor) -> Tensor:
+        """Per sample (and mode) mean error over the valid steps of the chunk."""
+        err = (pred - target).abs() if self.config.loss == "l1" else (pred - target) ** 2
+        steps = valid.expand(err.shape[:-1])
+        return (err.mean(-1) * steps).sum(-1) / steps.sum(-1).clamp(min=1.0)
+
+    def _modes(self, batch: dict[str, Any], noise: bool = False) -> tuple[Tensor, Tensor]:
+        """Mode scores (B, K) and chunks (B, K, H, A)."""
+        k, h, a = self.config.n_modes, self.config.chunk_size, self.action_dim
+        out = self.net(self._features(batch, noise))
+        return out[:, :k], out[:, k:].reshape(-1, k, h, a)
+
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Any], **kwargs: Any) -> Tensor:
-        chunk = self._predict(batch)
+        if self.config.action_head == "modes":  # the best-scored mode: deterministic
+            scores, chunks = self._modes(batch)
+            chunk = chunks[torch.arange(chunks.shape[0]), scores.argmax(-1)]
+        else:
+            chunk = self._predict(batch)
         chunk = torch.maximum(torch.minimum(chunk, self.action_high), self.action_low)
         if not torch.isfinite(chunk).all():
             raise RuntimeError("dexbc predicted a non-finite action; refusing to emit it")
