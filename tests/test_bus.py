@@ -305,6 +305,25 @@ def test_a_cut_reply_completed_by_the_next_one_is_not_a_reply():
     assert frames == [CORRUPT, (0xF5, 0, b"\x01\x02")]
 
 
+def test_two_cut_replies_in_a_row_are_not_one_reply():
+    """Motor 15's reply cut after 7 of 14 bytes, then motor 16's cut the same way: the 14
+    bytes form one frame of motor 15 whose checksum is 16's seventh byte; for a data byte that
+    makes it pass, nothing follows, and the frame holds 16's head (FF FF 10 0A). Not a reply."""
+    from dexhand.robots.bus.emulator_packets import status_packet
+    from dexhand.robots.bus.frames import CORRUPT, take_feetech_status
+
+    cut15 = status_packet(False, 15, 0, bytes([0xF1, 0x0B, 0, 0, 0, 0, 0x78, 0x20]))[:7]
+    head16 = status_packet(False, 16, 0, bytes([0xB5, 0, 0, 0, 0, 0, 0x79, 0x20]))[:6]
+    merged = cut15 + head16
+    checksum = (~sum(merged[2:])) & 0xFF  # 16's second data byte, chosen so the merge passes
+    buf = bytearray(merged + bytes([checksum]))
+    assert len(buf) == 4 + buf[3]  # the length byte claims exactly these 14 bytes
+    frames = []
+    while (frame := take_feetech_status(buf)) is not None:
+        frames.append(frame)
+    assert frames and all(f == CORRUPT for f in frames)
+
+
 def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):  # noqa: F811
     """One bad reply of 16 costs a re-ask of that motor, not a new read of all 16."""
     from dexhand.lerobot_ext import compat

@@ -407,10 +407,19 @@ def _scs_read_with_fault(
     return emu, bus, elapsed, asked
 
 
-def test_a_cut_reply_of_one_motor_is_asked_again_at_its_deadline(emulator_factory, monkeypatch):  # noqa: F811
+@pytest.mark.parametrize("observation", [False, True], ids=["read", "observation"])
+def test_a_cut_reply_of_one_motor_is_asked_again_at_its_deadline(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+    observation,
+):
     """SCS: half a reply came, so its motor answered; it is asked again at the deadline, not
-    after a late window as well (margin 300 ms: a late window would add 150 ms)."""
-    _, bus, elapsed, _ = _scs_read_with_fault(emulator_factory, monkeypatch, "truncate", 300)
+    after a late window as well (margin 300 ms: a late window would add 150 ms). In the
+    observation's two passes the cut bytes are dropped with the first try: left in the buffer,
+    they made the next motor's read drain the line and wait out its whole timeout (+450 ms)."""
+    _, bus, elapsed, _ = _scs_read_with_fault(
+        emulator_factory, monkeypatch, "truncate", 300, observation=observation
+    )
     assert bus.stats.per_motor[9].bad_replies == 1
     assert 0.3 <= elapsed < 0.3 + 0.075, f"the read took {elapsed * 1000:.0f} ms"
 

@@ -275,7 +275,8 @@ class Exchange:
         self._charged = set()
         if not self._collect(queue, deadline, in_step):
             if self._ask_again_at_once():
-                self._carry = self.first_try  # it answered, cut short: nothing more follows
+                self._drop_cut_reply()
+                self._carry = self.first_try
                 return
             if self.first_try and not self.foreign:  # given up: carry what it owes instead
                 self._carry = True
@@ -302,6 +303,15 @@ class Exchange:
         late replies, one motor's firmware-major reply was read as its firmware-minor).
         """
         return len(self.ids) == 1 and not self.foreign and bool(self.bus.line.buf)
+
+    def _drop_cut_reply(self) -> None:
+        """The one motor answered, cut short: nothing more of that reply follows, so its bytes
+        go and it is owed no longer (left in the buffer, they made the next motor's read wait
+        out a drain and its whole timeout: SCS at 5 % cut replies ran at 70 Hz)."""
+        bus = self.bus
+        bus.stats.stale_bytes += len(bus.line.buf)
+        bus.line.buf.clear()
+        self.owed[self.ids[0]] = max(0, self.owed[self.ids[0]] - 1)
 
     def _collect(self, queue: list[int], deadline: float | None, in_step: bool) -> bool:
         """Replies until ``queue`` is empty (True) or a deadline (False).

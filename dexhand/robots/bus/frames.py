@@ -7,7 +7,11 @@ After a checksum/CRC failure only the header is skipped and the search starts ag
 cut in half does not hide the reply behind it. A frame that passes its check must also be
 followed by nothing or by the start of a header: a reply cut short and completed by the bytes
 of the next one passes Feetech's 8-bit checksum once in 256 (measured in the fault matrix), and
-then the bytes after it are the middle of that next reply.
+then the bytes after it are the middle of that next reply. Where that next reply was cut too,
+nothing follows: a Feetech frame is refused also when it holds the head of a reply of its own
+length (header, ID, the same length byte), which is what such a merge looks like (a cut reply
+of motor 15 completed by motor 16's cut one passed as 15's temperature, 181 for 32, at 20 %
+cut replies); real data would have to hold FF FF, an ID and that length byte in a row.
 
 Feetech: ``FF FF id len err params.. checksum`` (checksum = ~sum of id..params).
 Dynamixel 2.0: ``FF FF FD 00 id len_lo len_hi 55 err params.. crc_lo crc_hi`` with ``FF FF FD``
@@ -72,6 +76,10 @@ def take_feetech_status(buf: bytearray) -> Frame | str | None:
         if (~sum(buf[2 : total - 1])) & 0xFF != buf[total - 1] or _merged(
             buf, total, FEETECH_HEADER
         ):
+            del buf[:2]
+            return CORRUPT
+        inner = buf.find(FEETECH_HEADER, 2, total)
+        if 0 <= inner < total - 3 and buf[inner + 3] == length:  # a reply's head of this size
             del buf[:2]
             return CORRUPT
         frame = (sid, buf[4], bytes(buf[5 : total - 1]))
