@@ -1,5 +1,8 @@
 """``DexBCPolicy``: an MLP from (state, env state, task) to a chunk of future actions.
 
+Reason for the length (about 430 lines): the policy and the parts saved in its checkpoint
+(task vocabulary, image encoder, ensembler, the two action heads) are read together.
+
 Why this shape: the DexHand demonstrations are smooth joint-space trajectories whose only
 ambiguity is *which* task is being done (every pinch starts from the same open hand), so a
 task-conditioned MLP on normalised joint positions is enough, trains in a few minutes on a CPU
