@@ -294,7 +294,7 @@ class Exchange:
             self._guard(max(deadline, time.monotonic() + guard))
         elif not in_step and len(self.ids) == 1:
             self._carry = True  # its owed replies go to the next transactions (module doc)
-        elif not in_step or bus.line.pending():
+        elif not in_step or bus.line.has_input():
             self._guard(time.monotonic() + guard)
 
     def _ask_again_at_once(self) -> bool:

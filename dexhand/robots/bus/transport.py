@@ -91,9 +91,10 @@ class SerialLine:
         self.buf.clear()
         self.handler.ser.reset_input_buffer()
 
-    def pending(self) -> int:
-        """Bytes received and not yet taken (buffered here or still in the OS)."""
-        return len(self.buf) + self.handler.ser.in_waiting
+    def has_input(self) -> bool:
+        """Whether bytes were received and not taken (what the OS holds is read in: one
+        non-blocking read costs less than asking the OS how much it holds)."""
+        return bool(self.buf) or self._read_available() > 0
 
     def _read_available(self, ready: bool = False) -> int:
         """Take what the OS holds (0: nothing yet; a raw tty read does not block).
