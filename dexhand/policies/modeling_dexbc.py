@@ -282,12 +282,13 @@ class DexBCPolicy(PreTrainedPolicy):
             valid = (~batch["action_is_pad"]).to(target.dtype)
         if self.config.action_head == "modes":
             return self._modes_loss(batch, target, valid)
-        pred = self._predict(batch, noise=self.training)
-        err = (pred - target).abs() if self.config.loss == "l1" else (pred - target) ** 2
+        err = self._error(self._predict(batch, noise=self.training), target)
         loss = (err.mean(-1) * valid).sum() / valid.sum().clamp(min=1.0)
         return loss, {f"{self.config.loss}_loss": float(loss.detach())}
 
-    def _modes_loss(self, batch: dict[str, Any], target: Tensor, valid: Tensor) -> tuple:
+    def _modes_loss(
+        self, batch: dict[str, Any], target: Tensor, valid: Tensor
+    ) -> tuple[Tensor, dict]:
         scores, chunks = self._modes(batch, noise=self.training)
         err = self._chunk_error(chunks, target[:, None], valid[:, None])  # (B, K)
         winner = err.detach().argmin(-1)
@@ -300,9 +301,13 @@ class DexBCPolicy(PreTrainedPolicy):
         fit, pick = float(fit.detach()), float(pick.detach())
         return loss, {f"{self.config.loss}_loss": fit, "mode_ce": pick}
 
+    def _error(self, pred: Tensor, target: Tensor) -> Tensor:
+        """Element-wise L1 or squared error, as ``config.loss`` says."""
+        return (pred - target).abs() if self.config.loss == "l1" else (pred - target) ** 2
+
     def _chunk_error(self, pred: Tensor, target: Tensor, valid: Tensor) -> Tensor:
         """Per sample (and mode) mean error over the valid steps of the chunk."""
-        err = (pred - target).abs() if self.config.loss == "l1" else (pred - target) ** 2
+        err = self._error(pred, target)
         steps = valid.expand(err.shape[:-1])
         return (err.mean(-1) * steps).sum(-1) / steps.sum(-1).clamp(min=1.0)
 

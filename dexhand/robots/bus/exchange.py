@@ -101,9 +101,11 @@ class Exchange:
         self.foreign = bus._suspect  # late replies of an earlier transaction may still come
         now = time.monotonic()
         # Replies owed by earlier one-motor transactions: motor -> [count, until] (monotonic s).
-        self.strays = {i: [n, t] for i, (n, t) in bus._strays.items() if t > now and n > 0}
+        self.strays: dict[int, list] = {}
         for i, (n, t) in bus._strays.items():
-            if n > 0 and t <= now:  # not seen in their time: lost, or later still
+            if n > 0 and t > now:
+                self.strays[i] = [n, t]
+            elif n > 0:  # not seen in their time: lost, or later still
                 self._fall_behind(i, n)
         self._carry = False  # this transaction's owed replies are carried, not guarded
         self._carry_s = bus.options.guard_ms / 1000.0  # ... for this long after it ends
@@ -189,7 +191,7 @@ class Exchange:
         else:
             bus.line.flush()
         bus.port_handler.is_using = False
-        for id_ in self.ids:
+        for id_ in self.ids if bus._behind else ():  # nothing to do after no fault
             if id_ in bus._behind:
                 self._resync(id_)
 
