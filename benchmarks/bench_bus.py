@@ -11,7 +11,10 @@ so the rates measure the client. Per protocol:
   of the bests (goal >= 0.8), ``robot_vs_plain_median`` the ratio of the medians.
 * ``faults_5pct``: the robot loop rate and the observations that raised with 5 % of replies
   affected by each fault, from connect on, with a low-latency adapter's 5 ms timeout margin and
-  late replies 2 ms beyond the timeout (the fault matrix of ``tests/test_robot_faults.py``).
+  late replies 2 ms beyond the timeout (the fault matrix of ``tests/test_robot_faults.py``);
+  ``faults_per_observation`` counts what the emulator injected (a seeded draw; 500
+  observations, as 200 gave rates 10 % apart from run to run), and ``late.bound_hz`` is the rate
+  no client can beat: the fault-free loop plus the time late replies held the line.
 * ``issue10_table``: issue 10's table again: 16 STS servos, 200 observations, 5 % of replies,
   the robot's default configuration, late = 80 ms.
 
@@ -32,7 +35,7 @@ N_SERVOS = 16
 BAUD = 1_000_000
 SECONDS = float(os.environ.get("DEXHAND_BENCH_BUS_S", "1.0"))
 ROUNDS = 5
-FAULT_OBS = 200
+FAULT_OBS = 500
 MATRIX_MARGIN_MS = 5.0
 REPLY_FAULTS = ("drop", "corrupt", "truncate", "late", "error_bits")
 PROTOCOLS = ("feetech-sts", "feetech-scs", "dynamixel")
@@ -57,7 +60,8 @@ def _serve(protocol: str, faults: list, seed: int, conn) -> None:
 
     emu = ServoEmulator(protocol, faults=faults, seed=seed).start()
     conn.send((emu.port, emu.true_calibration()))
-    emu.serve_forever()
+    while conn.recv() == "faults":  # what was injected so far, on request
+        conn.send({**emu.stats.faults, "held_s": emu.stats.held_s})
 
 
 class _Emulator:
@@ -74,10 +78,16 @@ class _Emulator:
         parent, child = ctx.Pipe()
         self.proc = ctx.Process(target=_serve, args=(*self.args, child), daemon=True)
         self.proc.start()
+        self.conn = parent
         port, cal = parent.recv()
         cal_dir = Path(self.tmp.name)
         (cal_dir / "bench.json").write_text(json.dumps(cal))
         return port, cal_dir, "bench"
+
+    def faults(self) -> dict[str, float]:
+        """Faults the emulator injected so far, by kind, and ``held_s`` (late replies' wait)."""
+        self.conn.send("faults")
+        return self.conn.recv()
 
     def __exit__(self, *exc) -> None:
         self.proc.kill()
@@ -206,7 +216,8 @@ def faulty_loop(protocol: str, kind: str | None, n_obs: int, delay_ms: float | N
             delay_ms = _late_delay_ms(_robot("/dev/null", Path(tmp), "probe", protocol, **config))
     delay = delay_ms
     faults = [FaultSpec(kind, rate=0.05, delay_ms=delay, bits=("overheat",))] if kind else []
-    with _Emulator(protocol, faults) as (port, cal_dir, robot_id):
+    emulator = _Emulator(protocol, faults)
+    with emulator as (port, cal_dir, robot_id):
         robot = _robot(port, cal_dir, robot_id, protocol, **config)
         try:
             robot.connect()
@@ -214,6 +225,7 @@ def faulty_loop(protocol: str, kind: str | None, n_obs: int, delay_ms: float | N
             return {"connect": f"{type(err).__name__}: {str(err)[:160]}"}
         action = {f"{j}.pos": 0.0 for j in robot.hand.joint_names}
         raised = 0
+        before = emulator.faults()
         start = time.perf_counter()
         for _ in range(n_obs):
             try:
@@ -222,23 +234,37 @@ def faulty_loop(protocol: str, kind: str | None, n_obs: int, delay_ms: float | N
                 raised += 1
             robot.send_action(action)
         hz = n_obs / (time.perf_counter() - start)
+        after = emulator.faults()
         robot.disconnect()
     out = {"observations": n_obs, "raised": raised, "loop_hz": round(hz, 1)}
+    if kind:  # faults drawn per reply: retries and pings draw too
+        injected = after.get(kind, 0) - before.get(kind, 0)
+        out["faults_per_observation"] = round(injected / n_obs, 3)
     if kind == "late":
         out["late_ms"] = round(delay, 1)
+        held_s = after["held_s"] - before["held_s"]
+        out["held_ms_per_observation"] = round(held_s / n_obs * 1e3, 2)
     return out
+
+
+def late_bound_hz(none: dict, late: dict) -> float:
+    """The loop rate if the late replies cost only their hold of the line (the emulator sends
+    nothing while it waits) and the rest of the loop what it costs without faults."""
+    return round(1.0 / (1.0 / none["loop_hz"] + late["held_ms_per_observation"] / 1e3), 1)
 
 
 def run() -> dict:
     out: dict = {"servos": N_SERVOS, "seconds_per_measure": SECONDS, "rounds": ROUNDS}
     for protocol in PROTOCOLS:
         out[protocol] = robot_vs_plain(protocol)
-        out[protocol]["faults_5pct"] = {
+        matrix = {
             kind or "none": faulty_loop(
                 protocol, kind, FAULT_OBS, None, timeout_margin_ms=MATRIX_MARGIN_MS
             )
             for kind in (None, *REPLY_FAULTS)
         }
+        matrix["late"]["bound_hz"] = late_bound_hz(matrix["none"], matrix["late"])
+        out[protocol]["faults_5pct"] = matrix
     out["issue10_table"] = {
         kind or "none": faulty_loop("feetech-sts", kind, 200, 80.0)
         for kind in (None, "corrupt", "drop", "late", "truncate", "error_bits")

@@ -127,3 +127,16 @@ def test_emulate_command_serves_lerobot_calibrate(tmp_path: Path):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_late_replies_of_one_sync_read_hold_the_line_once(emulator_factory):  # noqa: F811
+    """Two servos 30 ms late in one sync read: both replies leave 30 ms after the request, so
+    the line was held 30 ms, not 60 (the benchmark's bound on the loop rate counts this)."""
+    emu = emulator_factory("feetech-sts")
+    bus = _bus(emu)
+    emu.faults = [FaultSpec("late", rate=1.0, delay_ms=30.0, motor=m) for m in (3, 4)]
+    held = emu.stats.held_s
+    start = time.monotonic()
+    bus.sync_read("Present_Position", ["index_pip", "index_dip"], normalize=False)
+    elapsed = time.monotonic() - start
+    assert 0.025 < emu.stats.held_s - held <= elapsed < 0.055

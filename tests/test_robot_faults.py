@@ -451,6 +451,100 @@ def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkey
     assert elapsed < (100 + 50 + 40) / 1000, f"the read took {elapsed * 1000:.0f} ms"
 
 
+def test_scs_a_late_reply_past_its_carried_time_is_still_known_by_its_id(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+):
+    """SCS observation read, motors 9 and 10 both answer their first try 15 ms past the 40 ms
+    timeout. The servos answer in turn, so motor 10 hears its request only once motor 9's late
+    reply is out (15 ms after it was sent) and answers at about 110 ms, past its carried time
+    (about 101 ms), during motor 11's read. It is still motor 10's owed reply, known by its ID:
+    kept as its answer to this read, with no restart (before, the line was drained and motor 11
+    asked again: 10 ms of quiet per such pair at 5 % late replies) and nobody asked twice."""
+    from test_bus import checked_bus
+
+    emu = emulator_factory("feetech-scs")
+    margin_ms = 40.0
+    bus = checked_bus(emu, timeout_margin_ms=margin_ms)
+    bus.disable_torque()
+    emu.set_joint_angles_deg(np.full(16, 15.0))
+    truth = {i: emu.present_ticks(i) for i in bus.ids}
+    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + margin_ms + 15.0
+    emu.faults = [FaultSpec("late", rate=1.0, motor=m, delay_ms=delay_ms) for m in (9, 10)]
+    original, answered = emu._reply, set()
+
+    def reply(motor, params, extra_error=0):  # the first reply of each is late, then none
+        original(motor, params, extra_error)
+        answered.add(motor)
+        emu.faults = [f for f in emu.faults if f.motor not in answered]
+
+    monkeypatch.setattr(emu, "_reply", reply)
+    asked: list[int] = []
+    tx = bus._tx_instruction
+    monkeypatch.setattr(bus, "_tx_instruction", lambda i, *a: asked.append(i) or tx(i, *a))
+    assert bus.read_registers(["Present_Position"])["Present_Position"] == truth
+    assert asked == bus.ids  # each asked once: both late replies answered this read
+    assert bus.stats.late_taken == 2
+    assert bus.stats.bad_replies == 0 and bus.stats.stale_bytes == 0
+
+
+def test_motors_behind_whose_owed_replies_come_first_need_no_ping(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+    protocol,  # noqa: F811
+):
+    """Motors 3, 4 and 5 are behind by one reply each (the end of an earlier read that gave up
+    on them); their owed replies come while motor 3 is pinged. Those of 4 and 5 are counted off
+    there, so only motor 3 is pinged (before, every behind motor was pinged in turn, and the
+    others' replies made the line suspect: at 5 % late replies a Dynamixel observation after
+    such a read took 28 ms)."""
+    from test_bus import checked_bus, read_positions
+
+    from dexhand.robots.bus.emulator_packets import status_packet
+    from dexhand.robots.bus.protocol import PING
+
+    emu = emulator_factory(protocol)
+    bus = checked_bus(emu, timeout_margin_ms=5.0)
+    emu.set_joint_angles_deg(np.full(16, 10.0))
+    stale = [status_packet(protocol == "dynamixel", m, 0, b"\x00\x08") for m in (3, 4, 5)]
+    bus._behind.update({3: 1, 4: 1, 5: 1})
+    pinged: list[int] = []
+    tx = bus._tx_instruction
+
+    def instruction(motor_id, inst, *args):
+        if inst == PING:
+            pinged.append(motor_id)
+            for pkt in stale:  # the owed replies arrive ahead of the ping's answer
+                emu._send(pkt)
+        return tx(motor_id, inst, *args)
+
+    monkeypatch.setattr(bus, "_tx_instruction", instruction)
+    assert read_positions(bus, emu) == {i: emu.present_ticks(i) for i in bus.ids}
+    assert pinged == [3]
+    assert bus._behind == {} and bus.stats.bad_replies == 0
+
+
+def test_the_late_window_allows_for_the_adapters_latency(emulator_factory, monkeypatch):  # noqa: F811
+    """An adapter that hands over each reply 3 ms after the servo sent it (a USB adapter's
+    latency timer): a reply 1.5 ms past its 5 ms timeout arrives 4.5 ms past it, after a late
+    window of 2.5 ms. The window starts the latency the prompt replies showed later, so the
+    late reply is taken there instead of the motor being asked again."""
+    from test_bus import checked_bus
+
+    emu = emulator_factory("feetech-sts")
+    bus = checked_bus(emu, timeout_margin_ms=5.0)
+    send = emu._send
+    monkeypatch.setattr(emu, "_send", lambda data: (time.sleep(0.003), send(data)))
+    for motor in bus.motors:  # prompt replies: the line learns its latency
+        bus.read("Present_Position", motor, normalize=False)
+    assert 0.002 < bus.line.reply_lag_s < 0.004
+    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + 5.0 + 1.5
+    _late_replies_of(emu, 3, [delay_ms], monkeypatch)
+    retries = bus.stats.retries
+    assert bus.read("Present_Position", "index_pip", normalize=False) == emu.present_ticks(3)
+    assert bus.stats.retries == retries and bus.stats.per_motor[3].timeouts == 1
+
+
 def test_scs_keeps_a_late_reply_already_buffered_when_the_next_motor_starts(
     emulator_factory,  # noqa: F811
     monkeypatch,

@@ -76,6 +76,7 @@ class EmuStats:
     bytes_out: int = 0
     bad_packets: int = 0
     faults: dict[str, int] = field(default_factory=dict)
+    held_s: float = 0.0  # how long late replies held the line (nothing else is sent meanwhile)
 
 
 class ServoEmulator:
@@ -367,5 +368,6 @@ class ServoEmulator:
             elif f.kind == "late":  # D after its request: late replies of one request overlap
                 wait = self._t_request + f.delay_ms / 1000.0 - time.monotonic()
                 if wait > 0:
+                    self.stats.held_s += wait
                     time.sleep(wait)
         self._send(pkt)

@@ -12,7 +12,8 @@ each motor has answered with a verified reply or used up its ``1 + retries`` att
 * verified replies are kept: the next round re-asks only the motors that failed;
 * after the deadline the round keeps listening while replies still arrive (a *late window*
   that ends after ``resync_ms`` of silence, twice as long after each window that ended with
-  replies missing, up to 16 times): a late reply to a request of this exchange is as good as a
+  replies missing, up to 16 times, plus the latency the line's prompt replies showed: a late
+  reply comes that much later too): a late reply to a request of this exchange is as good as a
   prompt one (same registers, asked after the exchange began), and a servo that keeps answering
   late is not asked again while its answer may still be on the wire;
 * every reply is counted against the replies owed per motor: a reply from a motor not asked,
@@ -45,11 +46,13 @@ When the first try's reply came late while another motor was asked, that transac
 read's size) and the second try is not needed.
 
 A reply that is owed and stops being waited for (lost, or later than every window: the guard
-gave up on it, or a carried reply did not come in its time) puts its motor *behind*
+gave up on it, or a carried reply had not come when its motor was asked again) puts its motor
+*behind*
 (``bus._behind``). A servo answers in order, so the next transaction that asks that motor first
 pings it and drops whatever the motor sends before the ping's answer (a different size from
 any data reply on Feetech; three bytes on Dynamixel); a reply of a motor that is behind, seen
-in another motor's transaction, is dropped and counted off. Without it a reply later than every
+in another motor's transaction or before this one's request, is dropped and counted off (counted
+off to zero, the motor needs no ping). Without it a reply later than every
 window was taken for the answer to the next read of another register of the same size (at 5 %
 replies 80 ms late, one servo's firmware-major byte was read as its firmware-minor).
 """
@@ -99,14 +102,10 @@ class Exchange:
         self.last: dict[int, AttemptFailed] = {}
         self.owed = dict.fromkeys(self.ids, 0)  # replies asked for and not seen yet
         self.foreign = bus._suspect  # late replies of an earlier transaction may still come
-        now = time.monotonic()
         # Replies owed by earlier one-motor transactions: motor -> [count, until] (monotonic s).
-        self.strays: dict[int, list] = {}
-        for i, (n, t) in bus._strays.items():
-            if n > 0 and t > now:
-                self.strays[i] = [n, t]
-            elif n > 0:  # not seen in their time: lost, or later still
-                self._fall_behind(i, n)
+        # Past their time they are still known by ID here; the motor is behind by those not
+        # seen when it is asked next (``_start``): one that came in time may wait in the buffer.
+        self.strays: dict[int, list] = {i: [n, t] for i, (n, t) in bus._strays.items() if n > 0}
         self._carry = False  # this transaction's owed replies are carried, not guarded
         self._carry_s = bus.options.guard_ms / 1000.0  # ... for this long after it ends
         if self.second_try and self.ids[0] in self.strays:  # the first try's reply answers too
@@ -114,6 +113,7 @@ class Exchange:
             self._carry_s += bus.options.resync_s
         self._charged: set[int] = set()
         self._patience = 1  # the late window, in resync_ms
+        self._first_due: float | None = None  # when the first reply of the round is due
 
     # -- the rounds ------------------------------------------------------------------------------
     def run(self) -> dict[int, Reply]:
@@ -275,7 +275,10 @@ class Exchange:
             self.owed[id_] += 1
         n_back = len(pending) * (bus._status_overhead + self.n_params)
         wire = bus.line.wire_ms(bus._tx_bytes + n_back)
-        deadline = time.monotonic() + (wire + bus.options.timeout_margin_ms) / 1000.0
+        sent = time.monotonic()
+        deadline = sent + (wire + bus.options.timeout_margin_ms) / 1000.0
+        # when the first reply is due: what it comes later than that, a late reply comes later
+        self._first_due = sent + bus.line.wire_ms(bus._tx_bytes + n_back // len(pending)) / 1e3
         queue = list(pending)
         self._charged = set()
         if not self._collect(queue, deadline, in_step):
@@ -285,7 +288,7 @@ class Exchange:
                 return
             if self.first_try and not self.foreign:  # given up: carry what it owes instead
                 self._carry = True
-                self._carry_s += bus.options.resync_s * self._patience
+                self._carry_s += bus.options.resync_s * self._patience + bus.line.reply_lag_s
                 bus._awaiting[self.ids[0]] = self.n_params
                 return
             if not self._collect(queue, None, in_step):
@@ -327,6 +330,7 @@ class Exchange:
         late = deadline is None
         quiet = bus.options.resync_s * self._patience
         if deadline is None:
+            quiet += bus.line.reply_lag_s  # the servo's clock started that much later too
             deadline = time.monotonic() + quiet
         corrupt = False  # a corrupted frame since the last good one
         while queue:
@@ -345,6 +349,9 @@ class Exchange:
                     return True
                 continue
             rid = self._accept(*frame)
+            if self._first_due is not None and rid is not None:
+                bus.line.note_reply_lag(time.monotonic() - self._first_due)
+                self._first_due = None
             if rid in queue:
                 k = queue.index(rid) if in_step else 0
                 for skipped in queue[:k]:
@@ -406,9 +413,12 @@ class Exchange:
         dropped then: its data belongs to that transaction's request; kept for a first try that
         gave up, see the module docstring)."""
         bus, entry = self.bus, self.strays.get(rid)
-        if not entry or entry[0] <= 0 or time.monotonic() > entry[1]:
+        # Past its time it is still that reply, known by its ID and count (see __init__).
+        if not entry or entry[0] <= 0:
+            # Before this transaction's request (the only time a motor it asks gets here) a
+            # reply of a motor that is behind is one it owed: counted off, it may need no ping.
             behind = bus._behind.get(rid, 0)
-            if not behind or rid in self.ids:
+            if not behind:
                 return False
             if behind > 1:  # one of the replies it owed from before: counted off
                 bus._behind[rid] = behind - 1

@@ -42,6 +42,7 @@ class SerialLine:
         self.buf = bytearray()
         self.lost: str | None = None  # why the port was lost, once it was
         self._usual_wait = 0.0  # running mean of the waits that ended with bytes (s)
+        self.reply_lag_s = 0.0  # running mean of how much later than its wire time a reply came
 
     # -- lost port ------------------------------------------------------------------------------
     def check(self, what: str) -> None:
@@ -134,6 +135,11 @@ class SerialLine:
             return False
         self._note_wait(start)
         return True
+
+    def note_reply_lag(self, lag_s: float) -> None:
+        """The first reply of a request came ``lag_s`` after its wire time (adapter and OS
+        latency, a servo's return delay): a late reply is shifted by as much."""
+        self.reply_lag_s += 0.1 * (max(0.0, lag_s) - self.reply_lag_s)
 
     def _note_wait(self, start: float) -> None:
         self._usual_wait += 0.1 * (time.monotonic() - start - self._usual_wait)
