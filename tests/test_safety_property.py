@@ -156,6 +156,29 @@ def test_tick_rounding_keeps_the_contract(case, step):
         assert abs(cmd - goal) <= best + EPS
 
 
+@settings(max_examples=200, deadline=None)
+@given(cases=st.lists(tick_cases(), min_size=1, max_size=16), step=steps)
+def test_the_robots_one_pass_quantiser_picks_the_ticks_of_the_joint_maps(cases, step):
+    """``TickMaps`` (all joints at once, what ``DexHand.send_action`` uses) gives exactly the
+    ticks of ``JointMap.to_ticks`` joint by joint, windows narrower than a tick included."""
+    from dexhand.robots.real.calibration import JointMap, TickMaps
+
+    joints = [
+        JointMap(f"j{k}", k + 1, sign, center, tpd, 0, 4095, lower, upper)
+        for k, (tpd, sign, center, lower, upper, *_) in enumerate(cases)
+    ]
+    refs = np.array([j.to_deg(c[6]) for j, c in zip(joints, cases, strict=True)])
+    windows = [
+        safe_command(np.array([-1e9, 1e9]), np.full(2, ref), j.lower_deg, j.upper_deg, step)
+        for j, ref in zip(joints, refs, strict=True)
+    ]
+    lo, hi = (np.array(side) for side in zip(*windows, strict=True))
+    goals = np.clip(np.array([c[7] for c in cases]), lo, hi)
+    ticks = TickMaps(joints).to_ticks(goals, lo, hi, refs)
+    expected = [j.to_ticks(goals[k], lo[k], hi[k], refs[k]) for k, j in enumerate(joints)]
+    assert ticks.tolist() == expected
+
+
 # -- through the devices ----------------------------------------------------------------------
 def narrowed_config(directory: Path, rng: np.random.Generator) -> Path:
     """A hand config whose limits are a random sub-range of the packaged ones (so that the

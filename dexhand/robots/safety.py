@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+TICK_TOLERANCE_DEG = 1e-9  # float noise of a tick converted to degrees
+
 STEP_REFERENCES = ("previous_goal", "present_position")
 
 
@@ -152,7 +154,7 @@ def pick_tick(
     within one step of the reference (a reference is itself a tick).
     """
     t_min, t_max = tick_range
-    tol = 1e-9  # degrees: float noise of to_deg only
+    tol = TICK_TOLERANCE_DEG
 
     def clamp(t: float) -> int:
         return min(max(int(t), t_min), t_max)

@@ -27,7 +27,7 @@ import numpy as np
 from lerobot.motors import MotorCalibration
 
 from dexhand.robots.model.hand_config import HandConfig
-from dexhand.robots.safety import pick_tick
+from dexhand.robots.safety import TICK_TOLERANCE_DEG, pick_tick
 
 FIELDS = ("id", "drive_mode", "homing_offset", "range_min", "range_max")
 MIN_POSE_MOVE_DEG = 3.0  # the positive pose must move each joint at least this far
@@ -78,6 +78,41 @@ class JointMap:
             lambda d: self.center + self.sign * d * self.ticks_per_deg,
             (self.range_min, self.range_max),
         )
+
+
+class TickMaps:
+    """The joints' ``JointMap.to_ticks`` for a whole command in one pass of array arithmetic.
+
+    The same operations in the same order as ``JointMap``, so the ticks are identical; only a
+    joint whose nearest tick falls outside its window goes through ``to_ticks``'s search (the
+    robot writes 16 goals per step: looping over the joints in Python cost about a tenth of an
+    SCS loop).
+    """
+
+    def __init__(self, joints: list[JointMap]):
+        self.joints = joints
+
+        def col(field: str) -> np.ndarray:
+            return np.array([float(getattr(j, field)) for j in joints])
+
+        self.sign, self.center = col("sign"), col("center")
+        self.ticks_per_deg = col("ticks_per_deg")
+        self.range_min, self.range_max = col("range_min"), col("range_max")
+
+    def to_deg(self, ticks: np.ndarray) -> np.ndarray:
+        return self.sign * (ticks - self.center) / self.ticks_per_deg
+
+    def to_ticks(
+        self, deg: np.ndarray, lo: np.ndarray, hi: np.ndarray, reference: np.ndarray
+    ) -> np.ndarray:
+        """``JointMap.to_ticks`` of every joint (``deg`` already inside ``[lo, hi]``)."""
+        ticks = np.rint(self.center + self.sign * deg * self.ticks_per_deg)  # half to even
+        ticks = np.minimum(np.maximum(ticks, self.range_min), self.range_max)
+        back = self.to_deg(ticks)
+        outside = (back < lo - TICK_TOLERANCE_DEG) | (back > hi + TICK_TOLERANCE_DEG)
+        for k in np.flatnonzero(outside):
+            ticks[k] = self.joints[k].to_ticks(deg[k], lo[k], hi[k], reference[k])
+        return ticks
 
 
 def half_turn(resolution: int) -> int:

@@ -38,6 +38,7 @@ from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.real.calibration import (
     CalibrationError,
     JointMap,
+    TickMaps,
     load_calibration,
     make_joint_maps,
     save_calibration,
@@ -204,6 +205,7 @@ class DexHand(Robot):
         # The calibrated limits, once (send_action needs them on every call).
         self._lower_deg = np.array([j.lower_deg for j in self.joints])
         self._upper_deg = np.array([j.upper_deg for j in self.joints])
+        self._tick_maps = TickMaps(self.joints)
 
     @property
     def is_calibrated(self) -> bool:
@@ -366,15 +368,12 @@ class DexHand(Robot):
         los, his = step_window(
             reference, self._lower_deg, self._upper_deg, self.config.max_relative_target
         )
-        ticks: dict[int, int] = {}
-        sent: dict[str, float] = {}
-        for j, goal, lo, hi, ref in zip(self.joints, wanted, los, his, reference, strict=True):
-            t = j.to_ticks(min(max(float(goal), lo), hi), lo, hi, ref)  # inside [lo, hi]
-            ticks[j.id] = t
-            sent[j.name] = j.to_deg(t)
-        self._write_goal_ticks(ticks)
-        self._goal_deg = sent
-        return {f"{n}.pos": v for n, v in sent.items()}
+        goals = np.clip(wanted, los, his)
+        ticks = self._tick_maps.to_ticks(goals, los, his, reference)  # inside [lo, hi]
+        degs = self._tick_maps.to_deg(ticks)
+        self._write_goal_ticks({j.id: int(t) for j, t in zip(self.joints, ticks, strict=True)})
+        self._goal_deg = {j.name: float(d) for j, d in zip(self.joints, degs, strict=True)}
+        return {f"{n}.pos": v for n, v in self._goal_deg.items()}
 
     def _parse_action(self, action: dict[str, Any], previous: np.ndarray) -> np.ndarray:
         """Targets in ``self.joints`` order; missing joints keep ``previous`` (their goals)."""
