@@ -468,3 +468,18 @@ def test_writes_wait_while_the_port_takes_no_bytes(emulator_factory):  # noqa: F
     assert time.monotonic() - t0 > 0.1  # the writes did have to wait
     read_positions(bus, emu)  # replies come after the writes were handled
     assert all(emu.register(i, "Goal_Position") == 1799 for i in bus.ids)
+
+
+def test_one_late_reply_does_not_stop_the_polling_for_the_next_ones():
+    """The transport polls for replies that usually come within the spin limit; one reply
+    7 ms late (a late fault) must not push the usual wait past it (it did, for 20 replies),
+    while replies that are all slow still do (a loaded host: polling would cost more)."""
+    from dexhand.robots.bus.transport import SPIN_MAX_S, SerialLine
+
+    line = SerialLine(handler=None, port="test")
+    line._usual_wait = 0.05e-3
+    line._note_wait(time.monotonic() - 0.007)
+    assert line._usual_wait < SPIN_MAX_S
+    for _ in range(40):
+        line._note_wait(time.monotonic() - 0.002)
+    assert line._usual_wait > SPIN_MAX_S

@@ -142,7 +142,11 @@ class SerialLine:
         self.reply_lag_s += 0.1 * (max(0.0, lag_s) - self.reply_lag_s)
 
     def _note_wait(self, start: float) -> None:
-        self._usual_wait += 0.1 * (time.monotonic() - start - self._usual_wait)
+        # A wait beyond twice the spin limit says only that this reply was slow (a late one:
+        # 7 ms), not how slow replies are: taken whole, one late reply stopped the polling for
+        # the next 20 replies (SCS at 5 % late replies: about 0.5 ms of a 10 ms loop).
+        waited = min(time.monotonic() - start, 2 * SPIN_MAX_S)
+        self._usual_wait += 0.1 * (waited - self._usual_wait)
 
     def next_frame(self, parse: Parser, deadline: float) -> Frame | str | None:
         """The next frame ``parse`` finds (or its CORRUPT marker); None at the deadline."""
