@@ -1,6 +1,6 @@
 """One checked transaction over one or more motors: rounds, owed replies, late windows, attempts.
 
-Reason for the length (about 470 lines): one state machine, whose rounds, late windows, carried
+Reason for the length (about 490 lines): one state machine, whose rounds, late windows, carried
 replies and resync all read and write the same per-motor counts of owed replies.
 
 An exchange asks every motor for the same thing (a sync read, or one read/write/ping) until
