@@ -322,8 +322,8 @@ def test_a_reply_still_owed_never_answers_the_next_read(emulator_factory, monkey
     the second round, and the re-ask's own reply, 10 ms late, is still owed when the read
     returns. It comes during the next read, of Goal_Position (also 2 bytes), answered 5 ms
     late: from the same motor that read must return the goal, not the position the owed reply
-    holds; from motor 4 the owed reply is known by its ID and dropped (no restart). The
-    guard, 50 ms here, is how long after a motor's last reply its owed replies are awaited.
+    holds (the motor is pinged first and what comes before the ping's answer is dropped);
+    from motor 4 the owed reply is known by its ID and dropped (no restart).
     """
     from test_bus import checked_bus
 
@@ -449,6 +449,44 @@ def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkey
     assert bus.stats.per_motor[9].timeouts == 1 and bus.stats.failures == 0
     assert bus.stats.bad_replies == 0  # the late reply was dropped by ID, not by a restart
     assert elapsed < (100 + 50 + 40) / 1000, f"the read took {elapsed * 1000:.0f} ms"
+
+
+def test_scs_a_lost_reply_is_not_waited_for_at_the_motors_next_read(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+):
+    """SCS observation, motor 9's first reply lost (margin 100 ms): it is asked again after
+    the others. At the next observation that reply is still owed: motor 9 is pinged (one round
+    trip) instead of its read waiting out the 50 ms late window the first try skipped (at 5 %
+    lost replies that wait cost 3 ms per lost reply), and nothing stale is taken."""
+    from test_bus import checked_bus
+
+    from dexhand.robots.bus.protocol import PING
+
+    emu = emulator_factory("feetech-scs")
+    bus = checked_bus(emu, timeout_margin_ms=100.0)
+    bus.disable_torque()
+    emu.set_joint_angles_deg(np.full(16, 15.0))
+    emu.faults = [FaultSpec("drop", rate=1.0, motor=9)]
+    _first_reply_of(emu, 9, monkeypatch)
+    first = bus.read_registers(["Present_Position"])["Present_Position"]
+    assert first == {i: emu.present_ticks(i) for i in bus.ids}
+    emu.set_joint_angles_deg(np.full(16, -5.0))
+    pinged: list[int] = []
+    tx = bus._tx_instruction
+
+    def instruction(motor_id, inst, *args):
+        if inst == PING:
+            pinged.append(motor_id)
+        return tx(motor_id, inst, *args)
+
+    monkeypatch.setattr(bus, "_tx_instruction", instruction)
+    start = time.monotonic()
+    got = bus.read_registers(["Present_Position"])["Present_Position"]
+    elapsed = time.monotonic() - start
+    assert got == {i: emu.present_ticks(i) for i in bus.ids}
+    assert pinged == [9] and bus.stats.bad_replies == 0
+    assert elapsed < 0.020, f"the next observation took {elapsed * 1000:.0f} ms"
 
 
 def test_scs_a_late_reply_past_its_carried_time_is_still_known_by_its_id(

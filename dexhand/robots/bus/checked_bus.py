@@ -124,7 +124,7 @@ class CheckedBusMixin:
         self.options = options or BusOptions()
         self.stats = BusStats()
         self._suspect = False  # replies of an earlier transaction may still arrive
-        self._strays: dict[int, tuple[int, float]] = {}  # carried replies (exchange.py)
+        self._strays: dict[int, int] = {}  # carried replies per motor (exchange.py)
         self._awaiting: dict[int, int] = {}  # first tries given up: motor -> reply size
         self._late_answers: dict[int, tuple[int, bytes]] = {}  # their late replies, kept
         self._behind: dict[int, int] = {}  # motor -> replies given up on that it may still send

@@ -1,6 +1,6 @@
 """One checked transaction over one or more motors: rounds, owed replies, late windows, attempts.
 
-Reason for the length (about 490 lines): one state machine, whose rounds, late windows, carried
+Reason for the length (about 480 lines): one state machine, whose rounds, late windows, carried
 replies and resync all read and write the same per-motor counts of owed replies.
 
 An exchange asks every motor for the same thing (a sync read, or one read/write/ping) until
@@ -26,35 +26,34 @@ each motor has answered with a verified reply or used up its ``1 + retries`` att
   follows a timeout waits ``guard_ms`` after its replies for the same reason.
 
 One-motor transactions (every read on SCS, which has no sync read; pings; writes) do not wait
-out that guard: the motor's owed replies are *carried* (``bus._strays``) until ``guard_ms``
-after its last reply. A later transaction of other motors that receives one of them knows it
-by its ID and drops it; one that asks the same motor first waits until that time, taking
-what comes. The motors' replies are protected as before (the same quiet time after the
-motor's last reply), while the other motors need not wait: an SCS observation asks 15 other
-motors first. A reply cut short in a one-motor round is not waited for in a late window
-either (its motor has answered; the rest of a reply does not follow the deadline).
+out that guard: the motor's owed replies are *carried* (``bus._strays``, a count per motor).
+A later transaction of other motors that receives one of them knows it by its ID and drops
+it, however late it comes; one that asks the same motor first takes what has already arrived
+and counts the motor *behind* by the rest (below) instead of waiting for them. The other
+motors need not wait: an SCS observation asks 15 other motors first. A reply cut short in a
+one-motor round is not waited for in a late window either (its motor has answered; the rest of
+a reply does not follow the deadline).
 
 A *first try* (``first_try=True``: the first pass of an SCS observation, see
 ``CheckedBusMixin._read_each``) asks once and gives up at the deadline without a late window:
-the motor's owed reply is carried for the window it skipped (``resync_ms`` plus the guard), so
-the other motors are asked while it may still come, and the motor is asked again after them.
-That *second try* (``second_try=True``) asks at once instead of waiting the window out: the
+the motor's owed reply is carried, so the other motors are asked while it may still come, and
+the motor is asked again after them. That *second try* (``second_try=True``) asks at once: the
 reply still owed answers the same registers of the same read, so it is as good as the re-ask's
-own; whichever comes first is taken, and what is owed then is carried for the whole window.
-When the first try's reply came late while another motor was asked, that transaction keeps it
+own; whichever comes first is taken, and what is owed then is carried. When the first try's
+reply came late while another motor was asked, that transaction keeps it
 (``bus._late_answers``: only for a motor whose first try gave up, ``bus._awaiting``, and of the
 read's size) and the second try is not needed.
 
 A reply that is owed and stops being waited for (lost, or later than every window: the guard
 gave up on it, or a carried reply had not come when its motor was asked again) puts its motor
-*behind*
-(``bus._behind``). A servo answers in order, so the next transaction that asks that motor first
-pings it and drops whatever the motor sends before the ping's answer (a different size from
-any data reply on Feetech; three bytes on Dynamixel); a reply of a motor that is behind, seen
-in another motor's transaction or before this one's request, is dropped and counted off (counted
-off to zero, the motor needs no ping). Without it a reply later than every
+*behind* (``bus._behind``). A servo answers in order, so the next transaction that asks that
+motor first pings it and drops whatever the motor sends before the ping's answer (a different
+size from any data reply on Feetech; three bytes on Dynamixel); a reply of a motor that is
+behind, seen in another motor's transaction or before this one's request, is dropped and
+counted off (counted off to zero, the motor needs no ping). Without it a reply later than every
 window was taken for the answer to the next read of another register of the same size (at 5 %
-replies 80 ms late, one servo's firmware-major byte was read as its firmware-minor).
+replies 80 ms late, one servo's firmware-major byte was read as its firmware-minor); waiting
+for a carried reply instead of the ping cost SCS 3 ms per lost reply.
 """
 
 from __future__ import annotations
@@ -102,15 +101,12 @@ class Exchange:
         self.last: dict[int, AttemptFailed] = {}
         self.owed = dict.fromkeys(self.ids, 0)  # replies asked for and not seen yet
         self.foreign = bus._suspect  # late replies of an earlier transaction may still come
-        # Replies owed by earlier one-motor transactions: motor -> [count, until] (monotonic s).
-        # Past their time they are still known by ID here; the motor is behind by those not
-        # seen when it is asked next (``_start``): one that came in time may wait in the buffer.
-        self.strays: dict[int, list] = {i: [n, t] for i, (n, t) in bus._strays.items() if n > 0}
+        # Replies owed by earlier one-motor transactions, per motor: known by ID and count, not
+        # by a clock; a motor is behind by those not seen when it is asked next (``_start``).
+        self.strays: dict[int, int] = {i: n for i, n in bus._strays.items() if n > 0}
         self._carry = False  # this transaction's owed replies are carried, not guarded
-        self._carry_s = bus.options.guard_ms / 1000.0  # ... for this long after it ends
         if self.second_try and self.ids[0] in self.strays:  # the first try's reply answers too
-            self.owed[self.ids[0]] += self.strays.pop(self.ids[0])[0]
-            self._carry_s += bus.options.resync_s
+            self.owed[self.ids[0]] += self.strays.pop(self.ids[0])
         self._charged: set[int] = set()
         self._patience = 1  # the late window, in resync_ms
         self._first_due: float | None = None  # when the first reply of the round is due
@@ -134,10 +130,9 @@ class Exchange:
     def _hand_over(self) -> None:
         """Tell the next transaction what may still come: carried replies or a suspect line."""
         bus, owed = self.bus, {i: n for i, n in self.owed.items() if n > 0}
-        strays = {i: (n, t) for i, (n, t) in self.strays.items() if n > 0 and i not in self.ids}
+        strays = {i: n for i, n in self.strays.items() if n > 0 and i not in self.ids}
         if self._carry and not self.foreign:
-            until = time.monotonic() + self._carry_s
-            strays.update({i: (n, until) for i, n in owed.items()})
+            strays.update(owed)
             bus._suspect = False
         else:
             bus._suspect = self.foreign or bool(owed)
@@ -176,15 +171,14 @@ class Exchange:
         """Flush the line; drain it (wait for quiet) when replies of earlier requests may come."""
         bus = self.bus
         bus._assert_byte_order()
-        asked = [self.strays[i][1] for i in self.ids if i in self.strays]
-        if asked and not (drain or self.foreign):
-            self._settle(max(asked))
-        elif self.strays and not (drain or self.foreign):
-            self._settle(time.monotonic())  # carried replies already in: take them, not flush
-        for id_ in self.ids:  # what they owed was waited for (or is drained now)
-            left = self.strays.pop(id_, None)
-            if left is not None and left[0] > 0:
-                self._fall_behind(id_, left[0])
+        if self.strays and not (drain or self.foreign):
+            self._settle()  # carried replies already in: take them, not flush
+        # What this transaction's motors still owe is not waited for: they are behind, pinged
+        # below (one round trip; waiting out a carried time cost SCS 3 ms per lost reply).
+        for id_ in self.ids:
+            left = self.strays.pop(id_, 0)
+            if left > 0:
+                self._fall_behind(id_, left)
         if drain or self.foreign:
             quiet = bus.options.resync_s * self._patience
             bus.stats.stale_bytes += bus.line.drain(quiet, 4 * quiet)
@@ -232,12 +226,12 @@ class Exchange:
             f"(port '{bus.port}')"
         )
 
-    def _settle(self, until: float) -> None:
-        """Motors of this transaction owe replies to an earlier one until ``until``: take what
-        comes until then (carried replies are dropped); anything else makes the line suspect."""
-        bus = self.bus
+    def _settle(self) -> None:
+        """Carried replies already received: take them (dropped, or kept as a first try's
+        answer); anything else makes the line suspect."""
+        bus, now = self.bus, time.monotonic()
         while True:
-            frame = bus.line.next_frame(bus._take_status, until)
+            frame = bus.line.next_frame(bus._take_status, now)
             if frame is None:
                 break
             if frame == CORRUPT or not self._absorb(*frame):
@@ -288,7 +282,6 @@ class Exchange:
                 return
             if self.first_try and not self.foreign:  # given up: carry what it owes instead
                 self._carry = True
-                self._carry_s += bus.options.resync_s * self._patience + bus.line.reply_lag_s
                 bus._awaiting[self.ids[0]] = self.n_params
                 return
             if not self._collect(queue, None, in_step):
@@ -412,9 +405,8 @@ class Exchange:
         """Whether a frame from ``rid`` is a reply that an earlier transaction carried (it is
         dropped then: its data belongs to that transaction's request; kept for a first try that
         gave up, see the module docstring)."""
-        bus, entry = self.bus, self.strays.get(rid)
-        # Past its time it is still that reply, known by its ID and count (see __init__).
-        if not entry or entry[0] <= 0:
+        bus, owed = self.bus, self.strays.get(rid, 0)
+        if owed <= 0:
             # Before this transaction's request (the only time a motor it asks gets here) a
             # reply of a motor that is behind is one it owed: counted off, it may need no ping.
             behind = bus._behind.get(rid, 0)
@@ -426,9 +418,9 @@ class Exchange:
                 del bus._behind[rid]
             bus.stats.stale_bytes += bus._status_overhead + len(params)
             return True
-        entry[0] -= 1
+        self.strays[rid] = owed - 1
         awaited = bus._awaiting.pop(rid, None)
-        if awaited is not None and len(params) == awaited and entry[0] == 0:
+        if awaited is not None and len(params) == awaited and owed == 1:
             bus._late_answers[rid] = (error, params)
         else:
             bus.stats.stale_bytes += bus._status_overhead + len(params)
