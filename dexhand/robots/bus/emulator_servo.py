@@ -39,33 +39,39 @@ class RegisterLayout:
                 raise ValueError(f"model {model!r} does not speak {protocol}")
         self.size = 256
         self.ticks_per_deg = ticks_per_degree(model, self.resolution)
+        # name -> (address, size, encoding, sign bit): what get/set need, looked up once
+        # (the emulator answers every request in Python: this keeps a register access cheap).
+        self.codec = {
+            name: (addr, n, *self._encoding(name)) for name, (addr, n) in self.table.items()
+        }
+        self.byteorder = "big" if self.big_endian else "little"
+
+    def _encoding(self, name: str) -> tuple[str, int]:
+        kind = self.signed.get(name)
+        return (kind[0], kind[1]) if kind else ("unsigned", 0)
 
     def has(self, name: str) -> bool:
         return name in self.table
 
     def encode(self, name: str, value: int) -> bytes:
-        _, n = self.table[name]
-        kind = self.signed.get(name)
+        _, n, kind, bit = self.codec[name]
         value = int(value)
-        if kind and kind[0] == "signmag":
-            bit = kind[1]
+        if kind == "signmag":
             mag = min(abs(value), (1 << bit) - 1)
             value = mag | ((1 << bit) if value < 0 else 0)
-        elif kind:
+        elif kind == "twos":
             value &= (1 << (8 * n)) - 1
         else:
             value = max(0, min(value, (1 << (8 * n)) - 1))
-        return value.to_bytes(n, "big" if self.big_endian else "little")
+        return value.to_bytes(n, self.byteorder)
 
     def decode(self, name: str, raw: bytes) -> int:
-        value = int.from_bytes(raw, "big" if self.big_endian else "little")
-        kind = self.signed.get(name)
-        n = len(raw)
-        if kind and kind[0] == "signmag":
-            bit = kind[1]
+        _, n, kind, bit = self.codec[name]
+        value = int.from_bytes(raw, self.byteorder)
+        if kind == "signmag":
             mag = value & ((1 << bit) - 1)
             return -mag if (value >> bit) & 1 else mag
-        if kind and value & (1 << (8 * n - 1)):
+        if kind == "twos" and value & (1 << (8 * n - 1)):
             return value - (1 << (8 * n))
         return value
 
@@ -100,14 +106,13 @@ class EmulatedServo:
 
     # -- registers ---------------------------------------------------------------------------
     def get(self, name: str) -> int:
-        addr, n = self.lay.table[name]
-        return self.lay.decode(name, bytes(self.mem[addr : addr + n]))
+        addr, n = self.lay.codec[name][:2]
+        return self.lay.decode(name, self.mem[addr : addr + n])
 
     def set(self, name: str, value: int) -> None:
-        if not self.lay.has(name):
-            return
-        addr, n = self.lay.table[name]
-        self.mem[addr : addr + n] = self.lay.encode(name, value)
+        codec = self.lay.codec.get(name)
+        if codec is not None:
+            self.mem[codec[0] : codec[0] + codec[1]] = self.lay.encode(name, value)
 
     def _factory_defaults(self) -> None:
         dyn = self.lay.protocol == "dynamixel"
@@ -184,22 +189,30 @@ class EmulatedServo:
     # -- motion model ------------------------------------------------------------------------
     def update(self, now: float | None = None) -> None:
         """Integrate the first-order model up to ``now`` and refresh the Present_* registers."""
+        self.refresh(self._integrate(now))
+
+    def _integrate(self, now: float | None = None) -> float:
+        """Move ``actual`` up to ``now``; returns the goal (actual ticks) it moved toward."""
         now = time.monotonic() if now is None else now
         dt = max(0.0, now - self.t_last)
         self.t_last = now
+        goal = self.goal_actual()
         if dt > 0 and self.get("Torque_Enable"):
-            target = min(max(self.goal_actual(), self.stops[0]), self.stops[1])
+            target = min(max(goal, self.stops[0]), self.stops[1])
             before = self.actual
             self.actual += (target - self.actual) * (1.0 - math.exp(-dt / self.tau_s))
             self.velocity = (self.actual - before) / dt
         elif dt > 0:
             self.velocity = 0.0
-        self.refresh()
+        return goal
 
-    def refresh(self) -> None:
+    def refresh(self, goal: float | None = None) -> None:
+        """Write the Present_* registers from the motion state (``goal``: goal_actual())."""
         res = self.lay.resolution
         torque = bool(self.get("Torque_Enable"))
-        error = (self.goal_actual() - self.actual) if torque else 0.0
+        if goal is None:
+            goal = self.goal_actual()
+        error = (goal - self.actual) if torque else 0.0
         load = max(-1000, min(1000, int(round(error * 4.0))))  # 0.1 % of max torque
         self.set("Present_Position", self.present_from_actual(self.actual))
         if self.lay.protocol == "dynamixel":
@@ -213,10 +226,14 @@ class EmulatedServo:
         self.set("Present_Temperature", 32 + abs(load) // 100)
 
     def write_bytes(self, addr: int, data: bytes) -> int:
-        """Apply a register write; returns a Dynamixel error number (0 = accepted)."""
+        """Apply a register write; returns a Dynamixel error number (0 = accepted).
+
+        The motion is integrated up to the write (under the old goal); the Present_* registers
+        are written when they are next read (every read refreshes them first), so a sync write
+        of 16 goals costs 16 integrations, not 32 refreshes."""
         if self.lay.protocol == "dynamixel" and addr < 64 and self.get("Torque_Enable"):
             return DXL_ERR_ACCESS  # the EEPROM area (0..63) is locked while torque is on
-        self.update()
+        self._integrate()
         torque_addr = self.lay.table["Torque_Enable"][0]
         was_on = self.get("Torque_Enable")
         self.mem[addr : addr + len(data)] = data
@@ -225,7 +242,6 @@ class EmulatedServo:
             goal_addr = self.lay.table["Goal_Position"][0]
             if not addr <= goal_addr < addr + len(data):
                 self.set("Goal_Position", self.present_from_actual(self.actual))
-        self.refresh()
         return 0
 
     def read_bytes(self, addr: int, length: int) -> bytes:
