@@ -25,7 +25,10 @@ policy.optimizer_lr: 1.0e-4
 policy.optimizer_lr_backbone: 1.0e-4
 steps: 5000
 batch_size: 8
-num_workers: 2
+# The loader runs in the training process (num_workers: 0): on a CPU a worker process competes
+# with the update's threads; measured on 2 cores: dexbc 0.13 vs 0.85 s per step with one
+# worker, ACT 0.43 vs 0.56 (same losses). On a GPU pass --num_workers=4.
+num_workers: 0
 log_freq: 200
 save_freq: 5000
 env_eval_freq: 0

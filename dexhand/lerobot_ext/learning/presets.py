@@ -24,8 +24,12 @@ class PolicyRun:
     tasks: tuple[str, ...] | None = None  # None: every task of the run
 
 
-# dexbc sees the camera at half resolution on a CPU (image_downsample=2: about 3x faster).
-_DEXBC_CPU = ("--policy.image_downsample=2", "--policy.image_shift_pad=2", "--num_workers=1")
+# dexbc sees the camera at half resolution on a CPU (image_downsample=2: about 3x faster); the
+# loader stays in the training process (the train presets' num_workers: 0; a worker process
+# made a step 6x slower on 2 cores).
+_DEXBC_CPU = ("--policy.image_downsample=2", "--policy.image_shift_pad=2", "--num_workers=0")
+# On a GPU the loader needs its own processes.
+_GPU_LOADER = ("--num_workers=4",)
 
 
 @dataclass(frozen=True)
@@ -91,9 +95,9 @@ PRESETS: dict[str, LearningPreset] = {
         demos=100,
         eval_episodes=100,
         policies=(
-            PolicyRun("dexbc", "dexbc", steps=10_000, batch_size=64),
-            PolicyRun("act", "act", steps=20_000, batch_size=32),
-            PolicyRun("diffusion", "diffusion", steps=20_000, batch_size=32),
+            PolicyRun("dexbc", "dexbc", steps=10_000, batch_size=64, options=_GPU_LOADER),
+            PolicyRun("act", "act", steps=20_000, batch_size=32, options=_GPU_LOADER),
+            PolicyRun("diffusion", "diffusion", steps=20_000, batch_size=32, options=_GPU_LOADER),
         ),
         gesture_demos=100,
         curve_demos=(10, 25, 50, 100),
