@@ -79,7 +79,7 @@ def test_clamping_step_limit_and_non_finite(emulator_factory, robot_factory):  #
     robot.connect()
     names = robot.hand.joint_names
     lower, upper = np.degrees(robot.hand.lower), np.degrees(robot.hand.upper)
-    start = np.array(list(robot._goal_deg.values()))
+    start = robot._goal_deg.copy()
     sent = robot.send_action({f"{n}.pos": 1000.0 for n in names})
     step = np.array(list(sent.values())) - start
     assert np.all(step <= 5.0 + 1e-9) and np.all(step >= 5.0 - tick_deg(emu))

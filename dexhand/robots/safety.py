@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -71,6 +72,11 @@ def check_finite(values: Sequence[float] | np.ndarray, names: Sequence[str]) -> 
         raise NonFiniteActionError(bad)
 
 
+@lru_cache(maxsize=8)
+def _action_keys(names: tuple[str, ...]) -> list[str]:
+    return [f"{n}.pos" for n in names]
+
+
 def action_targets(
     action: Mapping[str, Any], names: Sequence[str], previous: np.ndarray, who: str = ""
 ) -> np.ndarray:
@@ -78,8 +84,15 @@ def action_targets(
 
     Joints missing from ``action`` take their value from ``previous`` (the previous goals).
     """
+    keys = _action_keys(tuple(names))
+    if len(action) == len(keys):  # the usual command, every joint once: one array, checked
+        try:
+            target = np.array([action[k] for k in keys], dtype=float)
+        except (KeyError, TypeError, ValueError):
+            target = None  # the checks below name the problem
+        if target is not None and target.shape == (len(keys),) and np.isfinite(target).all():
+            return target
     prefix = f"{who}: " if who else ""
-    keys = [f"{n}.pos" for n in names]
     unknown = sorted(set(action) - set(keys))
     if unknown:
         raise ValueError(
@@ -114,12 +127,10 @@ def step_window(
         return lower.copy(), upper.copy()
     reference = np.asarray(reference, dtype=float)
     step_lo, step_hi = reference - max_step, reference + max_step
-    lo = np.maximum(step_lo, lower)
-    hi = np.minimum(step_hi, upper)
-    lo = np.where(step_hi < lower, step_hi, lo)  # far below the limits: one step up
-    hi = np.where(step_lo > upper, step_lo, hi)  # far above: one step down
-    lo = np.where(step_lo > upper, step_lo, lo)
-    hi = np.where(step_hi < lower, step_hi, hi)
+    # Each limit clamped into the step: the intersection where there is one, else both ends
+    # at the step's end nearest the limits.
+    lo = np.minimum(np.maximum(lower, step_lo), step_hi)
+    hi = np.minimum(np.maximum(upper, step_lo), step_hi)
     return lo, hi
 
 

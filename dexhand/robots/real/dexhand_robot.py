@@ -139,7 +139,7 @@ class DexHand(Robot):
         self.resolution = self.bus.model_resolution_table[self.model]
         self.ticks_per_deg = ticks_per_degree(self.model, self.resolution)
         self.joints: list[JointMap] = []
-        self._goal_deg: dict[str, float] = {}
+        self._goal_deg = np.zeros(0)  # the goals last written, degrees, in self.joints order
         self._current_limit_raw: dict[int, int] = {}
         # Interactive hooks; tests and scripts replace them to calibrate without a person.
         self.prompt = input
@@ -206,6 +206,9 @@ class DexHand(Robot):
         self._lower_deg = np.array([j.lower_deg for j in self.joints])
         self._upper_deg = np.array([j.upper_deg for j in self.joints])
         self._tick_maps = TickMaps(self.joints)
+        self._joint_ids = [j.id for j in self.joints]
+        self._joint_names = [j.name for j in self.joints]
+        self._action_keys = [f"{n}.pos" for n in self._joint_names]
 
     @property
     def is_calibrated(self) -> bool:
@@ -299,7 +302,7 @@ class DexHand(Robot):
         )
         present = self._read_registers(["Present_Position"])["Present_Position"]
         self._write_goal_ticks(present)
-        self._goal_deg = {j.name: j.to_deg(present[j.id]) for j in self.joints}
+        self._goal_deg = np.array([j.to_deg(present[j.id]) for j in self.joints])
         bus.enable_torque()
 
     def setup_motors(self) -> None:
@@ -358,7 +361,7 @@ class DexHand(Robot):
     def send_action(self, action: dict[str, Any]) -> dict[str, float]:
         """Clamp, step-limit, quantise and write; returns the goals exactly as written."""
         self._require_calibration()
-        previous = np.array([self._goal_deg[j.name] for j in self.joints])
+        previous = self._goal_deg
         wanted = self._parse_action(action, previous)
         if self.config.step_reference == "present_position":
             present = self._read_registers(["Present_Position"])["Present_Position"]
@@ -371,13 +374,13 @@ class DexHand(Robot):
         goals = np.clip(wanted, los, his)
         ticks = self._tick_maps.to_ticks(goals, los, his, reference)  # inside [lo, hi]
         degs = self._tick_maps.to_deg(ticks)
-        self._write_goal_ticks({j.id: int(t) for j, t in zip(self.joints, ticks, strict=True)})
-        self._goal_deg = {j.name: float(d) for j, d in zip(self.joints, degs, strict=True)}
-        return {f"{n}.pos": v for n, v in self._goal_deg.items()}
+        self._write_goal_ticks(dict(zip(self._joint_ids, ticks.astype(int).tolist(), strict=True)))
+        self._goal_deg = degs
+        return dict(zip(self._action_keys, degs.tolist(), strict=True))
 
     def _parse_action(self, action: dict[str, Any], previous: np.ndarray) -> np.ndarray:
         """Targets in ``self.joints`` order; missing joints keep ``previous`` (their goals)."""
-        return action_targets(action, [j.name for j in self.joints], previous, who=str(self))
+        return action_targets(action, self._joint_names, previous, who=str(self))
 
     def _write_goal_ticks(self, ticks: dict[int, int]) -> None:
         self.bus.write_goal_ticks(ticks)
