@@ -38,9 +38,11 @@ def test_blind_trajectory_holds_short_episodes_at_their_last_action():
 def test_presets_refuse_inconsistent_budgets():
     cpu = get_preset("cpu")
     assert cpu.demos >= 50 and cpu.eval_episodes >= 50  # the minimum
-    assert set(cpu.curve_demos) == {10, 25, 50}
+    assert len(cpu.curve_demos) >= 3 and max(cpu.curve_demos) == cpu.demos
     with pytest.raises(ValueError, match="curve points"):
-        cpu.with_overrides(curve_demos=(10, 60))
+        cpu.with_overrides(curve_demos=(10, cpu.demos + 10))
+    with pytest.raises(ValueError, match="must be a curve point"):  # the comparison's expert side
+        cpu.with_overrides(gesture_demos=cpu.curve_demos[0] + 1)
     with pytest.raises(ValueError, match="overlap"):
         cpu.with_overrides(eval_seed=10)
     with pytest.raises(ValueError, match="presets are"):

@@ -168,17 +168,18 @@ def run_benchmark(preset: LearningPreset, out: Path, say: Say = print) -> dict[s
             rows[task][curve_run.name] = run.policy(curve_run, task, teleop)
         if task != preset.curve_task:
             continue
-        points = []
+        curve = {}
         for n in preset.curve_demos:
             row = rows[task][curve_run.name] if n == preset.demos else None
-            row = row or run.policy(curve_run, task, teleop, demos=n)
-            points.append({"demos": n, "success_rate": row["success_rate"]})
+            curve[n] = row or run.policy(curve_run, task, teleop, demos=n)
+        points = [{"demos": n, "success_rate": r["success_rate"]} for n, r in curve.items()]
         if preset.gesture_demos and teleop != "gesture":
             records[f"{task}/gesture"] = run.record(task, "gesture", preset.gesture_demos)
-            comparison = {
+            comparison = {  # as many demonstrations from each teleoperator, the same training
                 "task": task,
                 "policy": curve_run.name,
-                "expert": rows[task][curve_run.name],
+                "demos": preset.gesture_demos,
+                "expert": curve[preset.gesture_demos],
                 "gesture": run.policy(curve_run, task, teleop="gesture"),
             }
     for policy_run in preset.policies:

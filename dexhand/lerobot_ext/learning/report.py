@@ -50,7 +50,8 @@ def markdown(result: dict[str, Any]) -> str:
     if comparison:
         lines += [
             "",
-            f"{comparison['policy']} on {comparison['task']}, trained on demonstrations from:",
+            f"{comparison['policy']} on {comparison['task']}, trained on "
+            f"{comparison.get('demos', '')} demonstrations from:",
             "",
             "| teleoperator | success |",
             "|---|---|",
