@@ -165,3 +165,40 @@ def test_dexhand_eval_renders_the_camera_for_a_policy_that_sees(tmp_path):
     two = {**camera, "observation.images.front": image, "x": {}}
     with pytest.raises(OptionError, match="takes 2 cameras"):
         args_for(two)
+
+
+def test_the_teleop_comparison_trains_on_as_many_demos_of_each_teleoperator(tmp_path, monkeypatch):
+    """The stages faked (each policy's success rate encodes the demonstrations it trained on):
+    the gesture policy is compared with the curve's point of as many expert demonstrations,
+    not with the main policy trained on all of them."""
+    from dexhand.lerobot_ext.learning import benchmark
+
+    preset = get_preset("smoke").with_overrides(demos=4, curve_demos=(2, 4), gesture_demos=2)
+
+    def record(root, task, teleop, episodes, *args):
+        return {"episodes": episodes, "record_s": 0.0}
+
+    def train(root, preset_name, steps, batch_size, output, options, demos=None):
+        n = demos if demos is not None else (2 if root.name.endswith("gesture") else 4)
+        return (root.name, n), 1.0
+
+    def evaluate(policy, task, episodes, seed, output, device):
+        name, n = policy
+        return {"success_rate": n / 10 + (0.05 if name.endswith("gesture") else 0.0), "episodes": 1}
+
+    monkeypatch.setattr(stages, "record_demos", record)
+    monkeypatch.setattr(stages, "demonstration_success", lambda *a: 1.0)
+    monkeypatch.setattr(stages, "train_policy", train)
+    monkeypatch.setattr(stages, "evaluate_policy", evaluate)
+    monkeypatch.setattr(
+        stages,
+        "reference_rates",
+        lambda *a: {k: {"success_rate": 0.0, "episodes": 1} for k in ("expert", "blind")},
+    )
+    result = benchmark.run_benchmark(preset, tmp_path, say=lambda *_: None)
+    comparison = result["teleop_comparison"]
+    assert comparison["demos"] == 2
+    assert comparison["expert"]["success_rate"] == pytest.approx(0.2)  # the 2-demo curve point
+    assert comparison["gesture"]["success_rate"] == pytest.approx(0.25)
+    assert result["tasks"]["grasp_hold"]["dexbc"]["success_rate"] == pytest.approx(0.4)
+    assert [p["demos"] for p in result["demos_curve"]["points"]] == [2, 4]
