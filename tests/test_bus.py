@@ -483,3 +483,53 @@ def test_one_late_reply_does_not_stop_the_polling_for_the_next_ones():
     for _ in range(40):
         line._note_wait(time.monotonic() - 0.002)
     assert line._usual_wait > SPIN_MAX_S
+
+
+@pytest.mark.parametrize("fault", ["late", "corrupt", "error_bits"])
+def test_scs_reads_in_step_skip_the_exchange_and_hand_it_the_irregular_ones(
+    emulator_factory,  # noqa: F811
+    monkeypatch,
+    fault,
+):
+    """An SCS observation (16 one-motor reads) on a line in step takes each verified reply at
+    once; a read that meets anything else (here motor 9's reply late, corrupted or with a
+    status flag) is handed to the exchange with its bytes, which decides as it always did."""
+    from dexhand.robots.bus import checked_bus as module
+
+    exchanges: list[list[int]] = []
+
+    class CountedExchange(module.Exchange):
+        def __init__(self, bus, what, motor_ids, *args, **kwargs):
+            exchanges.append(list(motor_ids))
+            super().__init__(bus, what, motor_ids, *args, **kwargs)
+
+    monkeypatch.setattr(module, "Exchange", CountedExchange)
+    emu = emulator_factory("feetech-scs")
+    bus = checked_bus(emu, timeout_margin_ms=20.0, on_servo_error="warn")
+    emu.set_joint_angles_deg(np.full(16, 20.0))
+    exchanges.clear()
+    positions = bus.read_registers(["Present_Position"])["Present_Position"]
+    assert positions == {i: emu.present_ticks(i) for i in bus.ids}
+    assert exchanges == []
+    delay = 30.0 if fault == "late" else 80.0  # late: past the 20 ms margin, before the re-ask
+    emu.faults = [FaultSpec(fault, rate=1.0, delay_ms=delay, motor=9, bits=("overheat",))]
+    if fault == "corrupt":  # every attempt corrupted: a named error, no value
+        with pytest.raises(BadReplyError, match=r"motor 9 \("):
+            bus.read_registers(["Present_Position"])
+    else:
+        positions = bus.read_registers(["Present_Position"])["Present_Position"]
+        assert positions == {i: emu.present_ticks(i) for i in bus.ids}
+    if fault == "error_bits":  # a verified reply with a flag: taken, and the flag is named
+        assert bus.stats.servo_errors[9] == ["overheat"]
+    else:
+        assert bus.stats.per_motor[9].timeouts + bus.stats.per_motor[9].bad_replies >= 1
+    # motor 9 through the exchange; after a late one, also the next read, which takes it
+    assert exchanges[0] == [9]
+    assert set(map(tuple, exchanges)) <= ({(9,), (10,)} if fault == "late" else {(9,)})
+    emu.faults = []
+    exchanges.clear()
+    assert bus.read_registers(["Present_Position"])["Present_Position"] == {
+        i: emu.present_ticks(i) for i in bus.ids
+    }
+    # in step again; after a read that failed, its first read drains the line first
+    assert exchanges == ([[1]] if fault == "corrupt" else [])

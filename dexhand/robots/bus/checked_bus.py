@@ -32,6 +32,7 @@ lerobot's template methods :mod:`dexhand.robots.bus.lerobot_hooks`, the two prot
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -130,6 +131,7 @@ class CheckedBusMixin:
         self._behind: dict[int, int] = {}  # motor -> replies given up on that it may still send
         self.line = SerialLine(self.port_handler, self.port)
         self._tx_bytes = 0
+        self._quick_sent: float | None = None  # see _quick_first_try
 
         def write_port(packet: list[int]) -> int:  # the wire time of a request needs its size
             self._tx_bytes = len(packet)
@@ -244,15 +246,25 @@ class CheckedBusMixin:
         check_status: bool = True,
         first_try: bool = False,
         second_try: bool = False,
+        sent: float | None = None,
     ) -> dict[int, Reply]:
         """Replies of ``motor_ids`` (``send(ids)`` transmits the request for those motors);
         ``first_try``: one attempt, no late window (a failure is not counted: it is retried);
-        ``second_try``: its retry, which takes the first try's late reply as an answer too."""
+        ``second_try``: its retry, which takes the first try's late reply as an answer too;
+        ``sent``: the first request went out then already (:meth:`_quick_first_try`)."""
         self.stats.transactions += 1
         try:
             with self.line.guard(what):
                 exchange = Exchange(
-                    self, what, motor_ids, n_params, send, check_status, first_try, second_try
+                    self,
+                    what,
+                    motor_ids,
+                    n_params,
+                    send,
+                    check_status,
+                    first_try,
+                    second_try,
+                    sent,
                 )
                 return exchange.run()
         except (BusError, ServoStatusError):
@@ -281,11 +293,12 @@ class CheckedBusMixin:
         n_back: int,
         first_try: bool = False,
         second_try: bool = False,
+        sent: float | None = None,
     ) -> Reply:
         def send(_ids: list[int]) -> None:
             self._send(self._tx_instruction(motor_id, inst, params))
 
-        replies = self._exchange(what, [motor_id], n_back, send, True, first_try, second_try)
+        replies = self._exchange(what, [motor_id], n_back, send, True, first_try, second_try, sent)
         return replies[motor_id]
 
     def read_block(
@@ -300,11 +313,69 @@ class CheckedBusMixin:
         """Read ``length`` bytes at ``addr`` from one motor, checked (``first_try`` /
         ``second_try``: the two passes of :meth:`_read_each`, see
         :mod:`dexhand.robots.bus.exchange`)."""
-        what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
         params = self._addr_params(addr, length)
-        error, data = self._single(what, motor_id, READ, params, length, first_try, second_try)
+        if first_try and not (self._suspect or self._strays or self._behind or self.line.buf):
+            data = self._quick_first_try(motor_id, params, length)
+            if data is not None:
+                return data
+            sent: float | None = self._quick_sent
+        else:
+            sent = None
+        what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
+        error, data = self._single(
+            what, motor_id, READ, params, length, first_try, second_try, sent
+        )
         self._handle_status(motor_id, error, what)
         return data
+
+    def _quick_first_try(self, motor_id: int, params: list[int], length: int) -> bytes | None:
+        """A first try on a line in step (nothing owed, nothing suspect), without an
+        :class:`Exchange`: send, wait for one reply's bytes, take them if they are exactly one
+        verified reply of this motor with no status error and nothing after them. Anything else
+        returns None with the bytes left in the buffer and the send time in ``_quick_sent``,
+        for the exchange to take over as if it had sent the request itself (its checks,
+        carrying and retries unchanged).
+
+        Why: the exchange's bookkeeping cost SCS (16 one-motor reads per observation) about
+        15 us per read beyond lerobot's own read, measured with replies pre-written.
+        """
+        line = self.line
+        with line.guard(f"read from motor {motor_id}"):
+            self._assert_byte_order()
+            line.flush()
+            self.port_handler.is_using = False
+            try:
+                self._send(self._tx_instruction(motor_id, READ, params))
+            except AttemptFailed:
+                self._quick_sent = None  # the exchange sends it again, and fails as it should
+                return None
+            finally:
+                self.port_handler.is_using = False
+            sent = time.monotonic()
+            self._quick_sent = sent
+            n_back = self._status_overhead + length
+            wire_s = line.wire_ms(self._tx_bytes + n_back) / 1000.0
+            deadline = sent + wire_s + self.options.timeout_margin_ms / 1000.0
+            buf = line.buf
+            while len(buf) < n_back and line.wait(deadline):
+                pass
+            if len(buf) != n_back or line._read_available():
+                return None  # nothing by the deadline, part of a reply, or more than one
+            raw = bytes(buf)
+            frame = self._take_status(buf)
+            if not (
+                isinstance(frame, tuple)
+                and frame[0] == motor_id
+                and not frame[1]
+                and len(frame[2]) == length
+            ):
+                buf[:] = raw
+                return None
+            line.note_reply_lag(time.monotonic() - sent - wire_s)
+        self.stats.transactions += 1
+        if self.stats.servo_errors:
+            self.stats.servo_errors.pop(motor_id, None)
+        return frame[2]
 
     def sync_read_block(
         self, motor_ids: list[int], addr: int, length: int, what: str = ""

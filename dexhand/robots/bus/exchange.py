@@ -44,6 +44,11 @@ reply came late while another motor was asked, that transaction keeps it
 (``bus._late_answers``: only for a motor whose first try gave up, ``bus._awaiting``, and of the
 read's size) and the second try is not needed.
 
+On a line in step (nothing carried, owed or suspect) a first try does without an exchange:
+``CheckedBusMixin._quick_first_try`` takes exactly one verified, error-free reply of its motor
+and nothing else; anything else it leaves in the buffer and hands over (``sent``) to an exchange
+that goes on as if it had sent the request itself.
+
 A reply that is owed and stops being waited for (lost, or later than every window: the guard
 gave up on it, or a carried reply had not come when its motor was asked again) puts its motor
 *behind* (``bus._behind``). A servo answers in order, so the next transaction that asks that
@@ -87,6 +92,7 @@ class Exchange:
         check_status: bool = True,
         first_try: bool = False,
         second_try: bool = False,
+        sent: float | None = None,
     ):
         self.bus = bus
         self.first_try = first_try and len(motor_ids) == 1
@@ -110,6 +116,9 @@ class Exchange:
         self._charged: set[int] = set()
         self._patience = 1  # the late window, in resync_ms
         self._first_due: float | None = None  # when the first reply of the round is due
+        # The first round's request went out at ``sent`` already (a quick first try that met
+        # something irregular hands over here: ``CheckedBusMixin._quick_first_try``).
+        self._sent = sent
 
     # -- the rounds ------------------------------------------------------------------------------
     def run(self) -> dict[int, Reply]:
@@ -147,7 +156,8 @@ class Exchange:
     def _run(self) -> dict[int, Reply]:
         bus, retries = self.bus, 0 if self.first_try else self.bus.options.retries
         max_rounds = 4 * (1 + retries)
-        self._start(drain=False)
+        if self._sent is None:
+            self._start(drain=False)  # else the quick try started in step, its reply in buf
         for n_round in range(max_rounds):
             pending = [i for i in self.ids if i not in self.got]
             if not pending:
@@ -257,19 +267,13 @@ class Exchange:
         bus = self.bus
         # In step: nothing asked earlier can still come, so replies come in the order asked.
         in_step = not self.foreign and not any(self.owed.values())
-        bus.stats.stale_bytes += len(bus.line.buf)  # at most a broken frame of the last round
-        bus.line.buf.clear()
-        try:
-            self.send(pending)
-        except AttemptFailed as err:  # the request could not be sent
-            raise OutOfStep(err.reason) from err
-        finally:
-            bus.port_handler.is_using = False
+        sent, self._sent = self._sent, None
+        if sent is None:
+            sent = self._send_round(pending)
         for id_ in pending:
             self.owed[id_] += 1
         n_back = len(pending) * (bus._status_overhead + self.n_params)
         wire = bus.line.wire_ms(bus._tx_bytes + n_back)
-        sent = time.monotonic()
         deadline = sent + (wire + bus.options.timeout_margin_ms) / 1000.0
         # when the first reply is due: what it comes later than that, a late reply comes later
         self._first_due = sent + bus.line.wire_ms(bus._tx_bytes + n_back // len(pending)) / 1e3
@@ -294,6 +298,20 @@ class Exchange:
             self._carry = True  # its owed replies go to the next transactions (module doc)
         elif not in_step or bus.line.has_input():
             self._guard(time.monotonic() + guard)
+
+    def _send_round(self, pending: list[int]) -> float:
+        """Send the round's request (what is left in the buffer is at most a broken frame of
+        the last round: dropped); the time it went out."""
+        bus = self.bus
+        bus.stats.stale_bytes += len(bus.line.buf)
+        bus.line.buf.clear()
+        try:
+            self.send(pending)
+        except AttemptFailed as err:  # the request could not be sent
+            raise OutOfStep(err.reason) from err
+        finally:
+            bus.port_handler.is_using = False
+        return time.monotonic()
 
     def _ask_again_at_once(self) -> bool:
         """Whether a one-motor round that failed at its deadline re-asks without a late window:
