@@ -314,7 +314,7 @@ class CheckedBusMixin:
         ``second_try``: the two passes of :meth:`_read_each`, see
         :mod:`dexhand.robots.bus.exchange`)."""
         params = self._addr_params(addr, length)
-        if first_try and not (self._suspect or self._strays or self._behind or self.line.buf):
+        if first_try and self._in_step_for(motor_id):
             data = self._quick_first_try(motor_id, params, length)
             if data is not None:
                 return data
@@ -328,10 +328,18 @@ class CheckedBusMixin:
         self._handle_status(motor_id, error, what)
         return data
 
+    def _in_step_for(self, motor_id: int) -> bool:
+        """Whether a read of ``motor_id`` can be quick: the line is not suspect and the motor
+        owes nothing (other motors may: their replies are told apart by ID)."""
+        return not (
+            self._suspect or self.line.buf or motor_id in self._strays or motor_id in self._behind
+        )
+
     def _quick_first_try(self, motor_id: int, params: list[int], length: int) -> bytes | None:
-        """A first try on a line in step (nothing owed, nothing suspect), without an
+        """A first try on a line in step for its motor (:meth:`_in_step_for`), without an
         :class:`Exchange`: send, wait for one reply's bytes, take them if they are exactly one
-        verified reply of this motor with no status error and nothing after them. Anything else
+        verified reply of this motor with no status error and nothing after them (a carried
+        reply of another motor among them makes them something else). Anything else
         returns None with the bytes left in the buffer and the send time in ``_quick_sent``,
         for the exchange to take over as if it had sent the request itself (its checks,
         carrying and retries unchanged).
@@ -342,7 +350,11 @@ class CheckedBusMixin:
         line = self.line
         with line.guard(f"read from motor {motor_id}"):
             self._assert_byte_order()
-            line.flush()
+            if self._strays and line.has_input():
+                self._quick_sent = None  # a carried reply came: the exchange takes it first
+                return None
+            if not self._strays:  # else a carried reply may still come: it is not flushed
+                line.flush()
             self.port_handler.is_using = False
             try:
                 self._send(self._tx_instruction(motor_id, READ, params))
