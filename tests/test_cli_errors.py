@@ -50,6 +50,8 @@ def inputs(tmp_path_factory) -> Path:
 
     make_toy_dataset(d / "toy", episodes_per_task=1, n_frames=5, tasks=("pinch_index",))
     (d / "not_a_video.mp4").write_text("not a video")
+    (d / "no_episodes" / "meta").mkdir(parents=True)  # what a session that saved none left
+    (d / "no_episodes" / "meta" / "info.json").write_text('{"total_episodes": 0}')
     (d / "damaged" / "meta").mkdir(parents=True)
     (d / "damaged" / "meta" / "info.json").write_text("{cut short")
     return d
@@ -107,6 +109,22 @@ CASES = {
     "no training steps passed through to lerobot (was a ZeroDivisionError)": (
         "train --dataset {d}/toy -- --steps=0",
         "--steps must be at least 1, got 0",
+    ),
+    "an empty recording passed through to lerobot (was exit 0 and an empty stub)": (
+        "record --dataset {d}/ds8 --task pinch_index -- --dataset.num_episodes=0",
+        "--episodes must be at least 1 (got 0)",
+    ),
+    "--no-resume on an existing dataset (was lerobot's bare 'File exists')": (
+        "record --dataset {d}/toy --task pinch_index --no-resume",
+        "the dataset {d}/toy exists and --no-resume was given: leave out --no-resume",
+    ),
+    "training on a dataset with no episode (was a traceback: a hub lookup)": (
+        "train --dataset {d}/no_episodes --steps 5",
+        "the dataset at {d}/no_episodes holds no episode",
+    ),
+    "training output under a file (was found at the first checkpoint)": (
+        "train --dataset {d}/toy --steps 5 --output {d}/a_file/run",
+        "--output {d}/a_file/run: cannot create its folder",
     ),
     "an empty batch": ("train --dataset {d}/toy --batch-size 0", "--batch-size must be at least 1"),
     "negative torch threads (was a RuntimeError)": (
@@ -176,6 +194,10 @@ LEROBOT_CASES = {  # opening the dataset probes the video backend
         "record --dataset {d}/damaged --task pinch_index",
         "dexhand record: error: {d}/damaged/meta/info.json: unreadable",
     ),
+    "a webcam that does not open (left an empty dataset stub)": (
+        "record --dataset {d}/ds9 --task pinch_index --source webcam:9",
+        "dexhand record: error: Failed to open OpenCVCamera(9)",
+    ),
     "a report path under a file (was 'File exists' after the replay)": (
         "replay --dataset {d}/toy --report {d}/a_file/r.json",
         "dexhand replay: error: --report {d}/a_file/r.json: {d}/a_file is a file, not a folder",
@@ -220,6 +242,15 @@ def test_lerobot_command_error_is_its_last_line_without_torchcodec_noise(case, i
     assert "Traceback" not in proc.stderr, proc.stderr[-2000:]
     assert proc.stderr.strip().splitlines()[-1].startswith(line)
     assert "torchcodec" not in proc.stderr.lower(), proc.stderr[-3000:]
+
+
+def test_a_session_that_saved_no_episode_leaves_no_dataset(inputs, results):
+    """The failed webcam session created its dataset folder and saved nothing: the stub is gone
+    (the next run starts afresh), and says so; a dataset that existed before is kept."""
+    proc = results["a webcam that does not open (left an empty dataset stub)"]
+    assert not (inputs / "ds9").exists()
+    assert f"removed the empty dataset stub {inputs / 'ds9'}" in proc.stderr
+    assert (inputs / "toy" / "meta" / "info.json").is_file()  # the --no-resume case's
 
 
 def test_debug_shows_the_traceback(inputs):

@@ -31,7 +31,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dexhand.lerobot_ext.commands.pipeline_common import offline_defaults, resolve_dataset
+from dexhand.lerobot_ext.commands.pipeline_common import (
+    episode_count,
+    offline_defaults,
+    resolve_dataset,
+)
 from dexhand.lerobot_ext.tasks import FPS
 from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES as PINCH_TASKS
 from dexhand.robots.analysis.report import write_reports
@@ -116,11 +120,6 @@ def human_keypoints(task: str, seed: int) -> np.ndarray:
     return seq.keypoints.astype(np.float32)
 
 
-def _episode_count(root: Path) -> int:
-    info = root / "meta" / "info.json"
-    return int(json.loads(info.read_text())["total_episodes"]) if info.is_file() else 0
-
-
 # -- stages ----------------------------------------------------------------------------------
 
 
@@ -138,7 +137,7 @@ def record_demos(root: Path, episodes: int, out: Path) -> dict[str, Any]:
         kp = human_keypoints(task, seed)
         kp_file = kp_dir / f"{task}_{i:03d}.npy"
         np.save(kp_file, kp)
-        before = _episode_count(root)
+        before = episode_count(root)
         with logged(out / "logs" / "record.log"):
             record(
                 root,
@@ -153,7 +152,7 @@ def record_demos(root: Path, episodes: int, out: Path) -> dict[str, Any]:
             frames = _episode_frames(root, before)
         side.mkdir(exist_ok=True)
         np.save(side / f"episode_{before:06d}.npy", kp[:frames])
-    return {"episodes": _episode_count(root), "seconds": time.perf_counter() - start}
+    return {"episodes": episode_count(root), "seconds": time.perf_counter() - start}
 
 
 def _episode_frames(root: Path, episode: int) -> int:
@@ -289,10 +288,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if root.exists() and not args.reuse_dataset:
         shutil.rmtree(root)
-    if not (args.reuse_dataset and _episode_count(root) >= len(PINCH_TASKS) * args.episodes):
+    if not (args.reuse_dataset and episode_count(root) >= len(PINCH_TASKS) * args.episodes):
         record_demos(root, args.episodes, out)
     timings["record_s"] = time.perf_counter() - t0
-    say(f"      {_episode_count(root)} episodes in {timings['record_s']:.0f} s")
+    say(f"      {episode_count(root)} episodes in {timings['record_s']:.0f} s")
 
     say(f"[3/7] training dexbc for {args.steps} steps (lerobot-train)")
     t0 = time.perf_counter()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
+import json
 import os
 import sys
 from collections.abc import Callable, Iterator, Mapping
@@ -58,6 +59,12 @@ def resolve_dataset(name_or_path: str | Path, root: Path | None = None) -> tuple
 def dataset_exists(root: Path) -> bool:
     """True when ``root`` holds a finalised LeRobotDataset (its ``meta/info.json``)."""
     return (Path(root) / "meta" / "info.json").is_file()
+
+
+def episode_count(root: Path) -> int:
+    """Episodes a (finalised) dataset holds; 0 when there is none."""
+    info = Path(root) / "meta" / "info.json"
+    return int(json.loads(info.read_text())["total_episodes"]) if info.is_file() else 0
 
 
 def cli_value(value: Any) -> str:

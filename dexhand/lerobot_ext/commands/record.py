@@ -17,6 +17,8 @@ seed, so the new episodes are not a replay of the first session's.
 from __future__ import annotations
 
 import argparse
+import shutil
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +27,7 @@ from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     add_passthrough,
     dataset_exists,
+    episode_count,
     lerobot_args,
     load_preset,
     options_from,
@@ -119,11 +122,30 @@ def record_args(
     options.update({k: v for k, v in optional.items() if v is not None})
     if str(options.get("robot.type")) == "dexhand_sim" and "dataset.fps" in options:
         options.setdefault("robot.control_hz", options["dataset.fps"])  # one tick per frame
+    if options["resume"] is False and dataset_exists(root):
+        raise OptionError(
+            f"the dataset {root} exists and --no-resume was given: leave out --no-resume to "
+            "add episodes to it, or give a new --dataset"
+        )
     args = lerobot_args(options, extra)
     given = dict(a[2:].split("=", 1) for a in args if a.startswith("--") and "=" in a)
+    refuse_empty_passthrough(given)
     require_port(given, preset)
     check_video_source(given.get("teleop.source"))
     return args, root
+
+
+def refuse_empty_passthrough(given: dict[str, str]) -> None:
+    """The same checks on the counts passed through to lerobot after ``--`` (or set by a
+    preset); a value that does not parse is left to draccus, which names it."""
+    episodes, seconds = given.get("dataset.num_episodes"), given.get("dataset.episode_time_s")
+    if episodes is not None and episodes.lstrip("-").isdigit():
+        refuse_empty_recording(int(episodes))
+    try:
+        episode_s = float(seconds) if seconds is not None else None
+    except ValueError:
+        return
+    require_positive("--dataset.episode_time_s", episode_s, ": an episode needs a frame")
 
 
 def require_port(given: dict[str, str], preset: str | Path) -> None:
@@ -140,5 +162,21 @@ def record(dataset: str | Path, task: str, **kwargs: Any) -> Path:
     """Run lerobot-record (see :func:`record_args`); returns the dataset root."""
     args, root = record_args(dataset, task, **kwargs)
     root.parent.mkdir(parents=True, exist_ok=True)
-    run_lerobot("record", args)
+    existed = root.exists()
+    try:
+        run_lerobot("record", args)
+    finally:
+        drop_empty_stub(root, existed)
     return root
+
+
+def drop_empty_stub(root: Path, existed: bool) -> None:
+    """A session that created ``root`` and saved no episode (its camera failed, Ctrl-C in the
+    first episode) leaves only lerobot's metadata stub: removed, so that the next run starts
+    afresh instead of resuming a dataset nothing can load."""
+    if existed or not root.is_dir() or episode_count(root) > 0:
+        return
+    if any(p.suffix in (".parquet", ".mp4") for p in root.rglob("*")):
+        return  # episode files without metadata: for the repair on resume, not for deletion
+    shutil.rmtree(root)
+    print(f"no episode was saved: removed the empty dataset stub {root}", file=sys.stderr)

@@ -7,12 +7,13 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from dexhand.errors import require_at_least
+from dexhand.errors import OptionError, require_at_least
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
     add_passthrough,
     dataset_exists,
+    episode_count,
     lerobot_args,
     load_preset,
     options_from,
@@ -77,6 +78,11 @@ def train_args(
     repo_id, root = resolve_dataset(dataset)
     if not dataset_exists(root):
         raise SystemExit(f"no LeRobot dataset at {root} (record one with `dexhand record`)")
+    if episode_count(root) == 0:  # lerobot would then look for it on the hub
+        raise SystemExit(
+            f"the dataset at {root} holds no episode (a recording that saved none): record "
+            "episodes into it with `dexhand record`"
+        )
     options: dict[str, Any] = dict(load_preset("train", preset))
     policy_type = str(options.get("policy.type", "dexbc"))
     output = Path(output) if output is not None else default_output(root, policy_type)
@@ -110,6 +116,19 @@ def check_counts(args: list[str]) -> None:
             require_at_least(key, number, 1)
 
 
+def check_output_folder(output: Path) -> None:
+    """Fail before training, not at the first checkpoint, when ``output`` cannot be made."""
+    try:
+        output.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OptionError(
+            f"--output {output}: cannot create its folder ({err.strerror}: {err.filename}); "
+            "give a writable path"
+        ) from None
+    if output.exists() and not output.is_dir():
+        raise OptionError(f"--output {output} is a file: give a folder path")
+
+
 def train(
     dataset: str | Path,
     preset: str | Path = "dexbc",
@@ -124,6 +143,7 @@ def train(
     """
     require_at_least("--threads", threads, 1)
     args, output = train_args(dataset, preset, **options)
+    check_output_folder(output)
     if output.exists() and not options.get("resume", False):
         if not overwrite:
             raise SystemExit(f"{output} exists: pass --resume to continue or --overwrite")

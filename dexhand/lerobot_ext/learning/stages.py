@@ -24,19 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from dexhand.lerobot_ext.commands.pipeline_common import dataset_exists
+from dexhand.lerobot_ext.commands.pipeline_common import dataset_exists, episode_count
 from dexhand.lerobot_ext.sim_clock import sim_time
 from dexhand.lerobot_ext.tasks import FPS
 
 # Teleoperator -> its record preset (configs/record/): the scripted expert, or the gesture
 # teleoperator fed by the synthetic operator who looks at the scene.
 TELEOPS = {"expert": "sim_expert", "gesture": "sim_operator"}
-
-
-def episode_count(root: Path) -> int:
-    """Episodes a (finalised) dataset holds; 0 when there is none."""
-    info = Path(root) / "meta" / "info.json"
-    return int(json.loads(info.read_text())["total_episodes"]) if info.is_file() else 0
 
 
 def record_options(
