@@ -48,7 +48,7 @@ REPLY_FAULTS = ("drop", "corrupt", "truncate", "late", "error_bits")
 MATRIX_RATES = {0.05: (100, 0.99), 0.20: (40, 0.95)}
 # 5 %: the robot loop (observe + act) must keep this rate. The suite runs beside other jobs
 # on 2 cores, so this is a floor that holds under load; idle (benchmarks/bench_bus.py, the
-# same faults and margin, positions only) STS and Dynamixel keep 105-600 Hz, SCS 98-350 Hz
+# same faults and margin, positions only) STS and Dynamixel keep 130-700 Hz, SCS 100-380 Hz
 # (no sync read: a lost reply costs its timeout, 5.2 ms here, its re-ask after the other
 # motors; a cut one its timeout only; a late one its delay, 7.2 ms).
 LOADED_MIN_HZ = 20.0
