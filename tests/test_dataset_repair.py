@@ -139,7 +139,11 @@ def test_each_saved_episode_has_its_own_complete_files_before_finalize(tmp_path)
 
 
 def test_install_patches_every_listed_target_once():
+    """A second install changes nothing. (Checked by identity: functools.wraps copies the
+    marker of a patch below onto another patch of the same target, e.g. the teleop-recording
+    wrapper of make_teleoperator_from_config, so markers down the chain do not count layers.)"""
     compat.install_durable_recording()
+    first = {target: compat._lookup(target)[2] for target in compat.DURABLE_PATCHES}
     compat.install_durable_recording()
     for target in compat.DURABLE_PATCHES:
         value = compat._lookup(target)[2]
@@ -150,7 +154,7 @@ def test_install_patches_every_listed_target_once():
         elif not target.endswith(("close_writer", "_close_writer")):  # called, not wrapped
             func = getattr(value, "__func__", value)
             assert getattr(func, "__dexhand_durable__", False), target
-            assert not getattr(func.__wrapped__, "__dexhand_durable__", False), target
+            assert value is first[target], f"{target} wrapped again"
 
 
 def test_a_resumed_synthetic_session_gets_a_new_seed():
