@@ -1,5 +1,9 @@
 """Checked transactions, so that lerobot's Feetech and Dynamixel buses never return stale data.
 
+Reason for the length (about 440 lines): the mixin is the one place where lerobot's transaction
+methods, the robot's register blocks and SCS's quick first try (beside the read it shortens)
+meet the same checks; split, each part would reach into the others' state.
+
 Measured (SPEC §5): when a reply arrives after the packet timeout, its bytes stay in the input
 buffer and lerobot's bus hands them to the *next* request as if they were its answer. The
 checked buses keep lerobot's classes (calibration helpers, setup-motors, tables) and replace
