@@ -44,10 +44,11 @@ reply came late while another motor was asked, that transaction keeps it
 (``bus._late_answers``: only for a motor whose first try gave up, ``bus._awaiting``, and of the
 read's size) and the second try is not needed.
 
-On a line in step (nothing carried, owed or suspect) a first try does without an exchange:
-``CheckedBusMixin._quick_first_try`` takes exactly one verified, error-free reply of its motor
-and nothing else; anything else it leaves in the buffer and hands over (``sent``) to an exchange
-that goes on as if it had sent the request itself.
+On a line in step for its motor (not suspect, the motor owes nothing; replies other motors owe
+are told apart by ID) a first try does without an exchange: ``CheckedBusMixin._quick_first_try``
+takes exactly one verified, error-free reply of its motor and nothing else; anything else it
+leaves in the buffer and hands over (``sent``) to an exchange that goes on as if it had sent the
+request itself.
 
 A reply that is owed and stops being waited for (lost, or later than every window: the guard
 gave up on it, or a carried reply had not come when its motor was asked again) puts its motor
