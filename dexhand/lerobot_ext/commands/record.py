@@ -171,8 +171,8 @@ def record(dataset: str | Path, task: str, **kwargs: Any) -> Path:
 
 
 def drop_empty_stub(root: Path, existed: bool) -> None:
-    """A session that created ``root`` and saved no episode (its camera failed, Ctrl-C in the
-    first episode) leaves only lerobot's metadata stub: removed, so that the next run starts
+    """A session that created ``root`` and saved no episode (its camera failed, a stop before
+    the first save) leaves only lerobot's metadata stub: removed, so that the next run starts
     afresh instead of resuming a dataset nothing can load."""
     if existed or not root.is_dir() or episode_count(root) > 0:
         return

@@ -135,7 +135,6 @@ class CheckedBusMixin:
         self._behind: dict[int, int] = {}  # motor -> replies given up on that it may still send
         self.line = SerialLine(self.port_handler, self.port)
         self._tx_bytes = 0
-        self._quick_sent: float | None = None  # see _quick_first_try
 
         def write_port(packet: list[int]) -> int:  # the wire time of a request needs its size
             self._tx_bytes = len(packet)
@@ -318,13 +317,11 @@ class CheckedBusMixin:
         ``second_try``: the two passes of :meth:`_read_each`, see
         :mod:`dexhand.robots.bus.exchange`)."""
         params = self._addr_params(addr, length)
+        sent: float | None = None
         if first_try and self._in_step_for(motor_id):
-            data = self._quick_first_try(motor_id, params, length)
+            data, sent = self._quick_first_try(motor_id, params, length)
             if data is not None:
                 return data
-            sent: float | None = self._quick_sent
-        else:
-            sent = None
         what = what or f"read @{addr}+{length} from {self._motor_label(motor_id)}"
         error, data = self._single(
             what, motor_id, READ, params, length, first_try, second_try, sent
@@ -339,14 +336,16 @@ class CheckedBusMixin:
             self._suspect or self.line.buf or motor_id in self._strays or motor_id in self._behind
         )
 
-    def _quick_first_try(self, motor_id: int, params: list[int], length: int) -> bytes | None:
+    def _quick_first_try(
+        self, motor_id: int, params: list[int], length: int
+    ) -> tuple[bytes | None, float | None]:
         """A first try on a line in step for its motor (:meth:`_in_step_for`), without an
         :class:`Exchange`: send, wait for one reply's bytes, take them if they are exactly one
         verified reply of this motor with no status error and nothing after them (a carried
-        reply of another motor among them makes them something else). Anything else
-        returns None with the bytes left in the buffer and the send time in ``_quick_sent``,
-        for the exchange to take over as if it had sent the request itself (its checks,
-        carrying and retries unchanged).
+        reply of another motor among them makes them something else): ``(data, sent)``.
+        Anything else returns no data, with the bytes left in the buffer and the send time
+        (None: not sent), for the exchange to take over as if it had sent the request itself
+        (its checks, carrying and retries unchanged).
 
         Why: the exchange's bookkeeping cost SCS (16 one-motor reads per observation) about
         15 us per read beyond lerobot's own read, measured with replies pre-written.
@@ -355,20 +354,17 @@ class CheckedBusMixin:
         with line.guard(f"read from motor {motor_id}"):
             self._assert_byte_order()
             if self._strays and line.has_input():
-                self._quick_sent = None  # a carried reply came: the exchange takes it first
-                return None
+                return None, None  # a carried reply came: the exchange takes it first
             if not self._strays:  # else a carried reply may still come: it is not flushed
                 line.flush()
             self.port_handler.is_using = False
             try:
                 self._send(self._tx_instruction(motor_id, READ, params))
             except AttemptFailed:
-                self._quick_sent = None  # the exchange sends it again, and fails as it should
-                return None
+                return None, None  # the exchange sends it again, and fails as it should
             finally:
                 self.port_handler.is_using = False
             sent = time.monotonic()
-            self._quick_sent = sent
             n_back = self._status_overhead + length
             wire_s = line.wire_ms(self._tx_bytes + n_back) / 1000.0
             deadline = sent + wire_s + self.options.timeout_margin_ms / 1000.0
@@ -376,7 +372,7 @@ class CheckedBusMixin:
             while len(buf) < n_back and line.wait(deadline):
                 pass
             if len(buf) != n_back or line._read_available():
-                return None  # nothing by the deadline, part of a reply, or more than one
+                return None, sent  # nothing by the deadline, part of a reply, or more than one
             raw = bytes(buf)
             frame = self._take_status(buf)
             if not (
@@ -386,12 +382,12 @@ class CheckedBusMixin:
                 and len(frame[2]) == length
             ):
                 buf[:] = raw
-                return None
+                return None, sent
             line.note_reply_lag(time.monotonic() - sent - wire_s)
         self.stats.transactions += 1
         if self.stats.servo_errors:
             self.stats.servo_errors.pop(motor_id, None)
-        return frame[2]
+        return frame[2], sent
 
     def sync_read_block(
         self, motor_ids: list[int], addr: int, length: int, what: str = ""
