@@ -50,6 +50,33 @@ def test_presets_refuse_inconsistent_budgets():
     assert {"cpu", "gpu"} <= set(PRESETS)
 
 
+def test_a_policy_that_follows_its_demos_trains_in_proportion_on_every_stage(tmp_path, monkeypatch):
+    from dexhand.lerobot_ext.learning.benchmark import Run, plan
+
+    cpu = get_preset("cpu")
+    dexbc, act = (next(r for r in cpu.policies if r.name == n) for n in ("dexbc", "act"))
+    assert dexbc.steps_follow_demos and not act.steps_follow_demos
+    trained: list[int] = []
+
+    def train(root, preset, steps, *args):
+        trained.append(steps)
+        return tmp_path / "policy", 1.0
+
+    monkeypatch.setattr(stages, "train_policy", train)
+    monkeypatch.setattr(stages, "evaluate_policy", lambda *a: {"success_rate": 0.5, "episodes": 50})
+    run = Run(cpu, tmp_path, say=lambda _: None)
+    rows = [
+        run.policy(dexbc, "grasp_hold"),  # all 100 demos
+        run.policy(dexbc, "grasp_hold", demos=25),
+        run.policy(dexbc, "grasp_hold", teleop="gesture"),  # the 50 gesture demos
+        run.policy(act, "grasp_hold", demos=25),  # a fixed budget
+    ]
+    full = dexbc.steps
+    assert trained == [full, full * 25 // 100, full * cpu.gesture_demos // 100, act.steps]
+    assert [r["train_steps"] for r in rows] == trained
+    assert f"dexbc on 25 demos ({full // 4} steps)" in " ".join(label for _, label in plan(cpu))
+
+
 def test_record_options_continue_the_scene_seeds_and_refuse_unknown_teleops():
     opts = stages.record_options("grasp_hold", "expert", "front", 5.0, seed=7)
     assert "--robot.scene_seed=7" in opts["extra"] and opts["preset"] == "sim_expert"

@@ -53,12 +53,16 @@ def plan(preset: LearningPreset) -> list[tuple[str, str]]:
         steps.append(("reference", f"{task}: expert and blind baseline"))
     for run in preset.policies:
         for task in preset.policy_tasks(run):
-            steps.append(("policy", f"{task}: {run.name} ({run.steps} steps)"))
+            steps.append(("policy", f"{task}: {run.name} ({preset.train_steps(run)} steps)"))
+    curve_run = next(r for r in preset.policies if r.name == preset.curve_policy)
     for n in preset.curve_demos:
         if n != preset.demos:
-            steps.append(("policy", f"{preset.curve_task}: {preset.curve_policy} on {n} demos"))
+            label = f"{preset.curve_policy} on {n} demos ({preset.train_steps(curve_run, n)} steps)"
+            steps.append(("policy", f"{preset.curve_task}: {label}"))
     if preset.gesture_demos and preset.teleop != "gesture":
-        steps.append(("policy", f"{preset.curve_task}: {preset.curve_policy} on gesture demos"))
+        n = preset.gesture_demos
+        label = f"{preset.curve_policy} on gesture demos ({preset.train_steps(curve_run, n)} steps)"
+        steps.append(("policy", f"{preset.curve_task}: {label}"))
     return steps
 
 
@@ -117,17 +121,20 @@ class Run:
     def policy(
         self, run: PolicyRun, task: str, teleop: str = "expert", demos: int | None = None
     ) -> dict[str, Any]:
+        """Train ``run`` on the first ``demos`` episodes (None: all) of a dataset, then evaluate."""
         p = self.preset
         name = f"{run.name}_{task}_{teleop}" + (f"_{demos}demos" if demos else "")
         what = f"{teleop} demos" if demos is None else f"{demos} {teleop} demos"
-        t0 = self._announce(f"{task}: {run.name}, {run.steps} steps on {what}")
+        recorded = p.gesture_demos if teleop == "gesture" and teleop != p.teleop else p.demos
+        steps = p.train_steps(run, recorded if demos is None else demos)
+        t0 = self._announce(f"{task}: {run.name}, {steps} steps on {what}")
 
         def compute() -> dict[str, Any]:
             with _logged(self.out, f"train_{name}"):
                 policy, train_s = stages.train_policy(
                     self.dataset(task, teleop),
                     run.preset,
-                    run.steps,
+                    steps,
                     run.batch_size,
                     self.out / "train" / name,
                     [f"--policy.device={p.device}", *run.options, *p.extra_train],
@@ -137,7 +144,7 @@ class Run:
                 rate = stages.evaluate_policy(
                     policy, task, p.eval_episodes, p.eval_seed, self.out / "eval" / name, p.device
                 )
-            return {**rate, "train_steps": run.steps, "train_s": round(train_s, 1)}
+            return {**rate, "train_steps": steps, "train_s": round(train_s, 1)}
 
         row = self.results.get(f"policy/{name}", compute)
         self.say(
@@ -173,6 +180,7 @@ def run_benchmark(preset: LearningPreset, out: Path, say: Say = print) -> dict[s
             row = rows[task][curve_run.name] if n == preset.demos else None
             curve[n] = row or run.policy(curve_run, task, teleop, demos=n)
         points = [{"demos": n, "success_rate": r["success_rate"]} for n, r in curve.items()]
+        curve_steps = {str(n): r["train_steps"] for n, r in curve.items()}
         if preset.gesture_demos and teleop != "gesture":
             records[f"{task}/gesture"] = run.record(task, "gesture", preset.gesture_demos)
             comparison = {  # as many demonstrations from each teleoperator, the same training
@@ -190,6 +198,7 @@ def run_benchmark(preset: LearningPreset, out: Path, say: Say = print) -> dict[s
         "preset": preset.name,
         "tasks": {task: rows[task] for task in preset.tasks},
         "demos_curve": {"task": preset.curve_task, "policy": curve_run.name, "points": points},
+        "demos_curve_train_steps": curve_steps,  # beside the curve: its documented shape stays
         "demonstrations": records,
     }
     if preset.gesture_demos and teleop != "gesture":
@@ -212,6 +221,7 @@ def budget(preset: LearningPreset) -> dict[str, Any]:
         "policies": {
             r.name: {
                 "steps": r.steps,
+                "steps_follow_demos": r.steps_follow_demos,
                 "batch_size": r.batch_size,
                 "tasks": list(preset.policy_tasks(r)),
             }

@@ -1,6 +1,6 @@
 """What a learning-benchmark run does: tasks, demonstrations, policies and their budgets.
 
-Two presets: ``cpu`` takes about 85 minutes on 2 idle cores (object tasks only; ACT and
+Two presets: ``cpu`` takes about 90 minutes on 2 idle cores (object tasks only; ACT and
 Diffusion Policy trained briefly, on the grasp task only), ``gpu`` is the full study
 (``--policy.device=cuda``: more demonstrations, longer training, every policy on every task).
 """
@@ -18,10 +18,19 @@ class PolicyRun:
 
     name: str  # the column in the results ("dexbc", "act", "diffusion")
     preset: str  # configs/train/<preset>.yaml
-    steps: int
+    steps: int  # on the preset's ``demos`` demonstrations
     batch_size: int
     options: tuple[str, ...] = ()  # extra lerobot-train options, "--key=value"
     tasks: tuple[str, ...] | None = None  # None: every task of the run
+    # True: a run on fewer demonstrations trains proportionally fewer steps, so that every run
+    # makes as many passes over its data (the curve's points and the teleop comparison).
+    steps_follow_demos: bool = False
+
+    def steps_for(self, demos: int, full: int) -> int:
+        """Training steps on ``demos`` demonstrations when ``steps`` is the budget for ``full``."""
+        if not self.steps_follow_demos:
+            return self.steps
+        return max(1, round(self.steps * demos / full))
 
 
 # dexbc sees the camera at half resolution on a CPU (image_downsample=2: about 3x faster); the
@@ -75,6 +84,10 @@ class LearningPreset:
         if self.curve_policy not in {p.name for p in self.policies}:
             raise ValueError(f"curve policy {self.curve_policy!r} is not trained in this preset")
 
+    def train_steps(self, run: PolicyRun, demos: int | None = None) -> int:
+        """``run``'s steps on ``demos`` demonstrations (None: the preset's ``demos``)."""
+        return run.steps_for(self.demos if demos is None else demos, self.demos)
+
     def policy_tasks(self, run: PolicyRun) -> tuple[str, ...]:
         return self.tasks if run.tasks is None else tuple(t for t in run.tasks if t in self.tasks)
 
@@ -89,9 +102,17 @@ PRESETS: dict[str, LearningPreset] = {
         demos=100,
         eval_episodes=50,
         policies=(
-            # 4000 steps on 100 demos: 80 % / 72 % on two held-out seed sets, against 76 % /
-            # 64 % for 1500 steps on 50 (about 8.5 min per run on 2 cores).
-            PolicyRun("dexbc", "dexbc", steps=4000, batch_size=64, options=_DEXBC_CPU),
+            # 8000 steps on 100 demos (about 16 min on 2 cores): 82 % / 80 % / 86 % on three
+            # held-out seed sets of grasp_hold, against 80 % / 72 % / 72 % for 4000 steps.
+            # Fewer demos, proportionally fewer steps: 25 / 50 demos train 2000 / 4000.
+            PolicyRun(
+                "dexbc",
+                "dexbc",
+                steps=8000,
+                batch_size=64,
+                options=_DEXBC_CPU,
+                steps_follow_demos=True,
+            ),  # fmt: skip
             PolicyRun("act", "act", steps=600, batch_size=8, tasks=("grasp_hold",)),
             PolicyRun("diffusion", "diffusion", steps=600, batch_size=8, tasks=("grasp_hold",)),
         ),
@@ -104,7 +125,14 @@ PRESETS: dict[str, LearningPreset] = {
         demos=100,
         eval_episodes=100,
         policies=(
-            PolicyRun("dexbc", "dexbc", steps=10_000, batch_size=64, options=_GPU_LOADER),
+            PolicyRun(
+                "dexbc",
+                "dexbc",
+                steps=10_000,
+                batch_size=64,
+                options=_GPU_LOADER,
+                steps_follow_demos=True,
+            ),  # fmt: skip
             PolicyRun("act", "act", steps=20_000, batch_size=32, options=_GPU_LOADER),
             PolicyRun("diffusion", "diffusion", steps=20_000, batch_size=32, options=_GPU_LOADER),
         ),

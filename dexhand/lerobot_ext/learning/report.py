@@ -53,16 +53,21 @@ def markdown(result: dict[str, Any]) -> str:
             f"{comparison['policy']} on {comparison['task']}, trained on "
             f"{comparison.get('demos', '')} demonstrations from:",
             "",
-            "| teleoperator | success |",
-            "|---|---|",
-            f"| scripted expert (dexhand_expert) | {_pct(comparison['expert'])} |",
+            "| teleoperator | train steps | success |",
+            "|---|---|---|",
+            f"| scripted expert (dexhand_expert) | {comparison['expert'].get('train_steps', '-')} "
+            f"| {_pct(comparison['expert'])} |",
             "| gesture teleop + synthetic operator (dexhand_gesture) | "
-            f"{_pct(comparison['gesture'])} |",
+            f"{comparison['gesture'].get('train_steps', '-')} | {_pct(comparison['gesture'])} |",
         ]
     curve = result["demos_curve"]
     lines += ["", f"{curve['policy']} on {curve['task']} against the number of demonstrations:", ""]
-    lines += ["| demos | success |", "|---|---|"]
-    lines += [f"| {p['demos']} | {100 * p['success_rate']:.0f} % |" for p in curve["points"]]
+    steps = result.get("demos_curve_train_steps", {})
+    lines += ["| demos | train steps | success |", "|---|---|---|"]
+    lines += [
+        f"| {p['demos']} | {steps.get(str(p['demos']), '-')} | {100 * p['success_rate']:.0f} % |"
+        for p in curve["points"]
+    ]
     lines += ["", f"Wall time: {result.get('wall_s', 0) / 60:.1f} min."]
     return "\n".join(lines) + "\n"
 
