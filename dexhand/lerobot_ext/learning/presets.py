@@ -41,6 +41,11 @@ _DEXBC_CPU = ("--policy.image_downsample=2", "--policy.image_shift_pad=2", "--nu
 _GPU_LOADER = ("--num_workers=4",)
 
 
+def _dexbc(steps: int, options: tuple[str, ...]) -> PolicyRun:
+    """dexbc at batch 64, ``steps`` on the preset's demos and in proportion on fewer."""
+    return PolicyRun("dexbc", "dexbc", steps, 64, options, steps_follow_demos=True)
+
+
 @dataclass(frozen=True)
 class LearningPreset:
     """A benchmark run; every count is per task unless it says otherwise."""
@@ -105,14 +110,7 @@ PRESETS: dict[str, LearningPreset] = {
             # 8000 steps on 100 demos (about 16 min on 2 cores): 82 % / 80 % / 86 % on three
             # held-out seed sets of grasp_hold, against 80 % / 72 % / 72 % for 4000 steps.
             # Fewer demos, proportionally fewer steps: 25 / 50 demos train 2000 / 4000.
-            PolicyRun(
-                "dexbc",
-                "dexbc",
-                steps=8000,
-                batch_size=64,
-                options=_DEXBC_CPU,
-                steps_follow_demos=True,
-            ),  # fmt: skip
+            _dexbc(8000, _DEXBC_CPU),
             PolicyRun("act", "act", steps=600, batch_size=8, tasks=("grasp_hold",)),
             PolicyRun("diffusion", "diffusion", steps=600, batch_size=8, tasks=("grasp_hold",)),
         ),
@@ -125,14 +123,7 @@ PRESETS: dict[str, LearningPreset] = {
         demos=100,
         eval_episodes=100,
         policies=(
-            PolicyRun(
-                "dexbc",
-                "dexbc",
-                steps=10_000,
-                batch_size=64,
-                options=_GPU_LOADER,
-                steps_follow_demos=True,
-            ),  # fmt: skip
+            _dexbc(10_000, _GPU_LOADER),
             PolicyRun("act", "act", steps=20_000, batch_size=32, options=_GPU_LOADER),
             PolicyRun("diffusion", "diffusion", steps=20_000, batch_size=32, options=_GPU_LOADER),
         ),
