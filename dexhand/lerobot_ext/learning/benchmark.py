@@ -53,8 +53,8 @@ def plan(preset: LearningPreset) -> list[tuple[str, str]]:
         steps.append(("reference", f"{task}: expert and blind baseline"))
     for run in preset.policies:
         for task in preset.policy_tasks(run):
-            steps.append(("policy", f"{task}: {run.name} ({preset.train_steps(run)} steps)"))
-    curve_run = next(r for r in preset.policies if r.name == preset.curve_policy)
+            steps.append(("policy", f"{task}: {run.name} ({run.steps} steps)"))
+    curve_run = preset.curve_run
     for n in preset.curve_demos:
         if n != preset.demos:
             label = f"{preset.curve_policy} on {n} demos ({preset.train_steps(curve_run, n)} steps)"
@@ -125,8 +125,7 @@ class Run:
         p = self.preset
         name = f"{run.name}_{task}_{teleop}" + (f"_{demos}demos" if demos else "")
         what = f"{teleop} demos" if demos is None else f"{demos} {teleop} demos"
-        recorded = p.gesture_demos if teleop == "gesture" and teleop != p.teleop else p.demos
-        steps = p.train_steps(run, recorded if demos is None else demos)
+        steps = p.train_steps(run, p.recorded_demos(teleop) if demos is None else demos)
         t0 = self._announce(f"{task}: {run.name}, {steps} steps on {what}")
 
         def compute() -> dict[str, Any]:
@@ -161,7 +160,7 @@ def run_benchmark(preset: LearningPreset, out: Path, say: Say = print) -> dict[s
     start = time.perf_counter()
     run = Run(preset, out, say)
     teleop = preset.teleop
-    curve_run = next(r for r in preset.policies if r.name == preset.curve_policy)
+    curve_run = preset.curve_run
     # The most telling numbers first, so that an interrupted run already has them: the curve
     # task's demonstrations, references and main policy, its curve and the teleop comparison;
     # then the other tasks; then the other policies.

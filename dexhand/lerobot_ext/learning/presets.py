@@ -26,12 +26,6 @@ class PolicyRun:
     # makes as many passes over its data (the curve's points and the teleop comparison).
     steps_follow_demos: bool = False
 
-    def steps_for(self, demos: int, full: int) -> int:
-        """Training steps on ``demos`` demonstrations when ``steps`` is the budget for ``full``."""
-        if not self.steps_follow_demos:
-            return self.steps
-        return max(1, round(self.steps * demos / full))
-
 
 # dexbc sees the camera at half resolution on a CPU (image_downsample=2: about 3x faster); the
 # loader stays in the training process (the train presets' num_workers: 0; a worker process
@@ -89,9 +83,22 @@ class LearningPreset:
         if self.curve_policy not in {p.name for p in self.policies}:
             raise ValueError(f"curve policy {self.curve_policy!r} is not trained in this preset")
 
-    def train_steps(self, run: PolicyRun, demos: int | None = None) -> int:
-        """``run``'s steps on ``demos`` demonstrations (None: the preset's ``demos``)."""
-        return run.steps_for(self.demos if demos is None else demos, self.demos)
+    @property
+    def curve_run(self) -> PolicyRun:
+        """The policy of the demonstrations curve and of the teleop comparison."""
+        return next(r for r in self.policies if r.name == self.curve_policy)
+
+    def recorded_demos(self, teleop: str) -> int:
+        """Demonstrations recorded per task with ``teleop`` (the comparison's gesture set is
+        ``gesture_demos`` long unless the gesture teleop records the main ones)."""
+        comparison_set = teleop == "gesture" and self.teleop != "gesture"
+        return self.gesture_demos if comparison_set else self.demos
+
+    def train_steps(self, run: PolicyRun, demos: int) -> int:
+        """``run``'s steps on ``demos`` demonstrations (its ``steps`` are for ``self.demos``)."""
+        if not run.steps_follow_demos:
+            return run.steps
+        return max(1, round(run.steps * demos / self.demos))
 
     def policy_tasks(self, run: PolicyRun) -> tuple[str, ...]:
         return self.tasks if run.tasks is None else tuple(t for t in run.tasks if t in self.tasks)
