@@ -17,6 +17,11 @@ label, columns: the robot pinch, cells: share of that row's frames):
   (``configs/retarget/human_hand_video_labels.yaml``; the thumb-to-pinky pinch has no robot
   counterpart: none is right), the whole video retargeted once; keypoints from
   bench_retarget's cache (``dexhand track`` if missing).
+- ``asl_dev``: real people's hands, the ASL digit photos of ``../shared/data/asl_dev``
+  (:mod:`dexhand.teleop.asl_photos`: each photo held ``photos.HOLD`` frames, tracked as one
+  shuffled stream, keypoints cached in ``outputs/cache`` and re-tracked when the photos or the
+  tracker change; retargeted as ``dexhand retarget --calibrate`` would); a photo's robot pinch
+  is the finger within 20 mm of the thumb when no other is. Rows ``asl_<digit>``.
 
 The tables are printed to stderr; ``run()`` returns the numbers.
 """
@@ -116,13 +121,12 @@ def confusion(preds: dict[str, list[str]], truth: dict[str, str]) -> dict:
 
 def table(title: str, conf: dict) -> str:
     """The confusion table as fixed-width text (rows: handshape (label), columns: robot)."""
-    head = f"{'handshape (label)':32s}" + "".join(f"{c:>8s}" for c in COLUMNS) + "   right"
+    cols = (*COLUMNS, "several") if any("several" in r for r in conf.values()) else COLUMNS
+    head = f"{'handshape (label)':32s}" + "".join(f"{c:>8s}" for c in cols) + "   right"
     lines = [title, head]
     for row, r in conf.items():
         name = f"{row} ({r['label']})"
-        lines.append(
-            f"{name:32s}" + "".join(f"{r[c]:8.3f}" for c in COLUMNS) + f"{r['right']:8.3f}"
-        )
+        lines.append(f"{name:32s}" + "".join(f"{r[c]:8.3f}" for c in cols) + f"{r['right']:8.3f}")
     return "\n".join(lines)
 
 
@@ -147,7 +151,24 @@ def run(seeds: int = SEEDS) -> dict:
         preds, truth = video_set(kp)
         result["video"] = confusion(preds, truth)
         print(table("video", result["video"]), file=sys.stderr)
+    result["asl_dev"] = asl_set()
+    if "skipped" not in result["asl_dev"]:
+        print(table("asl_dev (real photos)", result["asl_dev"]), file=sys.stderr)
+        result["asl_dev_worst_right"] = min(r["right"] for r in result["asl_dev"].values())
     return result
+
+
+def asl_set(cfg=None) -> dict:
+    """The ASL development photos' confusion table (rows ``asl_<digit>``), or why skipped."""
+    from dexhand.teleop import asl_photos
+
+    if not asl_photos.ASL_DEV.is_dir():
+        return {"skipped": f"no photos at {asl_photos.ASL_DEV}"}
+    paths, digits = asl_photos.photo_set()
+    kp = asl_photos.tracked(paths)
+    pred = asl_photos.robot_pinches(kp, cfg if cfg is not None else _config())
+    conf = asl_photos.confusion(pred, digits)
+    return {row: r | {"frames": r["photos"]} for row, r in conf.items()}
 
 
 if __name__ == "__main__":

@@ -36,3 +36,20 @@ def tracked_hand_video(hand_video):
     from dexhand.lerobot_ext.commands.track import track_video
 
     return track_video(hand_video, model_complexity=1, progress=False)
+
+
+ASL_DEV = SHARED_DATA / "asl_dev"
+ASL_PER_DIGIT = 16  # photos of each ASL digit in the tests' fixed subset
+
+
+@pytest.fixture(scope="session")
+def tracked_asl_subset():
+    """A fixed subset of the real ASL development photos (``ASL_PER_DIGIT`` per digit, evenly
+    spaced by name), shuffled, and their MediaPipe keypoints (n, hold, 21, 3), tracked in this
+    session (about 10 s, once; never from the benchmark's cache)."""
+    from dexhand.teleop import asl_photos
+
+    if not ASL_DEV.is_dir():
+        pytest.skip(f"ASL photos not found at {ASL_DEV} (../shared/data beside the repo)")
+    paths, digits = asl_photos.photo_set(ASL_DEV, per_digit=ASL_PER_DIGIT)
+    return paths, digits, asl_photos.tracked(paths, cache=None)

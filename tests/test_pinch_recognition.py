@@ -12,12 +12,15 @@ import yaml
 from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, thumb_tip_distances
 from dexhand.teleop.pinch import (
     PINCH_FINGERS,
+    SHAPE_FEATURES,
     PinchThresholds,
     behind,
+    explain,
     extension,
     hand_size,
     pinch_activations,
     pinch_gates,
+    reach,
 )
 from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
 from dexhand.teleop.retarget.metrics import thumb_gaps_mm
@@ -119,9 +122,10 @@ def test_handshapes_leave_the_gestures_and_sequences_unchanged():
     )
 
 
-def test_the_behind_gate_is_what_stops_a_thumb_on_folded_fingers(hands):
-    """Explainable: on counting and thumb-over fists the finger nearest the thumb has its tip
-    curled in past the thumb tip (behind gate 0), while every pinch passes that gate fully."""
+def test_the_shape_score_is_what_stops_a_thumb_on_folded_fingers(hands):
+    """Explainable: on counting and thumb-over fists the finger nearest the thumb is curled
+    into the palm with the other tips close by (shape gate 0 in >= 95 %), while every pinch
+    passes that gate fully; margin and reach carry the logit."""
     th = PinchThresholds()
     stopped = []
     for hand in hands:
@@ -129,18 +133,19 @@ def test_the_behind_gate_is_what_stops_a_thumb_on_folded_fingers(hands):
             kp = hand.keypoints(g)
             d = thumb_tip_distances(kp)
             f = min(PINCH_FINGERS, key=d.get)
-            stopped.append(pinch_gates(kp, f, th)["behind"] == 0.0)
+            stopped.append(pinch_gates(kp, f, th)["shape"] == 0.0)
         for f in PINCH_FINGERS:
             for g in (f"pinch_{f}", f"pinch_{f}_curled", f"near_miss_{f}"):
-                assert pinch_gates(hand.keypoints(g), f, th)["behind"] > 0.9, (hand.seed, g)
+                why = explain(hand.keypoints(g), f, th)
+                assert why["shape"] > 0.9, (hand.seed, g)
+                biggest = max(SHAPE_FEATURES, key=lambda n: abs(why[f"{n}_logit"]))
+                assert biggest in ("margin", "reach"), (hand.seed, g, why)
     assert np.mean(stopped) >= 0.95
 
 
-def test_tracked_folds_that_pass_the_extension_gate_are_stopped_by_margin_and_behind(hands):
+def test_tracked_folds_that_pass_the_distance_gate_are_stopped_by_the_shape(hands):
     """A tracker reads folded fingers less folded (tracked_keypoints): resting poses then pass
-    the distance and extension gates (the old detector's only tests). The margin and behind
-    gates stop most of them (measured: 29 of 36 over these seeds; 20 with the wrist-distance
-    behind and the 0.025-0.06 margin of before), and a 0 gate is a 0 activation."""
+    the distance gate. The shape score stops most of them, and a 0 gate is a 0 activation."""
     th = PinchThresholds()
     passed, stopped = 0, 0
     for hand in hands:
@@ -151,20 +156,24 @@ def test_tracked_folds_that_pass_the_extension_gate_are_stopped_by_margin_and_be
                 d = thumb_tip_distances(kp)
                 f = min(PINCH_FINGERS, key=d.get)
                 gates = pinch_gates(kp, f, th)
-                if gates["distance"] > 0.5 and gates["extension"] > 0.5:
+                if gates["distance"] > 0.5:
                     passed += 1
                     act = pinch_activations(kp, th)[f]
                     stopped += act < 0.5
-                    if min(gates["behind"], gates["margin"]) == 0.0:
+                    if gates["shape"] == 0.0:
                         assert act == 0.0, (hand.seed, g)
     assert passed >= 20 and stopped >= 0.75 * passed, (passed, stopped)
 
 
 def test_tracker_like_counting_poses_rarely_pinch_and_curled_pinches_still_do(hands):
-    """Issue 13's handshape, as a tracker reports it (tracked_keypoints, 2 mm noise): the thumb
-    resting on a curled finger makes no pinch (top activation below 0.5) in >= 90 % of frames
-    (measured 93 % / 92.5 %; 92.5 % / 87 % with the gates of before), while the pinches that look
-    most like it (the other fingers folded, or the tips 5-15 mm apart) keep >= 97 %."""
+    """Issue 13's handshape, as a synthetic tracker reports it (tracked_keypoints, 2 mm noise):
+    the thumb resting on a curled finger makes no pinch (top activation below 0.5) in >= 85 %
+    of frames, while the pinches that look most like it (the other fingers folded, or the tips
+    5-15 mm apart) keep >= 90 %. Measured with the shape score fitted on real hands: count_two
+    86 %, pinch_middle_curled 92 %, the others >= 90 %; with issue 13's gates, tuned on these
+    synthetic poses: 93 / 92.5 % and >= 97 %, at 66-88 % of real pinches (the real photos
+    decide: test_pinch_real_hands.py).
+    Through the retargeter the robot keeps >= 93.5 % on each (benchmarks/bench_gestures.py)."""
     th = PinchThresholds()
     right: dict[str, list[bool]] = {}
     for hand in hands:
@@ -177,7 +186,7 @@ def test_tracker_like_counting_poses_rarely_pinch_and_curled_pinches_still_do(ha
                 top = max(act, key=act.get)
                 right.setdefault(g, []).append((top if act[top] >= 0.5 else "none") == EXPECTED[g])
     shares = {g: float(np.mean(v)) for g, v in right.items()}
-    assert {g: s for g, s in shares.items() if s < (0.9 if g.startswith("count") else 0.97)} == {}
+    assert {g: s for g, s in shares.items() if s < (0.85 if g.startswith("count") else 0.9)} == {}
 
 
 def test_behind_is_measured_along_the_wrist_to_middle_knuckle_axis():
@@ -203,6 +212,7 @@ def test_every_feature_is_scale_free(hands):
             for f in PINCH_FINGERS:
                 assert behind(1.6 * kp, f) == pytest.approx(behind(kp, f), abs=1e-12)
                 assert extension(0.6 * kp, f) == pytest.approx(extension(kp, f), abs=1e-12)
+                assert reach(0.6 * kp, f) == pytest.approx(reach(kp, f), abs=1e-12)
 
 
 def test_activation_is_the_product_of_the_gates_and_scale_free(hands):
@@ -260,9 +270,9 @@ def test_thresholds_come_from_the_config_and_bad_ones_are_named(tmp_path):
     # the shipped preset states every threshold, and the code's defaults are the same numbers
     assert set(preset) == set(PinchThresholds.__dataclass_fields__)
     assert load_retarget_config().pinch_thresholds == PinchThresholds(**preset) == PinchThresholds()
-    with pytest.raises(ValueError, match="behind_full < behind_zero"):
-        RetargetConfig.from_dict({"pinch_thresholds": {"behind_full": 0.1, "behind_zero": 0.05}})
-    with pytest.raises(ValueError, match="margin_zero < margin_full"):
-        RetargetConfig.from_dict({"pinch_thresholds": {"margin_zero": 0.1}})
+    with pytest.raises(ValueError, match="shape_zero < shape_full"):
+        RetargetConfig.from_dict({"pinch_thresholds": {"shape_zero": 2.0, "shape_full": 1.0}})
+    with pytest.raises(ValueError, match="close < open"):
+        RetargetConfig.from_dict({"pinch_thresholds": {"close": 0.3}})
     with pytest.raises(ValueError, match="finite"):
-        RetargetConfig.from_dict({"pinch_thresholds": {"behind_zero": float("inf")}})
+        RetargetConfig.from_dict({"pinch_thresholds": {"w_behind": float("inf")}})

@@ -1,47 +1,58 @@
 """Human pinch detection for the retargeter: how strongly the thumb pinches each finger.
 
-A pinch is a graded *activation* in [0, 1] per finger (index, middle, ring): the product of
-five smooth ramps on the hand's geometry in this frame only (no state, so no hysteresis can
-keep a pinch after the release, and no lag). Every length is a fraction of the hand size
-(wrist to middle fingertip through the joints), so a child's hand and an adult's read alike.
-For finger ``f`` with ``d_g`` the thumb-tip-to-fingertip distance of finger ``g``:
+A pinch is a graded *activation* in [0, 1] per finger (index, middle, ring), from this frame's
+geometry only (no state, so no hysteresis can keep a pinch after the release, and no lag).
+Every length is a fraction of the hand size (wrist to middle fingertip through the joints),
+so a child's hand and an adult's read alike. For finger ``f``, with ``d_g`` the
+thumb-tip-to-fingertip distance of finger ``g`` and ``other`` the nearest other tip's (the
+pinky included, which the robot lacks), the activation is the product of three gates:
 
-1. **distance**: ``d_f`` is 1 below ``close`` and 0 above ``open``.
-2. **nearest**: ``d_f`` over the nearest *other* tip (the pinky included, which the robot
-   lacks) is 1 below ``nearest_full``, 0 above ``nearest_zero``: which finger is closest.
-3. **margin**: that other tip's distance minus ``d_f`` is 0 below ``margin_zero``, 1 above
-   ``margin_full``: by how much. A loose "O" holds the thumb as near the middle tip as the
-   index tip; a thumb resting on folded fingers is near several tips at once (tracker-like
-   counting poses: half of those passing the other gates below 0.07). A real pinch has the
-   other tips a clear step further (0.084-0.3 on the shared video, above 0.07 in 99.5 % of
-   the synthetic pinches, tracked or not).
-4. **extension**: the fingertip's distance to the wrist over the finger's length (1 when
-   straight, 0.33-0.57 folded) is 0 below ``tuck_zero`` and 1 above ``tuck_full``.
-5. **behind**: how far the fingertip lies back toward the wrist from the thumb tip, along
-   the hand's axis (wrist to middle knuckle), is 1 below ``behind_full`` and 0 above
-   ``behind_zero``. It tells which part of the finger the thumb is on: in a pinch the thumb
-   meets the fingertip, so the tip is level with the thumb tip or beyond it (-0.07 to 0.025,
-   0.5-99.5 %, on the synthetic pinches and near-misses; -0.055 to 0.009 on the shared
-   video's); a thumb resting on a folded finger's middle phalanx has that finger's tip curled
-   in under it (the video's fists: 0.12-0.2). A tracker reads folded fingers less folded,
-   which brings the tip back out toward the thumb; along the hand's axis most of the step
-   stays (tracker-like counting poses that pass the distance, nearest and extension gates:
-   median 0.06, 57 % at or above 0.05), where the wrist-distance difference used before read
-   -0.04 to 0.03 on them (the uncurled tip moves partly across the palm). Unlike the
-   extension alone it does not depend on how folded the tracker thinks the finger is, so the
-   extension ramp can sit low enough to keep deep real pinches (fingers flexed to 0.6).
+1. **distance**: ``d_f`` is 1 below ``close`` and 0 above ``open`` (the approach: this is what
+   makes the activation grow as the thumb comes in).
+2. **nearest**: ``d_f / other`` is 1 below ``nearest_full``, 0 above ``nearest_zero``: the
+   thumb is on this finger's tip rather than another's.
+3. **shape**: a logistic score of how the hand is shaped around the contact,
+   ``s = bias + w_margin * margin + w_reach * reach + w_behind * behind + w_extension *
+   extension``, ramped from 0 at ``shape_zero`` to 1 at ``shape_full`` (logit units; the
+   weights are per unit of each feature):
 
-Looked at and left out (tracker-like synthetic poses against the shared video's pinches):
-the curl of the *other* fingers (folded in counting "one" and in a pinch with the other
-fingers tucked alike); the thumb's own flexion (0.7-1.0 both in pinches and resting on the
-fingers); whether the fingertip or the middle phalanx is nearest the thumb tip (the tracker
-puts the thumb tip of the video's real index pinches 1.7-3.8 times nearer the index's middle
-phalanx than its tip); the direction of the finger's distal phalanx and how the thumb's
-distal phalanx opposes it (the video's middle and ring pinches lie outside the synthetic
-pinches' range, and the counting poses inside it). What still passes every gate is a
-counting pose whose tracked fingertip lies 7-15 mm from the thumb tip and level with it: a
-pinch by every measure above; stricter margins (0.05-0.075) or an earlier behind ramp
-(0.02-0.045) would gain one point on count_one at half a point of curled pinches.
+   - ``margin = other - d_f``: how clearly the other tips stand off. In a pinch they are a
+     step further; a thumb resting on curled fingers is near several tips at once.
+   - ``reach = |tip - MCP| / (finger length from the MCP)``: how far the finger reaches out
+     from its knuckle, 1 straight. A pinching finger reaches out to meet the thumb; a finger
+     the thumb rests on is curled into the palm, its tip back near its knuckle.
+   - ``behind``: how far the fingertip lies back toward the wrist from the thumb tip along the
+     hand's axis (wrist to middle knuckle).
+   - ``extension``: the fingertip's distance to the wrist over the finger's length.
+
+Where the numbers come from: real people's hands, tracked. The ASL digit photos of
+``../shared/data/asl_dev`` (about 105 per handshape; :mod:`dexhand.teleop.asl_photos`), each
+held for a few frames and tracked by MediaPipe, give the pinches (ASL 9, 8, 7: index, middle,
+ring) against the thumb resting on curled fingers (ASL 1, 2, 3), the thumb on the little
+finger (6) and open hands (4, 5); the weights are a logistic regression on them, with the
+synthetic handshapes as extra data (``scripts/fit_pinch_model.py``, which prints its
+cross-validation by photo). The features on the last tracked frame of each photo, for the
+fingers that pass the distance and nearest gates (5-95 %):
+
+| feature | real pinches | thumb on curled middle (ASL 1) | thumb on curled ring (ASL 2) |
+|---|---|---|---|
+| margin | 0.11 to 0.38 | 0.01 to 0.17 | 0.01 to 0.10 |
+| reach | 0.68 to 0.87 | 0.39 to 0.66 | 0.56 to 0.76 |
+| behind | -0.09 to 0.08 | -0.03 to 0.19 | -0.01 to 0.22 |
+| extension | 0.60 to 0.82 | 0.42 to 0.67 | 0.44 to 0.67 |
+
+Margin and reach carry the decision (with those two alone the cross-validated shares are
+within a point of all four, on every digit); ``behind``,
+the gate that cut a quarter of real ring pinches when it was a hard ramp (on real tracked
+pinches the fingertip often lies back from the thumb tip: 26 % of the photos' pinches at
+0.025 or more, where that ramp began to close), enters only with the small weight the real
+photos give it (its sign is not a rule: behind and reach move together on curled fingers).
+:func:`explain` returns the gates and each feature's share of the shape logit, for any frame.
+
+Looked at and left out: whether the *other* fingers are extended (it separates the ASL photos
+best, but only because the ASL pinches hold the other fingers up: a pinch with the others
+tucked is as much a pinch); the thumb's own flexion; the direction of the distal phalanx
+against the thumb's; the height of the fingertip above the palm (no gain over reach).
 
 The retargeter turns an activation ``a`` into a thumb-to-fingertip term whose target is the
 human vector shrunk by ``1 - a`` and whose weight grows with ``a``.
@@ -66,38 +77,49 @@ from dexhand.teleop.keypoints import (
 )
 
 PINCH_FINGERS = ("index", "middle", "ring")  # the pinky only competes (the robot lacks it)
+SHAPE_FEATURES = ("margin", "reach", "behind", "extension")  # the shape score's inputs
 
 
 @dataclass(frozen=True)
 class PinchThresholds:
-    """Ramp ends of the five gates (fractions; see the module docstring)."""
+    """Ramp ends of the distance and nearest gates, and the shape score (module docstring).
+
+    The shape defaults are ``scripts/fit_pinch_model.py``'s fit on the real ASL photos."""
 
     close: float = 0.20
     open: float = 0.27
     nearest_full: float = 0.8
     nearest_zero: float = 1.0
-    margin_zero: float = 0.04
-    margin_full: float = 0.07
-    tuck_zero: float = 0.52
-    tuck_full: float = 0.60
-    behind_full: float = 0.025
-    behind_zero: float = 0.05
+    shape_bias: float = -25.375
+    w_margin: float = 51.603
+    w_reach: float = 26.116
+    w_behind: float = 3.141
+    w_extension: float = 1.094
+    shape_zero: float = -1.0
+    shape_full: float = 1.0
 
     def validate(self, source: str = "pinch thresholds") -> None:
         pairs = {
             "close < open": self.close < self.open,
             "nearest_full < nearest_zero": self.nearest_full < self.nearest_zero,
-            "margin_zero < margin_full": self.margin_zero < self.margin_full,
-            "tuck_zero < tuck_full": self.tuck_zero < self.tuck_full,
-            "behind_full < behind_zero": self.behind_full < self.behind_zero,
+            "shape_zero < shape_full": self.shape_zero < self.shape_full,
         }
         bad = [k for k, ok in pairs.items() if not ok]
         finite = all(math.isfinite(getattr(self, f.name)) for f in fields(self))
-        if bad or not finite or min(self.close, self.nearest_full, self.tuck_zero) <= 0:
+        if bad or not finite or min(self.close, self.nearest_full) <= 0:
             raise ValueError(
-                f"{source}: need finite thresholds, close, nearest_full and tuck_zero > 0, "
+                f"{source}: need finite thresholds, close and nearest_full > 0, "
                 f"and {', '.join(pairs)}" + (f" (not: {', '.join(bad)})" if bad else "")
             )
+
+    def shape_logit(self, features: dict[str, float]) -> float:
+        """The shape score (logit) of one finger's :func:`shape_features`."""
+        return (self.shape_bias + self.w_margin * features["margin"]
+                + self.w_reach * features["reach"] + self.w_behind * features["behind"]
+                + self.w_extension * features["extension"])  # fmt: skip
+
+    def shape_gate(self, logit: float) -> float:
+        return 1.0 - _ramp_down(logit, self.shape_zero, self.shape_full)
 
 
 def _ramp_down(x: float, full: float, zero: float) -> float:
@@ -106,18 +128,31 @@ def _ramp_down(x: float, full: float, zero: float) -> float:
     return s * s * (3.0 - 2.0 * s)
 
 
+def _points(kp: np.ndarray | list) -> list:
+    return kp.tolist() if isinstance(kp, np.ndarray) else kp
+
+
 def hand_size(kp: np.ndarray | list) -> float:
     """Length (m) of the wrist -> middle fingertip path through the joints."""
-    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    pts = _points(kp)
     return sum(math.dist(pts[a], pts[b]) for a, b in itertools.pairwise(SIZE_PATH))
 
 
 def extension(kp: np.ndarray | list, finger: str) -> float:
     """Fingertip-to-wrist distance over the finger's joint-path length from the wrist."""
-    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    pts = _points(kp)
     path = (WRIST, *DIGIT_KEYPOINTS[finger])
     length = sum(math.dist(pts[a], pts[b]) for a, b in itertools.pairwise(path))
     return math.dist(pts[path[-1]], pts[WRIST]) / max(length, 1e-9)
+
+
+def reach(kp: np.ndarray | list, finger: str) -> float:
+    """Fingertip-to-MCP distance over the finger's joint-path length from its MCP (1 when
+    straight; small when the finger is curled into the palm)."""
+    pts = _points(kp)
+    path = DIGIT_KEYPOINTS[finger]
+    length = sum(math.dist(pts[a], pts[b]) for a, b in itertools.pairwise(path))
+    return math.dist(pts[path[-1]], pts[path[0]]) / max(length, 1e-9)
 
 
 def behind(kp: np.ndarray | list, finger: str, size: float | None = None) -> float:
@@ -125,7 +160,7 @@ def behind(kp: np.ndarray | list, finger: str, size: float | None = None) -> flo
     middle knuckle), over the hand size: > 0 when the fingertip is curled in past the thumb
     tip (the thumb on the finger, not on its tip). Any rigid frame (the axis comes from the
     keypoints)."""
-    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    pts = _points(kp)
     size = hand_size(pts) if size is None else size
     wx, wy, wz = pts[WRIST]
     mx, my, mz = pts[MIDDLE_MCP]
@@ -137,18 +172,35 @@ def behind(kp: np.ndarray | list, finger: str, size: float | None = None) -> flo
 
 def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[str, float]:
     """Thumb-tip-to-fingertip distances over the hand size, for all four fingers."""
-    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    pts = _points(kp)
     size = hand_size(pts) if size is None else size
     scale = 1.0 / max(size, 1e-9)
     return {f: d * scale for f, d in thumb_tip_distances(pts).items()}
 
 
+def shape_features(
+    kp: np.ndarray | list, finger: str, size: float | None = None,
+    dist: dict[str, float] | None = None,
+) -> dict[str, float]:  # fmt: skip
+    """The shape score's inputs for one finger (:data:`SHAPE_FEATURES`)."""
+    pts = _points(kp)
+    size = hand_size(pts) if size is None else size
+    dist = thumb_distances(pts, size) if dist is None else dist
+    other = min(d for g, d in dist.items() if g != finger)
+    return {
+        "margin": other - dist[finger],
+        "reach": reach(pts, finger),
+        "behind": behind(pts, finger, size),
+        "extension": extension(pts, finger),
+    }
+
+
 def pinch_gates(
     kp: np.ndarray | list, finger: str, thresholds: PinchThresholds, size: float | None = None
 ) -> dict[str, float]:
-    """The five gate values of one finger (all computed; for explaining a frame)."""
+    """The three gate values of one finger (all computed; for explaining a frame)."""
     th = thresholds
-    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    pts = _points(kp)
     size = hand_size(pts) if size is None else size
     dist = thumb_distances(pts, size)
     other = min(d for g, d in dist.items() if g != finger)
@@ -156,10 +208,22 @@ def pinch_gates(
     return {
         "distance": _ramp_down(d, th.close, th.open),
         "nearest": _ramp_down(d / max(other, 1e-9), th.nearest_full, th.nearest_zero),
-        "margin": 1.0 - _ramp_down(other - d, th.margin_zero, th.margin_full),
-        "extension": 1.0 - _ramp_down(extension(pts, finger), th.tuck_zero, th.tuck_full),
-        "behind": _ramp_down(behind(pts, finger, size), th.behind_full, th.behind_zero),
+        "shape": th.shape_gate(th.shape_logit(shape_features(pts, finger, size, dist))),
     }
+
+
+def explain(
+    kp: np.ndarray | list, finger: str, thresholds: PinchThresholds, size: float | None = None
+) -> dict[str, float]:
+    """Each feature's value and its share of the shape logit (``<feature>_logit``), the logit
+    and the gates: why a frame pinches ``finger`` or not."""
+    th = thresholds
+    feats = shape_features(kp, finger, size)
+    out: dict[str, float] = dict(feats)
+    for name in SHAPE_FEATURES:
+        out[f"{name}_logit"] = getattr(th, f"w_{name}") * feats[name]
+    out["shape_logit"] = th.shape_logit(feats)
+    return out | pinch_gates(kp, finger, th, size)
 
 
 def pinch_activations(
@@ -171,7 +235,7 @@ def pinch_activations(
     ``size``: the human hand size (m), by default this frame's :func:`hand_size`.
     """
     th = thresholds
-    pts = kp.tolist() if isinstance(kp, np.ndarray) else kp
+    pts = _points(kp)
     size = hand_size(pts) if size is None else size
     dist = thumb_distances(pts, size)
     out = {}
@@ -181,10 +245,7 @@ def pinch_activations(
         if a > 0.0:
             other = min(x for g, x in dist.items() if g != f)
             a *= _ramp_down(d / max(other, 1e-9), th.nearest_full, th.nearest_zero)
-            a *= 1.0 - _ramp_down(other - d, th.margin_zero, th.margin_full)
         if a > 0.0:
-            a *= _ramp_down(behind(pts, f, size), th.behind_full, th.behind_zero)
-        if a > 0.0:
-            a *= 1.0 - _ramp_down(extension(pts, f), th.tuck_zero, th.tuck_full)
+            a *= th.shape_gate(th.shape_logit(shape_features(pts, f, size, dist)))
         out[f] = a
     return out

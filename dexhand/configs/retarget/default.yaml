@@ -13,17 +13,20 @@ retargeter:
   pinch: true            # thumb-to-fingertip pinch terms (teleop/pinch.py)
   pinch_weight: 30.0
   pinch_min: 0.001
-  pinch_thresholds:      # five gates, multiplied (teleop/pinch.py); fractions of the hand size
+  pinch_thresholds:      # three gates, multiplied (teleop/pinch.py); fractions of the hand size
     close: 0.20          # distance: thumb tip to the fingertip, full pinch below
     open: 0.27           # ... no pinch above
     nearest_full: 0.8    # nearest: that distance over the thumb's distance to the next tip
     nearest_zero: 1.0
-    margin_zero: 0.04    # margin: next tip's distance minus this one's, no pinch below
-    margin_full: 0.07    # ... full above (a loose "O", a thumb on several folded fingers)
-    tuck_zero: 0.52      # extension: fingertip-to-wrist over finger length, folded below
-    tuck_full: 0.60
-    behind_full: 0.025   # behind: fingertip back from the thumb tip along wrist->middle MCP,
-    behind_zero: 0.05    # ... full below, none above (the fingertip curled in under the thumb)
+    # shape: logit = shape_bias + sum w_<feature> * feature, fitted on real tracked hands
+    # (scripts/fit_pinch_model.py --write); 0 below shape_zero, full above shape_full
+    shape_bias: -25.375
+    w_margin: 51.603        # the next tip's distance minus this one's
+    w_reach: 26.116         # fingertip-to-MCP over the finger's length from the MCP
+    w_behind: 3.141        # fingertip back from the thumb tip along wrist -> middle MCP
+    w_extension: 1.094     # fingertip-to-wrist over the finger's length
+    shape_zero: -1.0
+    shape_full: 1.0
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
   seed_every: 5          # after a seed that did not help, solves to wait before another
