@@ -61,7 +61,7 @@ FINGER_RELAXED = np.radians([10.0, 0.0, 10.0, 5.0])
 THUMB_RELAXED = np.radians([0.0, 0.0, 5.0, 5.0])
 PINKY_FOLLOWS = 0.5  # the pinky curls this much of the ring finger (away from a ring pinch)
 PINCH_GAP_MM = 45.0  # a robot fingertip this near the thumb tip: the operator pinches
-PINCH_BISECTIONS = 8
+PINCH_BISECTIONS = 12  # the robot gap moves about 7 mm per mm of human gap near the release
 REG = 0.02  # pull toward the relaxed pose (residual per radian, vs. mm / hand size)
 
 
@@ -165,7 +165,9 @@ class OperatorHand:
         if pinch is None:
             return angles
         finger, want = pinch
-        lo, hi = 0.0, PINCH_GAP_MM / (self.alpha * MM) * 1.5  # human metres
+        # human metres: out to where the pinch gates let go (a person opens until it does)
+        release = 1.2 * self._settings.pinch_thresholds.open * self.size
+        lo, hi = 0.0, max(PINCH_GAP_MM / (self.alpha * MM) * 1.5, release)
         best = angles
         for _ in range(PINCH_BISECTIONS):
             mid = 0.5 * (lo + hi)
