@@ -62,7 +62,7 @@ def robot_pinches(q: np.ndarray, rt) -> list[str]:
 
 
 def _sample(rt, hand, gesture: str, tracked: bool, rng: np.random.Generator) -> list[str]:
-    from dexhand.teleop.synthetic_handshapes import tracked_keypoints
+    from dexhand.people.synthetic_handshapes import tracked_keypoints
 
     uncurl = (0.7, 1.0) if tracked else (1.0, 1.0)
     base = tracked_keypoints(hand, gesture, rng, noise_m=0.0, uncurl=uncurl)
@@ -76,8 +76,8 @@ def _sample(rt, hand, gesture: str, tracked: bool, rng: np.random.Generator) -> 
 
 def synthetic_set(tracked: bool, seeds: int = SEEDS, cfg=None) -> dict[str, list[str]]:
     """Robot pinch of every scored frame, per gesture/handshape, over ``seeds`` hands."""
+    from dexhand.people.synthetic_hand import GESTURES, HANDSHAPES, SyntheticHand
     from dexhand.teleop.retarget.retargeter import Retargeter
-    from dexhand.teleop.synthetic_hand import GESTURES, HANDSHAPES, SyntheticHand
 
     rt = Retargeter(cfg if cfg is not None else _config())
     out: dict[str, list[str]] = {g: [] for g in GESTURES + HANDSHAPES}
@@ -131,7 +131,7 @@ def table(title: str, conf: dict) -> str:
 
 
 def _truth() -> dict[str, str]:
-    from dexhand.teleop.synthetic_hand import PINCH_LABEL
+    from dexhand.people.synthetic_hand import PINCH_LABEL
 
     return {g: (f or "none") for g, f in PINCH_LABEL.items()}
 

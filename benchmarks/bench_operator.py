@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from dexhand.lerobot_ext.tasks import EPISODE_STEPS, THUMB, get_task
 from dexhand.robots.sim.objects import turn_fraction
 from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
+from dexhand.tasks import EPISODE_STEPS, THUMB, get_task
 
 
 def success(robot: DexHandSim, held: int) -> int:
@@ -41,7 +41,7 @@ def success(robot: DexHandSim, held: int) -> int:
 
 def make_teleop(kind: str, seed: int) -> Any:
     if kind == "expert":
-        from dexhand.teleop.expert_teleop import DexHandExpert, DexHandExpertConfig
+        from dexhand.people.expert_teleop import DexHandExpert, DexHandExpertConfig
 
         return DexHandExpert(DexHandExpertConfig())
     from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig
@@ -52,7 +52,7 @@ def make_teleop(kind: str, seed: int) -> Any:
 def env_replay(task: str, seed: int, actions: list[np.ndarray]) -> bool:
     """The env's own success flag for these actions replayed from ``reset(seed=...)`` (no
     start noise: dexhand_sim starts at rest), a check of the success computed above."""
-    from dexhand.lerobot_ext.env import DexHandEnv
+    from dexhand.envs import DexHandEnv
 
     env = DexHandEnv(task, render_mode=None, init_noise_deg=0.0, terminate_on_success=False)
     env.reset(seed=seed)

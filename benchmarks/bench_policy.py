@@ -16,10 +16,10 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
 from dexhand.policies.configuration_dexbc import DexBCConfig
 from dexhand.policies.modeling_dexbc import DexBCPolicy
 from dexhand.robots.model.hand_config import load_hand_config
+from dexhand.tasks import PINCH_TASK_NAMES
 
 TASKS = list(PINCH_TASK_NAMES)
 N_JOINTS = len(load_hand_config().joint_names)

@@ -6,7 +6,7 @@ the hand-labelled gesture ranges of ``configs/retarget/human_hand_video_labels.y
 file is a git-ignored cache that this benchmark keeps (it times the retargeter, not the
 tracker; delete the file to re-track). The tests never read it: they track the video
 themselves (``tracked_hand_video`` in tests/conftest.py).
-Synthetic keypoints: :class:`dexhand.teleop.synthetic_hand.SyntheticHand` sequences.
+Synthetic keypoints: :class:`dexhand.people.synthetic_hand.SyntheticHand` sequences.
 
 Timing: the process is pinned to one core; ``ms`` is wall time per frame, ``cpu_ms`` this
 thread's CPU time (less sensitive to other processes on a shared machine). Each sequence is
@@ -186,8 +186,8 @@ def real_benchmark(kp: np.ndarray, cfg) -> dict:
 
 
 def synthetic_benchmark(cfg) -> dict:
+    from dexhand.people.synthetic_hand import PINCH_FINGER, SyntheticHand
     from dexhand.teleop.retarget.metrics import thumb_gaps_mm
-    from dexhand.teleop.synthetic_hand import PINCH_FINGER, SyntheticHand
 
     out: dict = {}
     closed = {f: [] for f in PINCH_FINGER.values()}

@@ -81,8 +81,8 @@ def _tracking(robot) -> dict:
 def _env_numbers() -> dict:
     import gymnasium as gym
 
-    from dexhand.lerobot_ext.env import ScriptedExpert, gym_id
-    from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES
+    from dexhand.envs import ScriptedExpert, gym_id
+    from dexhand.tasks import PINCH_TASK_NAMES
 
     pinch = PINCH_TASK_NAMES[0]
     cube = "hold_cube"  # the fixed-scene object task (the drawn-object tasks plan per episode)

@@ -48,7 +48,7 @@ def _pct(values: list[float] | np.ndarray) -> dict[str, float]:
 
 
 def bench_mediapipe(video: Path) -> tuple[dict[str, Any], np.ndarray]:
-    from dexhand.lerobot_ext.commands.track import track_video
+    from dexhand.teleop.tracking import track_video
 
     out: dict[str, Any] = {}
     kp = np.empty((0, 21, 3))

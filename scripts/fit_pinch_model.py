@@ -65,8 +65,8 @@ def real_rows(th: PinchThresholds):
 
 
 def synthetic_rows(th: PinchThresholds):
-    from dexhand.teleop.synthetic_hand import GESTURES, HANDSHAPES, PINCH_LABEL, SyntheticHand
-    from dexhand.teleop.synthetic_handshapes import tracked_keypoints
+    from dexhand.people.synthetic_hand import GESTURES, HANDSHAPES, PINCH_LABEL, SyntheticHand
+    from dexhand.people.synthetic_handshapes import tracked_keypoints
 
     X, y = [], []
     for seed in SYNTHETIC_SEEDS:

@@ -10,6 +10,8 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import dexhand.people  # noqa: E402, F401  (the synthetic and operator sources, as the plugin adds them)
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
 HAND_VIDEO = SHARED_DATA / "human_hand_video.mp4"
@@ -33,7 +35,7 @@ def hand_video() -> Path:
 def tracked_hand_video(hand_video):
     """``dexhand track``'s keypoints (T, 21, 3) and metadata for the shared video, tracked in
     this session (MediaPipe, about 15 s, once): tests never read a cached keypoints file."""
-    from dexhand.lerobot_ext.commands.track import track_video
+    from dexhand.teleop.tracking import track_video
 
     return track_video(hand_video, model_complexity=1, progress=False)
 

@@ -53,7 +53,7 @@ def emit(event: dict[str, Any]) -> None:
 
 def _wait_for_a_signal() -> None:
     """Sleep until a signal handler raises, or defers a stop (the durable session's pending)."""
-    from dexhand.lerobot_ext import durable
+    from dexhand.dataset import durable
 
     emit({"paused": os.getpid()})
     while True:
@@ -74,7 +74,7 @@ def _journal_saves(journal: Path, pause: dict[str, Any]) -> None:
     """Count this session's saves, journal each finished one, and pause in the chosen stage."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from dexhand.lerobot_ext import durable
+    from dexhand.dataset import durable
 
     original_save = LeRobotDataset.save_episode
     saves = {"n": 0, "active": False}
@@ -141,7 +141,7 @@ def _child(request: dict[str, Any]) -> None:
     sys.stderr = os.fdopen(2, "w", buffering=1)
     pause = request.get("pause") or {}
     if request.get("unpatched"):  # lerobot as shipped, to measure what the patches change
-        from dexhand.lerobot_ext import compat
+        from dexhand import lerobot_compat as compat
 
         compat.install_durable_recording = lambda: None
     _journal_saves(Path(request["journal"]), pause)
@@ -179,13 +179,13 @@ def serve() -> None:
     import pipeline_fixtures  # noqa: F401
     from lerobot.datasets import dataset_writer
 
+    import dexhand.dataset.repair  # noqa: F401
     import dexhand.lerobot_ext.cli  # noqa: F401
     import dexhand.lerobot_ext.commands.record  # noqa: F401
-    import dexhand.lerobot_ext.repair  # noqa: F401
     import dexhand.robots.sim.sim_robot  # noqa: F401
     import dexhand.teleop.gesture_teleop  # noqa: F401
     import dexhand.teleop.retarget.retargeter  # noqa: F401
-    from dexhand.lerobot_ext.durable import DurableParquet
+    from dexhand.dataset.durable import DurableParquet
 
     emit({"ready": os.getpid(), "durable": isinstance(dataset_writer.pq, DurableParquet)})
     for line in sys.stdin:

@@ -132,7 +132,7 @@ def make_expert_dataset(
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from dexhand.lerobot_ext.env import DexHandEnv, ScriptedExpert
+    from dexhand.envs import DexHandEnv, ScriptedExpert
 
     envs = {t: DexHandEnv(t, render_mode=None, terminate_on_success=False) for t in tasks}
     names = [f"{n}.pos" for n in envs[tasks[0]].joint_names]

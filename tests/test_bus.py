@@ -326,7 +326,7 @@ def test_two_cut_replies_in_a_row_are_not_one_reply():
 
 def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):  # noqa: F811
     """One bad reply of 16 costs a re-ask of that motor, not a new read of all 16."""
-    from dexhand.lerobot_ext import compat
+    from dexhand import lerobot_compat as compat
 
     emu = emulator_factory("feetech-sts", seed=4)
     bus = checked_bus(emu, timeout_margin_ms=300)  # a wait for the timeout would show

@@ -306,9 +306,9 @@ def test_no_torchcodec_noise_once_the_backend_is_chosen(tmp_path):
 def test_servo_and_dataset_faults_are_user_errors_still_caught_as_runtime_errors():
     """A flagged servo and an unrepairable dataset are fixed by the user (one line from the
     CLI), while the code that catches them as ``RuntimeError`` keeps working."""
+    from dexhand.dataset.repair import DatasetDamaged
     from dexhand.errors import DexHandUserError
     from dexhand.lerobot_ext.cli import is_user_error
-    from dexhand.lerobot_ext.repair import DatasetDamaged
     from dexhand.robots.bus.errors import ServoStatusError
 
     for err in (ServoStatusError("motor 3 reports overload", 3, ["overload"]), DatasetDamaged("x")):

@@ -1,10 +1,10 @@
-"""The private lerobot API that dexhand.lerobot_ext.compat relies on is still there."""
+"""The private lerobot API that dexhand.lerobot_compat relies on is still there."""
 
 from __future__ import annotations
 
 import inspect
 
-from dexhand.lerobot_ext import compat
+from dexhand import lerobot_compat as compat
 
 
 def test_pinned_lerobot_version_is_installed():
@@ -42,6 +42,6 @@ def test_robot_and_commands_use_no_private_lerobot_name_directly():
     offenders = [
         str(p.relative_to(root))
         for p in root.rglob("*.py")
-        if p.name != "compat.py" and private_call.search(p.read_text())
+        if p.name != "lerobot_compat.py" and private_call.search(p.read_text())
     ]
     assert offenders == []

@@ -18,8 +18,9 @@ require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
-from dexhand.lerobot_ext import compat, durable  # noqa: E402
-from dexhand.lerobot_ext.repair import inspect_dataset, repair_dataset  # noqa: E402
+from dexhand import lerobot_compat as compat  # noqa: E402
+from dexhand.dataset import durable  # noqa: E402
+from dexhand.dataset.repair import inspect_dataset, repair_dataset  # noqa: E402
 
 
 def _load(root: Path) -> LeRobotDataset:

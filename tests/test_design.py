@@ -143,7 +143,7 @@ def test_written_design_loads_in_model_export_analysis_and_retargeter(design_fil
     import mujoco
 
     from dexhand.lerobot_ext.cli import main
-    from dexhand.teleop.synthetic_hand import SyntheticHand
+    from dexhand.people.synthetic_hand import SyntheticHand
 
     mjcf = tmp_path / "hand.xml"
     assert (
@@ -209,7 +209,7 @@ def test_written_design_loads_in_model_export_analysis_and_retargeter(design_fil
 
 
 def test_written_design_runs_in_the_sim_and_the_env(design_file):
-    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
+    from dexhand.envs.hand_env import DexHandEnv
     from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
     robot = DexHandSim(DexHandSimConfig(hand_config=design_file))
@@ -260,7 +260,7 @@ def _dataset_with_keypoints(root: Path) -> None:
     """A 2-episode toy dataset of the default hand and its human keypoints beside it."""
     from toy_dataset import make_toy_dataset
 
-    from dexhand.teleop.synthetic_hand import SyntheticHand
+    from dexhand.people.synthetic_hand import SyntheticHand
 
     make_toy_dataset(root, episodes_per_task=1, n_frames=30, tasks=("pinch_index", "pinch_ring"))
     side = root / "human_keypoints"
@@ -329,7 +329,7 @@ def test_the_shipped_optimized_design_runs_the_sim_env_and_keeps_the_interface()
     limits; the env steps it; its MJCF compiles with the thumb base where the YAML puts it."""
     import mujoco
 
-    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
+    from dexhand.envs.hand_env import DexHandEnv
     from dexhand.robots.model.export import build_mjcf
 
     path = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "hand" / "optimized.yaml"

@@ -28,7 +28,7 @@ require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
-from dexhand.lerobot_ext.repair import inspect_dataset  # noqa: E402
+from dexhand.dataset.repair import inspect_dataset  # noqa: E402
 
 FPS = 30
 EPISODE_S = 0.35  # ceil(0.35 * 30) = 11 frames; the end is half a frame away from a tick

@@ -15,7 +15,7 @@ from lerobot.processor import PolicyProcessorPipeline
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from dexhand.lerobot_ext.env import (
+from dexhand.envs import (
     PINCH_TASKS,
     TASKS,
     DexHandEnv,

@@ -126,9 +126,9 @@ def test_smoke_recording_is_whole_episodes_with_the_camera(smoke):
 
 
 def test_smoke_reference_rates_match_an_independent_evaluation(smoke):
-    from dexhand.lerobot_ext.env import DexHandEnv, ScriptedExpert
-    from dexhand.lerobot_ext.env.baselines import OpenLoop, run_episode
-    from dexhand.lerobot_ext.tasks import EPISODE_STEPS
+    from dexhand.envs import DexHandEnv, ScriptedExpert
+    from dexhand.envs.baselines import OpenLoop, run_episode
+    from dexhand.tasks import EPISODE_STEPS
 
     result = json.loads((smoke / "learning.json").read_text())["tasks"]["grasp_hold"]
     env = DexHandEnv("grasp_hold")

@@ -11,9 +11,9 @@ import pytest
 from lerobot.envs import EnvConfig
 from lerobot.robots import RobotConfig
 
-from dexhand.lerobot_ext.env import DexHandEnv, DexHandEnvConfig, ScriptedExpert
-from dexhand.lerobot_ext.env.baselines import OpenLoop, expert_actions, mean_demonstration
-from dexhand.lerobot_ext.env.object_experts import pinch_object_poses, pinch_trajectory
+from dexhand.envs import DexHandEnv, DexHandEnvConfig, ScriptedExpert
+from dexhand.envs.baselines import OpenLoop, expert_actions, mean_demonstration
+from dexhand.envs.object_experts import pinch_object_poses, pinch_trajectory
 from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
 # Pass/fail constants, from the task spec (tasks.py docstring), not imported from the code.

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
+from dexhand.people.synthetic_hand import GESTURES, HANDSHAPES, PINCH_LABEL, SyntheticHand
+from dexhand.people.synthetic_handshapes import tracked_keypoints
 from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, thumb_tip_distances
 from dexhand.teleop.pinch import (
     PINCH_FINGERS,
@@ -25,8 +27,6 @@ from dexhand.teleop.pinch import (
 from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
 from dexhand.teleop.retarget.metrics import thumb_gaps_mm
 from dexhand.teleop.retarget.retargeter import Retargeter
-from dexhand.teleop.synthetic_hand import GESTURES, HANDSHAPES, PINCH_LABEL, SyntheticHand
-from dexhand.teleop.synthetic_handshapes import tracked_keypoints
 
 CONFIGS = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "retarget"
 LABELS = CONFIGS / "human_hand_video_labels.yaml"

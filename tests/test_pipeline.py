@@ -14,7 +14,7 @@ require_lerobot_datasets()
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 from toy_dataset import TOY_TASKS, make_toy_dataset  # noqa: E402
 
-from dexhand.lerobot_ext import compat  # noqa: E402
+from dexhand import lerobot_compat as compat  # noqa: E402
 from dexhand.lerobot_ext.commands import evaluate as evaluate_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands import train as train_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands.pipeline_common import (  # noqa: E402

@@ -137,7 +137,7 @@ EXPERT_FPS, EXPERT_S = 30, 0.5
 def test_dexhand_expert_records_the_envs_expert_with_a_camera(tmp_path, hand_config):
     """lerobot-record --teleop.type=dexhand_expert on grasp_hold with the front camera: the
     actions are the expert's plan for the episode's object (planned again here, independently)."""
-    from dexhand.lerobot_ext.env.object_experts import ObjectExpert
+    from dexhand.envs.object_experts import ObjectExpert
     from dexhand.robots.sim.objects import sample_object
 
     root = tmp_path / "expert_rec"
@@ -167,8 +167,8 @@ def test_dexhand_expert_records_the_envs_expert_with_a_camera(tmp_path, hand_con
 
 
 def test_dexhand_expert_refuses_a_robot_without_an_object_scene():
+    from dexhand.people.expert_teleop import DexHandExpert, DexHandExpertConfig
     from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
-    from dexhand.teleop.expert_teleop import DexHandExpert, DexHandExpertConfig
 
     teleop = DexHandExpert(DexHandExpertConfig())
     with pytest.raises(ValueError, match="--robot.task"):

@@ -53,7 +53,7 @@ def real_solution(real_keypoints, hand_config):
 
 @pytest.fixture(scope="module")
 def synthetic():
-    from dexhand.teleop.synthetic_hand import SyntheticHand
+    from dexhand.people.synthetic_hand import SyntheticHand
 
     hand = SyntheticHand(seed=3)
     order = ["open", "pinch_index", "open", "pinch_middle", "fist", "pinch_ring", "fist", "open"]
@@ -333,7 +333,7 @@ def test_synthetic_pinches_close_and_open_hands_stay_open(hand_config, synthetic
 
 
 def test_fist_is_not_a_pinch(synthetic):
-    from dexhand.teleop.synthetic_hand import SyntheticHand
+    from dexhand.people.synthetic_hand import SyntheticHand
 
     th = PinchThresholds()
     for seed in range(4):

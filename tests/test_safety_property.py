@@ -261,7 +261,7 @@ def test_dexhand_sim_holds_the_contract(seed, step, reference):
 @settings(max_examples=4, deadline=None, suppress_health_check=list(HealthCheck))
 @given(seed=st.integers(0, 2**31), step=st.floats(0.5, 40.0))
 def test_dexhand_env_holds_the_contract(seed, step):
-    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
+    from dexhand.envs.hand_env import DexHandEnv
 
     rng = np.random.default_rng(seed)
     with tempfile.TemporaryDirectory() as tmp:

@@ -194,12 +194,12 @@ GAP_TOL_MM = 1.0
 
 def _retargeted_end(task: str, seed: int, steps: int, hand_config):
     """(robot points at the end of the operator's retargeted hand, at the plan's end, object)."""
-    from dexhand.lerobot_ext.env.object_experts import ObjectExpert
+    from dexhand.envs.object_experts import ObjectExpert
+    from dexhand.people.operator_hand import OperatorHand, deadline_free, plan_keyframes
+    from dexhand.people.synthetic_hand import HandShape
     from dexhand.robots.sim.objects import sample_object
-    from dexhand.teleop.operator_hand import OperatorHand, deadline_free, plan_keyframes
     from dexhand.teleop.retarget.config import load_retarget_config
     from dexhand.teleop.retarget.retargeter import Retargeter
-    from dexhand.teleop.synthetic_hand import HandShape
 
     obj = sample_object("grasp" if task == "grasp_hold" else "pinch", seed)
     plan = ObjectExpert(task, hand_config).plan(np.zeros(16), obj)

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dexhand.people.synthetic_hand import GESTURES, PINCH_FINGER, TRANSITION, SyntheticHand
+from dexhand.people.synthetic_source import SyntheticSource
 from dexhand.teleop.keypoints import thumb_tip_distances
 from dexhand.teleop.palm_frame import to_palm
-from dexhand.teleop.sources import SyntheticSource, make_source
-from dexhand.teleop.synthetic_hand import GESTURES, PINCH_FINGER, TRANSITION, SyntheticHand
+from dexhand.teleop.sources import make_source
 
 SEEDS = range(6)
 

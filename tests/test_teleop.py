@@ -14,8 +14,8 @@ import pytest
 from lerobot.teleoperators import make_teleoperator_from_config
 from scipy.spatial.transform import Rotation
 
+from dexhand.people.synthetic_hand import SyntheticHand
 from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig, SourceEnded
-from dexhand.teleop.synthetic_hand import SyntheticHand
 
 FPS = 30.0
 

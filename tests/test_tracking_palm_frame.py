@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from dexhand.people.synthetic_hand import GESTURES, SyntheticHand
 from dexhand.teleop.palm_frame import palm_frame, palm_size, to_palm
-from dexhand.teleop.synthetic_hand import GESTURES, SyntheticHand
 
 
 @pytest.fixture(scope="module")

@@ -182,7 +182,7 @@ def test_the_packaged_hand_config_still_loads():
 @pytest.fixture(scope="module")
 def sequences():
     """A right and a left synthetic hand under a random camera (their chirality is known)."""
-    from dexhand.teleop.synthetic_hand import SyntheticHand
+    from dexhand.people.synthetic_hand import SyntheticHand
 
     return {
         hand: SyntheticHand(seed=4, hand=hand).sequence(cycles=1, motion=1.0, noise_m=0.002)

@@ -18,7 +18,7 @@ require_lerobot_datasets()
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 from toy_dataset import VISION_IMAGE_HW, make_toy_vision_dataset  # noqa: E402
 
-from dexhand.lerobot_ext import compat  # noqa: E402
+from dexhand import lerobot_compat as compat  # noqa: E402
 from dexhand.lerobot_ext.commands import evaluate as evaluate_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands import train as train_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands.pipeline_common import torch_threads  # noqa: E402
@@ -169,7 +169,7 @@ def test_dexhand_sim_recording_and_env_name_and_shape_the_camera_alike():
     from lerobot.envs.utils import env_to_policy_features, preprocess_observation
     from lerobot.utils.feature_utils import dataset_to_policy_features, hw_to_dataset_features
 
-    from dexhand.lerobot_ext.env import DexHandEnv, DexHandEnvConfig
+    from dexhand.envs import DexHandEnv, DexHandEnvConfig
     from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 
     robot = DexHandSim(DexHandSimConfig(camera="front"))

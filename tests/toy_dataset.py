@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from dexhand.lerobot_ext.tasks import PINCH_TASKS, THUMB
 from dexhand.robots.model.hand_config import load_hand_config
+from dexhand.tasks import PINCH_TASKS, THUMB
 
 TOY_TASKS: tuple[str, ...] = tuple(PINCH_TASKS)
 

@@ -106,7 +106,7 @@ def synthetic_motions(
     transition_s: float = 0.3,
 ) -> list[Motion]:
     """One synthetic human per hand-size scale, each gesture once (seeded order and camera)."""
-    from dexhand.teleop.synthetic_hand import PINCH_FINGER, SyntheticHand
+    from dexhand.people.synthetic_hand import PINCH_FINGER, SyntheticHand
 
     out = []
     for i, scale in enumerate(scales):

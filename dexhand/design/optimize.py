@@ -57,7 +57,7 @@ def video_keypoints(video: Path = VIDEO, cache: Path = KEYPOINTS_CACHE) -> np.nd
         return np.load(cache).astype(float)
     if not video.is_file():
         raise FileNotFoundError(f"{video}: the shared video is missing (and no cache at {cache})")
-    from dexhand.lerobot_ext.commands.track import track_video, write_keypoints
+    from dexhand.teleop.tracking import track_video, write_keypoints
 
     kp, meta = track_video(video, model_complexity=1, progress=True)
     cache.parent.mkdir(parents=True, exist_ok=True)

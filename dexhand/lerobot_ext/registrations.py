@@ -8,16 +8,17 @@ REGISTERING_MODULES = (
     "dexhand.robots.real.dexhand_robot",
     "dexhand.robots.sim.sim_robot",
     "dexhand.teleop.config_gesture_teleop",
-    "dexhand.teleop.config_expert_teleop",
-    "dexhand.lerobot_ext.env",
+    "dexhand.people.config_expert_teleop",
+    "dexhand.envs",
     "dexhand.policies.configuration_dexbc",
+    "dexhand.people",  # not a config: the synthetic and operator hand-pose sources
 )
 
 
 def register_all() -> None:
     for name in REGISTERING_MODULES:
         importlib.import_module(name)
-    from dexhand.lerobot_ext.compat import install_durable_recording, install_teleop_recording
+    from dexhand.lerobot_compat import install_durable_recording, install_teleop_recording
 
     install_durable_recording()  # every saved episode stays loadable (lerobot-record included)
     install_teleop_recording()  # a teleoperator's per-frame features (human keypoints) recorded

@@ -86,7 +86,8 @@ class TaskVocabulary:
             return i
         raise ValueError(
             f"dexbc: task {text!r} matches none of the training tasks {self.tasks} "
-            "(pass the task text the policy was trained with)"
+            "(pass the task text the policy was trained with; dexhand eval without --tasks "
+            "evaluates the policy's own tasks)"
         )
 
 
@@ -219,6 +220,8 @@ class DexBCPolicy(PreTrainedPolicy):
     ):
         super().__init__(config)
         config.validate_features()
+        if config.torch_threads is not None:  # here, so that every entry point gets it
+            torch.set_num_threads(config.torch_threads)
         self.config = config
         if dataset_meta is not None and config.task_embedding and not config.tasks:
             config.tasks = _dataset_tasks(dataset_meta)

@@ -24,7 +24,7 @@ class DexHandGestureConfig(TeleoperatorConfig):
 
     # Hand-pose source: synthetic[:SEED], webcam[:INDEX], realsense[:SERIAL], video:PATH,
     # keypoints:PATH.npy, operator[:SEED] (a synthetic person doing dexhand_sim's object task:
-    # --robot.task=grasp_hold|pinch_object; dexhand.teleop.scene_operator).
+    # --robot.task=grasp_hold|pinch_object; dexhand.people.scene_operator).
     source: str = "synthetic"
     # The human hand that is tracked; a left hand drives the (right) robot hand as its mirror.
     hand: str = "right"

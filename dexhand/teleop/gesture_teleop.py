@@ -14,7 +14,7 @@ tracking, filter, retarget, total) over the last ``stats_window`` frames.
 Recordings keep the human hand: ``recorded_features`` names the per-frame feature
 ``HUMAN_KEYPOINTS`` (the source's 21 x 3 keypoints in metres, NaN while the hand is lost) and
 ``recorded_frame()`` gives it for the last ``get_action``; lerobot-record adds both to the
-dataset through :func:`dexhand.lerobot_ext.compat.install_teleop_recording`.
+dataset through :func:`dexhand.lerobot_compat.install_teleop_recording`.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ Public API (stable):
   ``realsense`` / ``realsense:SERIAL`` (LeRobot ``RealSenseCamera`` RGB + MediaPipe; needs
   ``pyrealsense2``), ``video:PATH`` (a video file + MediaPipe), ``keypoints:PATH.npy``
   (recorded (T, 21, 3) metres, NaN rows = not detected), ``operator`` / ``operator:SEED``
-  (:class:`~dexhand.teleop.scene_operator.SceneOperator`: a synthetic person doing the
+  (:class:`~dexhand.people.scene_operator.SceneOperator`: a synthetic person doing the
   object task of the robot it is bound to). ``options`` go to the source or its
   frame reader (e.g. ``model_complexity``, ``mirrored``, ``width``, ``fps``, ``realtime``,
   ``loop``, ``seed``); unknown options raise ``TypeError``.
@@ -19,7 +19,7 @@ Public API (stable):
   keypoints (``multi_hand_world_landmarks``, metres, origin near the hand's centre).
 - ``KeypointsFileSource(path, hand="right", fps=None, loop=False)``.
 - ``SyntheticSource(seed=0, hand="right", dropout=0.0, ...)``: streams a seeded
-  :class:`~dexhand.teleop.synthetic_hand.SyntheticHand` (the demo's default source).
+  :class:`~dexhand.people.synthetic_hand.SyntheticHand` (the demo's default source).
 - ``ThreadedSource(source, drop_old=False)``: runs any source's capture + tracking in a
   background thread (the teleoperator uses it for camera and video sources).
 
@@ -39,6 +39,7 @@ protocol: anything with ``connect``/``read``/``close`` yielding ``HandPose`` wor
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +49,6 @@ from dexhand.teleop.frames import FrameReader, OpenCVCameraFrames, RealSenseFram
 from dexhand.teleop.hand_pose import HandPose, HandPoseSource, check_hand
 from dexhand.teleop.keypoints import N_KEYPOINTS, load_keypoints
 from dexhand.teleop.streaming import Producer, pace
-from dexhand.teleop.synthetic_hand import SyntheticHand, SyntheticSequence
 
 _NAN_KP = np.full((N_KEYPOINTS, 3), np.nan)
 
@@ -193,75 +193,6 @@ class KeypointsFileSource:
         self.keypoints = None
 
 
-# -- synthetic hand ---------------------------------------------------------------------------
-# SyntheticHand.sequence options a SyntheticSource passes on, and the source's own defaults:
-# a slowly wobbling hand with 1 mm keypoint noise (the sequence's own are a still, exact hand).
-_SEQUENCE_OPTIONS = ("fps", "hold_s", "transition_s", "camera", "motion", "noise_m")
-_SOURCE_SEQUENCE = {"fps": 30.0, "motion": 0.3, "noise_m": 0.001}
-
-
-class SyntheticSource:
-    """Endless seeded gesture stream of a :class:`SyntheticHand` (keypoints in a camera frame).
-
-    ``sequence`` options (``fps``, ``hold_s``, ``transition_s``, ``camera``, ``motion``,
-    ``noise_m``) go to :meth:`SyntheticHand.sequence`. ``dropout`` is the probability that a
-    frame is reported as not detected (NaN keypoints), to exercise lost-tracking handling;
-    ``realtime`` paces ``read`` at ``fps``. ``label`` is the ground-truth gesture of the last
-    frame read.
-    """
-
-    def __init__(
-        self,
-        seed: int = 0,
-        hand: str = "right",
-        dropout: float = 0.0,
-        realtime: bool = False,
-        gestures: list[str] | None = None,
-        **sequence: Any,
-    ) -> None:
-        unknown = sorted(set(sequence) - set(_SEQUENCE_OPTIONS))
-        if unknown:
-            raise TypeError(f"SyntheticSource() got unexpected keyword arguments {unknown}")
-        self.hand_model = SyntheticHand(seed=seed, hand=hand)
-        self.hand = hand
-        self._kw = {**_SOURCE_SEQUENCE, **sequence}
-        self.fps = self._kw["fps"]
-        self.dropout = dropout
-        self.realtime = realtime
-        self.gestures = gestures
-        self.label: str | None = None
-        self._seq: SyntheticSequence | None = None
-        self._i = 0
-        self._frame = 0
-        self._t0 = 0.0
-
-    def connect(self) -> None:
-        order = self.hand_model.schedule(self.gestures, cycles=4)
-        order.append(order[0])  # ends where it starts, so looping is seamless
-        self._seq = self.hand_model.sequence(order, **self._kw)
-        self._i = self._frame = 0
-        self._t0 = time.monotonic()
-
-    def read(self) -> HandPose | None:
-        if self._seq is None:
-            self.connect()
-        assert self._seq is not None
-        if self._i >= len(self._seq):  # loop the rendered cycles: deterministic
-            self._i = 0
-        if self.realtime:
-            pace(self._t0, self._frame, self.fps)
-        kp, self.label = self._seq.keypoints[self._i].copy(), self._seq.labels[self._i]
-        stamp = self._frame / self.fps
-        self._i += 1
-        self._frame += 1
-        if self.dropout > 0 and self.hand_model.rng.random() < self.dropout:
-            return HandPose(_NAN_KP.copy(), self.hand, 0.0, stamp, detected=False)
-        return HandPose(kp, self.hand, 1.0, stamp, timings_ms={"tracking": 0.0})
-
-    def close(self) -> None:
-        self._seq = None
-
-
 # -- background tracking ---------------------------------------------------------------------
 class ThreadedSource:
     """Runs another source's ``read`` (capture + MediaPipe) in a background thread.
@@ -313,6 +244,17 @@ class ThreadedSource:
 
 # -- factory --------------------------------------------------------------------------------
 _FRAME_OPTIONS = {"width", "height", "fps", "realtime", "prefetch"}
+_PEOPLE = ("synthetic", "operator")  # registered by dexhand.people (the layer above this one)
+# Seeded sources other layers add: kind -> factory(hand=..., seed=..., **options).
+_SEEDED_KINDS: dict[str, Callable[..., HandPoseSource]] = {}
+
+
+def register_source(kind: str, factory: Callable[..., HandPoseSource]) -> None:
+    """Add a seeded source kind (``kind`` or ``kind:SEED``) to :func:`make_source`; the
+    stand-ins for a person (:mod:`dexhand.people`) add ``synthetic`` and ``operator``."""
+    _SEEDED_KINDS[kind.lower()] = factory
+
+
 SPEC_HELP = ("synthetic[:SEED], operator[:SEED], webcam[:INDEX|DEVICE], realsense[:SERIAL], "
              "video:PATH, keypoints:PATH.npy")  # fmt: skip
 
@@ -322,16 +264,15 @@ def make_source(spec: str, hand: str = "right", **options: Any) -> HandPoseSourc
     check_hand(hand)
     kind, _, arg = str(spec).strip().partition(":")
     kind = kind.lower()
-    if kind == "synthetic":
+    if kind in _SEEDED_KINDS:
         if arg:
             options.setdefault("seed", _int(arg, spec))
-        return SyntheticSource(hand=hand, **options)
-    if kind == "operator":
-        from dexhand.teleop.scene_operator import SceneOperator
-
-        if arg:
-            options.setdefault("seed", _int(arg, spec))
-        return SceneOperator(hand=hand, **options)
+        return _SEEDED_KINDS[kind](hand=hand, **options)
+    if kind in _PEOPLE:
+        raise ValueError(
+            f"source {spec!r} is a stand-in for a person from dexhand.people: import "
+            "dexhand.people first (the LeRobot plugin and the dexhand CLI do)"
+        )
     if kind == "keypoints":
         if not arg:
             raise ValueError(f"source {spec!r}: give a file, keypoints:PATH.npy")

@@ -19,12 +19,10 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import shutil
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,14 +31,15 @@ from tqdm import tqdm
 
 from dexhand.lerobot_ext.commands.pipeline_common import (
     episode_count,
+    logged,
     offline_defaults,
     resolve_dataset,
 )
-from dexhand.lerobot_ext.tasks import FPS
-from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES as PINCH_TASKS
 from dexhand.robots.analysis.report import write_reports
 from dexhand.robots.analysis.workspace import WorkspaceParams, analysis_chains, analyze
 from dexhand.robots.model.hand_config import load_hand_config
+from dexhand.tasks import FPS
+from dexhand.tasks import PINCH_TASK_NAMES as PINCH_TASKS
 
 VIDEO_TASK = PINCH_TASKS[0]  # the task of the rendered rollout
 # The synthetic human: a short open hand, then the pinch, held to the end of the episode.
@@ -86,26 +85,9 @@ def say(text: str) -> None:
     print(text, file=sys.__stdout__, flush=True)
 
 
-@contextlib.contextmanager
-def logged(path: Path) -> Iterator[None]:
-    """Send lerobot's console output (logs, progress bars) of one stage to ``path``."""
-    import logging
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    root_logger = logging.getLogger()
-    handlers, level = list(root_logger.handlers), root_logger.level
-    try:
-        with open(path, "a") as log, contextlib.redirect_stdout(log):
-            with contextlib.redirect_stderr(log):
-                yield
-    finally:  # lerobot's init_logging() replaced the handlers with ones on the log file
-        root_logger.handlers[:] = handlers
-        root_logger.setLevel(level)
-
-
 def human_keypoints(task: str, seed: int) -> np.ndarray:
     """(T, 21, 3) keypoints of one synthetic human (``seed``): open hand -> ``task``, held."""
-    from dexhand.teleop.synthetic_hand import SyntheticHand
+    from dexhand.people.synthetic_hand import SyntheticHand
 
     hand = SyntheticHand(seed=seed)
     seq = hand.sequence(

@@ -11,8 +11,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from dexhand import lerobot_compat as compat
 from dexhand.errors import OptionError, require_at_least
-from dexhand.lerobot_ext import compat
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
@@ -22,7 +22,7 @@ from dexhand.lerobot_ext.commands.pipeline_common import (
     run_lerobot,
     torch_threads,
 )
-from dexhand.lerobot_ext.tasks import PINCH_TASK_NAMES, TASKS
+from dexhand.tasks import PINCH_TASK_NAMES, TASK_DESCRIPTIONS, TASKS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--policy", required=True, type=Path, help="trained policy folder (pretrained_model)"
     )
     parser.add_argument(
-        "--tasks", default=",".join(PINCH_TASK_NAMES), help="comma-separated dexhand env tasks"
+        "--tasks",
+        default=None,
+        help="comma-separated dexhand env tasks (default: the tasks the policy was trained on)",
     )
     parser.add_argument("--episodes", type=int, default=20, help="episodes per task")
     parser.add_argument("--batch-size", type=int, default=10, help="envs stepped together")
@@ -43,7 +45,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    if args.tasks is None:
+        tasks = policy_tasks(args.policy) or list(PINCH_TASK_NAMES)
+        print(f"evaluating on {', '.join(tasks)} (the policy's training tasks; --tasks to choose)")
+    else:
+        tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
     result = evaluate(**options_from(args, evaluate, tasks=tasks))
     print(format_table(result["tasks"]))
     print(f"details: {result['eval_info']}")
@@ -88,6 +94,26 @@ def eval_args(
         options["env.obs_type"] = "pixels_agent_pos"
         options["env.camera"] = cameras[0].removeprefix("observation.images.")
     return lerobot_args(options, extra)
+
+
+def policy_tasks(policy: Path) -> list[str]:
+    """The registry tasks a trained policy was trained on, from the task texts it saved (dexbc)
+    or its training dataset's ``meta/tasks.parquet``; [] when neither says."""
+    policy = Path(policy)
+    config_file = policy / "config.json"
+    if not config_file.is_file():
+        return []
+    texts = list(json.loads(config_file.read_text()).get("tasks") or [])
+    train_config = policy / "train_config.json"
+    if not texts and train_config.is_file():
+        root = (json.loads(train_config.read_text()).get("dataset") or {}).get("root")
+        tasks_file = Path(root or "") / "meta" / "tasks.parquet"
+        if root and tasks_file.is_file():
+            import pandas as pd
+
+            texts = list(pd.read_parquet(tasks_file).index)
+    by_text = {text: name for name, text in TASK_DESCRIPTIONS.items()}
+    return [by_text[t] for t in texts if t in by_text]
 
 
 def policy_cameras(policy: Path) -> list[str]:

@@ -9,6 +9,7 @@ project options is passed through unchanged, so every lerobot option stays reach
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import inspect
 import json
@@ -204,3 +205,20 @@ def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict) or not all(isinstance(k, str) for k in data):
         raise SystemExit(f"{path}: a preset must map lerobot option names to values")
     return data
+
+
+@contextmanager
+def logged(path: Path) -> Iterator[None]:
+    """Send lerobot's console output (logs, progress bars) of one stage to ``path``."""
+    import logging
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    root_logger = logging.getLogger()
+    handlers, level = list(root_logger.handlers), root_logger.level
+    try:
+        with open(path, "a") as log, contextlib.redirect_stdout(log):
+            with contextlib.redirect_stderr(log):
+                yield
+    finally:  # lerobot's init_logging() replaced the handlers with ones on the log file
+        root_logger.handlers[:] = handlers
+        root_logger.setLevel(level)

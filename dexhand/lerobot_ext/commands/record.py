@@ -6,11 +6,11 @@ a dataset that already exists is resumed (new episodes are appended), so a recor
 can be split over several runs. Ctrl-C stops the recording: lerobot finalises the dataset with
 every episode saved so far (the episode in progress is dropped); SIGTERM and SIGHUP do the same.
 
-Durable (:mod:`dexhand.lerobot_ext.durable`, installed by the registrations, so native
+Durable (:mod:`dexhand.dataset.durable`, installed by the registrations, so native
 ``lerobot-record`` too): each episode's files are complete on disk when it is saved, so even
 SIGKILL or a power loss keeps every saved episode. Resuming first checks the files against the
 metadata and repairs a dataset a killed session left inconsistent to its last consistent episode,
-saying what it dropped (:mod:`dexhand.lerobot_ext.repair`); a resumed synthetic source gets a new
+saying what it dropped (:mod:`dexhand.dataset.repair`); a resumed synthetic source gets a new
 seed, so the new episodes are not a replay of the first session's.
 """
 
@@ -34,8 +34,8 @@ from dexhand.lerobot_ext.commands.pipeline_common import (
     resolve_dataset,
     run_lerobot,
 )
-from dexhand.lerobot_ext.commands.track import check_video_source
-from dexhand.lerobot_ext.tasks import TASK_DESCRIPTIONS, TASKS
+from dexhand.tasks import TASK_DESCRIPTIONS, TASKS
+from dexhand.teleop.tracking import check_video_source
 
 
 def register(sub: argparse._SubParsersAction) -> None:

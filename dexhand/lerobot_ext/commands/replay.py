@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from dexhand import lerobot_compat as compat
 from dexhand.errors import OptionError
-from dexhand.lerobot_ext import compat
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,

@@ -126,7 +126,7 @@ def check_options(args: argparse.Namespace) -> None:
     """Ranges lerobot's loop does not check (``--fps 0`` was a ZeroDivisionError in it)."""
     require_at_least("--fps", args.fps, 1)
     require_positive("--duration", args.duration, " (leave it out to run to the source's end)")
-    from dexhand.lerobot_ext.commands.track import check_video_source
+    from dexhand.teleop.tracking import check_video_source
 
     check_video_source(args.source)
 

@@ -148,8 +148,8 @@ def train(
         if not overwrite:
             raise SystemExit(f"{output} exists: pass --resume to continue or --overwrite")
         shutil.rmtree(output)
-    if threads is None and "--policy.type=dexbc" in args:
-        threads = 1  # tiny MLP: 222 vs 193 updates/s idle, 106 vs 3 with the cores shared
+    if threads is not None and "--policy.type=dexbc" in args:
+        args.append(f"--policy.torch_threads={threads}")  # the policy sets its threads (1)
     with torch_threads(threads):
         run_lerobot("train", args)
     return output / PRETRAINED

@@ -37,7 +37,7 @@ class Results:
 
 
 def _logged(out: Path, name: str):
-    from dexhand.lerobot_ext.commands.demo import logged
+    from dexhand.lerobot_ext.commands.pipeline_common import logged
 
     return logged(out / "logs" / f"{name}.log")
 

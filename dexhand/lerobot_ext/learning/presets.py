@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from dexhand.lerobot_ext.tasks import OBJECT_TASKS, check_task
+from dexhand.tasks import OBJECT_TASKS, check_task
 
 
 @dataclass(frozen=True)

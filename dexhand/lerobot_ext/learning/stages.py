@@ -26,7 +26,7 @@ import numpy as np
 
 from dexhand.lerobot_ext.commands.pipeline_common import dataset_exists, episode_count
 from dexhand.lerobot_ext.sim_clock import sim_time
-from dexhand.lerobot_ext.tasks import FPS
+from dexhand.tasks import FPS
 
 # Teleoperator -> its record preset (configs/record/): the scripted expert, or the gesture
 # teleoperator fed by the synthetic operator who looks at the scene.
@@ -102,10 +102,10 @@ def reference_rates(
     task: str, demos_root: Path, episodes: int, seed: int
 ) -> dict[str, dict[str, Any]]:
     """``{"expert": R, "blind": R}`` on seeds ``seed .. seed + episodes - 1``."""
-    from dexhand.lerobot_ext.env.baselines import OpenLoop, success_rate
-    from dexhand.lerobot_ext.env.experts import ScriptedExpert
-    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
-    from dexhand.lerobot_ext.tasks import EPISODE_STEPS
+    from dexhand.envs.baselines import OpenLoop, success_rate
+    from dexhand.envs.hand_env import DexHandEnv
+    from dexhand.envs.scripted_expert import ScriptedExpert
+    from dexhand.tasks import EPISODE_STEPS
 
     env = DexHandEnv(task)
     seeds = range(seed, seed + episodes)
@@ -168,8 +168,8 @@ def evaluate_policy(
 def demonstration_success(root: Path, task: str, seed: int) -> float:
     """Share of the recorded episodes that succeed when their actions are replayed in the env
     on the same scene (seed + episode index): how good the demonstrations are."""
-    from dexhand.lerobot_ext.env.baselines import OpenLoop, run_episode
-    from dexhand.lerobot_ext.env.hand_env import DexHandEnv
+    from dexhand.envs.baselines import OpenLoop, run_episode
+    from dexhand.envs.hand_env import DexHandEnv
 
     env = DexHandEnv(task)
     episodes = demonstrated_actions(root)

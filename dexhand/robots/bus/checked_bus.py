@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from dexhand.lerobot_ext import compat
+from dexhand import lerobot_compat as compat
 from dexhand.robots.bus.errors import AttemptFailed, BusError, PortLostError, ServoStatusError
 from dexhand.robots.bus.exchange import Exchange, Reply
 from dexhand.robots.bus.frames import Frame

@@ -1,6 +1,6 @@
 """Scene objects of the object tasks: what is drawn per episode, and the episode's rules in time.
 
-One module for the gym env (:mod:`dexhand.lerobot_ext.env`) and the ``dexhand_sim`` robot, so
+One module for the gym env (:mod:`dexhand.envs`) and the ``dexhand_sim`` robot, so
 that both build the same scene, draw the same object for the same seed and run the same
 episode schedule (the hand turns over, the object is let go) on the same physics.
 
@@ -21,8 +21,8 @@ from functools import lru_cache
 
 import numpy as np  # noqa: E402
 
-from dexhand.lerobot_ext.tasks import FLIP_START, FLIP_STEPS  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
+from dexhand.tasks import FLIP_START, FLIP_STEPS  # noqa: E402
 
 OBJECT = "object"  # body, free joint and weld name
 SHAPES = ("cube", "sphere", "cylinder")  # order of the env state's shape one-hot
@@ -388,7 +388,7 @@ def object_env_state(
     """The 32-number ``environment_state`` of object task ``task`` (the env's layout:
     fingertips 12, a zero task one-hot 4, object position 3 and quaternion 4, turn 1, then the
     object's shape one-hot 3, its size 3 and the object task's one-hot 2)."""
-    from dexhand.lerobot_ext.tasks import OBJECT_TASKS
+    from dexhand.tasks import OBJECT_TASKS
 
     shape = np.eye(len(SHAPES))[SHAPES.index(obj.shape)]
     which = np.eye(len(OBJECT_TASKS))[OBJECT_TASKS.index(task)]

@@ -17,7 +17,7 @@ hand's turn, the let-go of a held object). Each episode gets a new object, drawn
 ``connect`` and at every :meth:`DexHandSim.start_episode`, which ``lerobot-record`` calls
 through :mod:`dexhand.robots.sim.record_hook` when it starts recording an episode.
 :class:`HandSim` and the safety contract are shared with the simulated task suite
-(:mod:`dexhand.lerobot_ext.env`) so that recording on ``dexhand_sim`` and evaluating in the
+(:mod:`dexhand.envs`) so that recording on ``dexhand_sim`` and evaluating in the
 env see the same dynamics.
 """
 
@@ -38,7 +38,6 @@ from lerobot.utils.decorators import (  # noqa: E402
     check_if_not_connected,
 )
 
-from dexhand.lerobot_ext.tasks import OBJECT_TASKS  # noqa: E402
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
@@ -49,6 +48,7 @@ from dexhand.robots.sim.scene import (  # noqa: E402, F401 (re-exported for the 
     GRAVITY,
     build_scene_spec,
 )
+from dexhand.tasks import OBJECT_TASKS  # noqa: E402
 
 # Stated tracking tolerance: a pose reached by a contact-free move and held for TRACKING_SETTLE_S
 # is followed to within this on every joint (measured 0.07-0.19 degrees, gravity palm up).

@@ -10,13 +10,13 @@ drew a new object) it
 
 1. reads the scene the expert reads (the joint state and ``robot.scene_object``, the object of
    ``environment_state()``) and plans the robot's motion with the env's
-   :class:`~dexhand.lerobot_ext.env.object_experts.ObjectExpert`;
+   :class:`~dexhand.envs.object_experts.ObjectExpert`;
 2. draws a new person: a human hand of its own size and proportions
-   (:class:`~dexhand.teleop.synthetic_hand.HandShape`, seeded by ``(seed, episode)``), a camera
+   (:class:`~dexhand.people.synthetic_hand.HandShape`, seeded by ``(seed, episode)``), a camera
    pose, a slow wrist wobble and the tracker noise, as :class:`~dexhand.teleop.sources.
    SyntheticSource` does;
 3. turns the plan into that hand's poses, corrected until the retargeted robot follows it
-   (:class:`~dexhand.teleop.operator_hand.OperatorHand`, with the teleoperator's retargeter
+   (:class:`~dexhand.people.operator_hand.OperatorHand`, with the teleoperator's retargeter
    settings), and rehearses exactly what the teleoperator will send for them (its filter and
    retargeter on this episode's tracker noise) in a private copy of the scene; when the object
    would not hold, it tries the expert's other plans (and each aimed a little short), as a
@@ -39,10 +39,10 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexhand.lerobot_ext.tasks import EPISODE_STEPS, THUMB
+from dexhand.people.operator_hand import OperatorHand, PlanHand, deadline_free, plan_keyframes
+from dexhand.people.synthetic_hand import HandAngles, HandShape, hand_points
+from dexhand.tasks import EPISODE_STEPS, THUMB
 from dexhand.teleop.hand_pose import HandPose, check_hand
-from dexhand.teleop.operator_hand import OperatorHand, PlanHand, deadline_free, plan_keyframes
-from dexhand.teleop.synthetic_hand import HandAngles, HandShape, hand_points
 
 # How far the operator aims along a plan from the start: as planned, then short of it (measured
 # on grasp_hold: aiming 20 % beyond the plan dropped the object in most rehearsals).
@@ -144,7 +144,7 @@ class SceneOperator:
         check_robot(robot)
         task = robot.config.task
         if self._expert is None or self._expert.task != task or self.robot is not robot:
-            from dexhand.lerobot_ext.env.object_experts import ObjectExpert
+            from dexhand.envs.object_experts import ObjectExpert
 
             self._expert = ObjectExpert(task, hand=robot.hand)
             self.current = None
@@ -181,7 +181,7 @@ class SceneOperator:
 
     def _candidates(self, q0: np.ndarray, obj: Any) -> Any:
         """The expert's other plans for this object (its grasp candidates, or its pinches)."""
-        from dexhand.lerobot_ext.env import object_experts as oe
+        from dexhand.envs import object_experts as oe
 
         n = EPISODE_STEPS
         if self._expert.kind == "pinch":
@@ -201,7 +201,7 @@ class SceneOperator:
         private copy of the scene: the expert's rehearsal); when the object would drift more
         than the expert allows, the expert's other plans in turn, up to ``tries``; the least
         drift wins."""
-        from dexhand.lerobot_ext.env.object_experts import Rehearsal
+        from dexhand.envs.object_experts import Rehearsal
 
         if self._rehearsal is None:
             self._rehearsal = Rehearsal(self._expert.hand)

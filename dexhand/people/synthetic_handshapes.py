@@ -3,7 +3,7 @@
 Why they exist: the paper's gestures (``synthetic_hand.GESTURES``) never put the thumb on a
 curled finger, so a pinch detector could pass them and still pinch whenever a person counts
 "one" with the thumb on the folded fingers. Each handshape here is built on one
-:class:`~dexhand.teleop.synthetic_hand.SyntheticHand` (its sampled size and segment lengths)
+:class:`~dexhand.people.synthetic_hand.SyntheticHand` (its sampled size and segment lengths)
 with the same kind of seeded joint variation as its gestures, from a stream of its own (so
 the gestures and sequences of a hand do not change). ``PINCH_LABEL`` in synthetic_hand is
 the label:
@@ -30,13 +30,12 @@ the label:
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from dexhand.teleop.keypoints import thumb_tip_distances
-from dexhand.teleop.synthetic_hand import (
+from dexhand.people.hand_model import (
     _OPEN,
     _PINCH_CURL,
     _RELAXED,
@@ -45,6 +44,7 @@ from dexhand.teleop.synthetic_hand import (
     _THUMB_LO,
     _THUMB_NATURAL,
     HandAngles,
+    HandShape,
     _curl,
     _rx,
     _ry,
@@ -52,9 +52,30 @@ from dexhand.teleop.synthetic_hand import (
     hand_points,
     thumb_points,
 )
+from dexhand.teleop.keypoints import thumb_tip_distances
 
-if TYPE_CHECKING:
-    from dexhand.teleop.synthetic_hand import SyntheticHand
+
+class PosedHand(Protocol):
+    """What a handshape needs of the hand it poses (a :class:`SyntheticHand`), named here so
+    that this module, which the synthetic hand calls, does not import it back."""
+
+    seed: int
+    shape: HandShape
+    pinch_gap: float
+
+    def _vary(
+        self, base: np.ndarray, deg: float = 4.0, rng: np.random.Generator | None = None
+    ) -> np.ndarray: ...
+
+    def _thumb_ik(
+        self, target: np.ndarray | None, finger: str | None, fingers: dict[str, np.ndarray],
+        gap: float | None = None,
+    ) -> tuple[np.ndarray, float]: ...  # fmt: skip
+
+    def angles(self, gesture: str) -> HandAngles: ...
+
+    def keypoints(self, gesture: str | HandAngles) -> np.ndarray: ...
+
 
 # A finger folded into the palm while counting: each hand folds between loosely and tightly
 # (drawn once per handshape), then every finger varies about that like the gestures do.
@@ -72,7 +93,7 @@ _REST_LO[0] = np.radians(-75.0)
 
 
 def phalanx_surface(
-    hand: SyntheticHand, finger: str, a: np.ndarray, t: float, depth: float
+    hand: PosedHand, finger: str, a: np.ndarray, t: float, depth: float
 ) -> np.ndarray:
     """A point on the back of a finger's middle phalanx: fraction ``t`` from PIP to DIP,
     ``depth`` (m) out along the dorsal normal (keypoints are joint centres: finger and thumb
@@ -88,7 +109,7 @@ def _fold(rng: np.random.Generator) -> np.ndarray:
 
 
 def _rest_thumb(
-    hand: SyntheticHand,
+    hand: PosedHand,
     fingers: dict[str, np.ndarray],
     surface: Callable[[float], np.ndarray],
     u0: float,
@@ -112,7 +133,7 @@ def _rest_thumb(
 
 
 def _counting(
-    hand: SyntheticHand, rng: np.random.Generator, straight: tuple[str, ...], name: str
+    hand: PosedHand, rng: np.random.Generator, straight: tuple[str, ...], name: str
 ) -> HandAngles:
     """Fingers in ``straight`` held up, the rest folded, the thumb on a folded middle phalanx."""
     return _redrawn(lambda: _counting_once(hand, rng, straight, name))
@@ -130,7 +151,7 @@ def _redrawn(build: Callable[[], HandAngles], tries: int = 8) -> HandAngles:
 
 
 def _counting_once(
-    hand: SyntheticHand, rng: np.random.Generator, straight: tuple[str, ...], name: str
+    hand: PosedHand, rng: np.random.Generator, straight: tuple[str, ...], name: str
 ) -> HandAngles:
     fold = _fold(rng)
     fingers = {f: hand._vary(fold, 4.0, rng) for f in ("index", "middle", "ring", "pinky")}
@@ -148,7 +169,7 @@ def _counting_once(
     return _rest_thumb(hand, fingers, surface, rng.uniform(0.1, 0.9), name)
 
 
-def _fist_thumb_over(hand: SyntheticHand, rng: np.random.Generator) -> HandAngles:
+def _fist_thumb_over(hand: PosedHand, rng: np.random.Generator) -> HandAngles:
     fingers = {f: hand._vary(_FIST, 4.0, rng) for f in ("index", "middle", "ring", "pinky")}
     t, depth = rng.uniform(0.3, 0.7), rng.uniform(0.012, 0.016) * hand.shape.scale
     mid = phalanx_surface(hand, "middle", fingers["middle"], t, depth)
@@ -160,7 +181,7 @@ def _fist_thumb_over(hand: SyntheticHand, rng: np.random.Generator) -> HandAngle
     return _rest_thumb(hand, fingers, surface, rng.uniform(0.0, 1.0), "fist_thumb_over")
 
 
-def _loose_o(hand: SyntheticHand, rng: np.random.Generator) -> HandAngles:
+def _loose_o(hand: PosedHand, rng: np.random.Generator) -> HandAngles:
     fingers = {f: hand._vary(c, 4.0, rng) for f, c in _O_CURL.items()}
     tips = {f: finger_points(hand.shape, f, fingers[f])[3] for f in ("index", "middle")}
     across = tips["index"] - tips["middle"]
@@ -184,7 +205,7 @@ def _loose_o(hand: SyntheticHand, rng: np.random.Generator) -> HandAngles:
 
 
 def _pinch(
-    hand: SyntheticHand, rng: np.random.Generator, finger: str, gap: float, curled: bool
+    hand: PosedHand, rng: np.random.Generator, finger: str, gap: float, curled: bool
 ) -> HandAngles:
     """The thumb ``gap`` (m) from ``finger``'s tip; the others relaxed, or folded if ``curled``
     (then the index, and for a ring pinch the middle finger too, stays straight)."""
@@ -204,7 +225,7 @@ def _pinch(
     return HandAngles(fingers, thumb)
 
 
-def solve_handshape(hand: SyntheticHand, name: str, rng: np.random.Generator) -> HandAngles:
+def solve_handshape(hand: PosedHand, name: str, rng: np.random.Generator) -> HandAngles:
     """Joint angles of handshape ``name`` (one of ``synthetic_hand.HANDSHAPES``) on ``hand``."""
     if name == "count_one":
         return _counting(hand, rng, ("index",), name)
@@ -223,7 +244,7 @@ def solve_handshape(hand: SyntheticHand, name: str, rng: np.random.Generator) ->
 
 
 def tracked_keypoints(
-    hand: SyntheticHand,
+    hand: PosedHand,
     gesture: str,
     rng: np.random.Generator,
     noise_m: float = 0.002,

@@ -10,15 +10,15 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from dexhand.lerobot_ext.env.hand_env import ENV_STATE_DIM, env_state_dim, gym_id
-from dexhand.lerobot_ext.tasks import EPISODE_STEPS, FPS, TASKS, check_task
+from dexhand.envs.hand_env import ENV_STATE_DIM, env_state_dim, gym_id
 from dexhand.robots.model.hand_config import load_hand_config
 from dexhand.robots.safety import validate_options
 from dexhand.robots.sim.sim_robot import CAMERAS, DEFAULT_CAMERA
+from dexhand.tasks import EPISODE_STEPS, FPS, TASKS, check_task
 
 # The module lerobot imports when a gym id is missing (EnvConfig.create_envs): importing it
 # registers DexHand/<task>-v0 for every task.
-GYM_PACKAGE = "dexhand.lerobot_ext.env"
+GYM_PACKAGE = "dexhand.envs"
 
 
 def _joint_features(hand_config: str | Path | None) -> dict[str, PolicyFeature]:

@@ -1,6 +1,6 @@
 """Configuration of the scripted expert teleoperator (``--teleop.type=dexhand_expert``).
 
-Kept apart from :mod:`dexhand.teleop.expert_teleop` (LeRobot's ``config_<name>.py`` layout:
+Kept apart from :mod:`dexhand.people.expert_teleop` (LeRobot's ``config_<name>.py`` layout:
 its plugin factory finds ``DexHandExpert`` by dropping ``config_`` from this module's name).
 """
 
@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from lerobot.teleoperators import TeleoperatorConfig
 
-from dexhand.lerobot_ext.tasks import OBJECT_TASKS
+from dexhand.tasks import OBJECT_TASKS
 
 
 @TeleoperatorConfig.register_subclass("dexhand_expert")

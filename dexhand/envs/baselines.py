@@ -4,7 +4,7 @@ The blind baseline is the mean demonstration: the expert's action at each time s
 over recorded expert episodes, replayed open loop (it never looks at the observation). Where a
 task's right action does not depend on the episode (the pinches, hold_cube), it does about as
 well as the expert; where it does (the object tasks), it cannot, which shows that a policy has
-to use what it observes. ``python -m dexhand.lerobot_ext.env.baselines`` prints the table.
+to use what it observes. ``python -m dexhand.envs.baselines`` prints the table.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from dexhand.lerobot_ext.env.experts import ScriptedExpert
-from dexhand.lerobot_ext.env.hand_env import DexHandEnv
-from dexhand.lerobot_ext.tasks import EPISODE_STEPS, TASKS
+from dexhand.envs.hand_env import DexHandEnv
+from dexhand.envs.scripted_expert import ScriptedExpert
+from dexhand.tasks import EPISODE_STEPS, TASKS
 
 # Seeds: demonstrations from 0.., evaluations from EVAL_SEED_BASE.. (never the same episodes).
 EVAL_SEED_BASE = 10_000

@@ -2,7 +2,7 @@
 
 LeRobot 0.6.1's dataset writer keeps the episode parquet and ``meta/episodes`` open until the
 session finalises, so a killed recording loses every episode of the session (SPEC.md §5). The
-patches in :mod:`dexhand.lerobot_ext.compat` make each saved episode's files complete when the
+patches in :mod:`dexhand.lerobot_compat` make each saved episode's files complete when the
 episode is saved; this module holds what they use, independent of lerobot's internals:
 
 - :class:`AtomicParquetWriter`, :func:`atomic_write_json`, :func:`atomic_write_tasks`: a file is
@@ -13,7 +13,7 @@ episode is saved; this module holds what they use, independent of lerobot's inte
 - :func:`continued_seed`: the seed of a resumed synthetic session, so resuming continues the
   stream instead of repeating it.
 
-Checking and repairing a dataset left by a killed session is :mod:`dexhand.lerobot_ext.repair`.
+Checking and repairing a dataset left by a killed session is :mod:`dexhand.dataset.repair`.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ class AtomicParquetWriter(pq.ParquetWriter):
 class DurableParquet:
     """``pyarrow.parquet`` as a lerobot dataset module sees it, with :class:`AtomicParquetWriter`.
 
-    Replaces the module's ``pq`` name (see :mod:`dexhand.lerobot_ext.compat`), so only the
+    Replaces the module's ``pq`` name (see :mod:`dexhand.lerobot_compat`), so only the
     dataset writer's files change how they are written; every other name is pyarrow's own.
     """
 

@@ -1,6 +1,6 @@
 """The task registry: every DexHand task name, what it asks, and when it counts as done.
 
-The one place task names are written. The gym env (:mod:`dexhand.lerobot_ext.env`), the CLI
+The one place task names are written. The gym env (:mod:`dexhand.envs`), the CLI
 (``dexhand record`` help, ``dexhand eval``, ``dexhand demo``), the scripted experts and the
 benchmarks read it. Plain Python only (no numpy, MuJoCo or lerobot), so a command's ``--help``
 can read it without importing the simulator.

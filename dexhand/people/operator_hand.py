@@ -1,9 +1,9 @@
 """The human hand pose whose retargeting gives a wanted robot pose: the scene operator's hand.
 
-Why it exists: the scene operator (:mod:`dexhand.teleop.scene_operator`) stands in for a person
+Why it exists: the scene operator (:mod:`dexhand.people.scene_operator`) stands in for a person
 at a webcam who watches the robot and corrects their hand until the robot does what they want.
 :class:`OperatorHand` does that correction for one seeded human hand (a
-:class:`~dexhand.teleop.synthetic_hand.HandShape`):
+:class:`~dexhand.people.synthetic_hand.HandShape`):
 
 1. **inverse of the objective**: the retargeter (paper eq. (1)) matches ``alpha`` times the
    human fingertip-to-wrist and fingertip-to-DIP vectors (palm frame) with the robot's. So for a
@@ -29,13 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from dexhand.teleop.keypoints import FINGERS
-from dexhand.teleop.palm_frame import _axes
-from dexhand.teleop.pinch import hand_size
-from dexhand.teleop.retarget.config import RetargetConfig
-from dexhand.teleop.retarget.retargeter import Retargeter
-from dexhand.teleop.retarget.terms import MM
-from dexhand.teleop.synthetic_hand import (
+from dexhand.people.synthetic_hand import (
     _THUMB_HI,
     _THUMB_LO,
     HandAngles,
@@ -44,6 +38,12 @@ from dexhand.teleop.synthetic_hand import (
     hand_points,
     thumb_points,
 )
+from dexhand.teleop.keypoints import FINGERS
+from dexhand.teleop.palm_frame import _axes
+from dexhand.teleop.pinch import hand_size
+from dexhand.teleop.retarget.config import RetargetConfig
+from dexhand.teleop.retarget.retargeter import Retargeter
+from dexhand.teleop.retarget.terms import MM
 
 
 def deadline_free(retarget: RetargetConfig, **changes: object) -> RetargetConfig:

@@ -24,8 +24,8 @@ import numpy as np
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from dexhand.dataset.durable import PARTIAL, atomic_write_json, commit, partial_path
 from dexhand.errors import DexHandUserError
-from dexhand.lerobot_ext.durable import PARTIAL, atomic_write_json, commit, partial_path
 
 INFO = Path("meta/info.json")
 STATS = Path("meta/stats.json")

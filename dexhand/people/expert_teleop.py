@@ -3,9 +3,9 @@
 ``DexHandExpert`` (``--teleop.type=dexhand_expert``) drives ``dexhand_sim`` with
 ``--robot.task=grasp_hold|pinch_object``. A teleoperator sees no robot in LeRobot's API, so
 lerobot-record hands it the robot it drives (``bind_robot``, called by the recording patch of
-:func:`dexhand.lerobot_ext.compat.install_teleop_recording` at every ``record_loop``, before the
+:func:`dexhand.lerobot_compat.install_teleop_recording` at every ``record_loop``, before the
 episode's clock starts). When the robot's episode is new (its ``episode_index`` changed: the sim
-drew a new object) the env's :class:`~dexhand.lerobot_ext.env.object_experts.ObjectExpert` plans
+drew a new object) the env's :class:`~dexhand.envs.object_experts.ObjectExpert` plans
 from the joint state and ``environment_state()``, the observation the env's expert gets; then
 each call returns the plan's next targets as ``<joint>.pos`` degrees.
 """
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from lerobot.teleoperators import Teleoperator
 
-from dexhand.teleop.config_expert_teleop import DexHandExpertConfig
+from dexhand.people.config_expert_teleop import DexHandExpertConfig
 
 __all__ = ["DexHandExpert", "DexHandExpertConfig"]
 
@@ -54,7 +54,7 @@ class DexHandExpert(Teleoperator):
                 f"teleop.task={task} but the robot's scene is --robot.task={robot_task}"
             )
         if self.robot is not robot or self.expert is None or self.expert.task != task:
-            from dexhand.lerobot_ext.env.object_experts import ObjectExpert
+            from dexhand.envs.object_experts import ObjectExpert
 
             self.expert = ObjectExpert(task, hand=robot.hand)
             self._episode = None

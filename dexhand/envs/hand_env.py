@@ -1,6 +1,6 @@
 """``DexHandEnv``: one task of the suite as a gymnasium env on the MuJoCo twin of the hand.
 
-Tasks and their success rules are in :mod:`dexhand.lerobot_ext.tasks`. Observations:
+Tasks and their success rules are in :mod:`dexhand.tasks`. Observations:
 ``agent_pos`` (the joint positions, degrees, servo-ID order: the same numbers as
 ``observation.state`` recorded from ``dexhand_sim``), ``environment_state`` (24 numbers, see
 :data:`ENV_STATE_LAYOUT`; 32 for the object tasks, whose drawn object, its shape, size and
@@ -23,15 +23,6 @@ import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 from gymnasium.envs.registration import register, registry  # noqa: E402
 
-from dexhand.lerobot_ext.tasks import (  # noqa: E402
-    EPISODE_STEPS,
-    FPS,
-    OBJECT_TASKS,
-    PINCH_TASKS,
-    TASKS,
-    THUMB,
-    get_task,
-)
 from dexhand.robots.model.hand_config import load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import check_finite, safe_command, validate_options  # noqa: E402
@@ -53,6 +44,15 @@ from dexhand.robots.sim.sim_robot import (  # noqa: E402
     DEFAULT_CAMERA,
     HandSim,
     build_scene_spec,
+)
+from dexhand.tasks import (  # noqa: E402
+    EPISODE_STEPS,
+    FPS,
+    OBJECT_TASKS,
+    PINCH_TASKS,
+    TASKS,
+    THUMB,
+    get_task,
 )
 
 GYM_NAMESPACE = "DexHand"

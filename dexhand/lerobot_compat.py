@@ -166,7 +166,7 @@ def _patch(target: str, make: Callable[[Any], Any], marker: str = _DURABLE) -> N
 
 
 def _durable_writer_methods() -> None:
-    from dexhand.lerobot_ext import durable
+    from dexhand.dataset import durable
 
     def save_episode(original: Callable[..., Any]) -> Callable[..., Any]:
         def wrapper(self: Any, *args: Any, **kwargs: Any) -> Any:
@@ -213,7 +213,7 @@ def _durable_writer_methods() -> None:
 
 
 def _durable_sessions() -> None:
-    from dexhand.lerobot_ext import durable, repair
+    from dexhand.dataset import durable, repair
 
     resumed: dict[str, int] = {}  # episodes in the dataset the current session resumed
 
@@ -264,7 +264,7 @@ def install_durable_recording() -> None:
     """
     from lerobot.datasets import dataset_metadata, dataset_writer, io_utils
 
-    from dexhand.lerobot_ext import durable
+    from dexhand.dataset import durable
 
     dataset_writer.pq = durable.DurableParquet()
     dataset_metadata.pq = durable.DurableParquet()

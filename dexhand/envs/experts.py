@@ -8,14 +8,13 @@ demonstrate that every task is solvable and drive lerobot's own rollout loop in 
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
 
-from dexhand.lerobot_ext.tasks import EPISODE_STEPS, PINCH_TASKS, THUMB, get_task
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.model.kinematics import HandKinematics
+from dexhand.tasks import EPISODE_STEPS, PINCH_TASKS, THUMB, get_task
 
 
 @lru_cache(maxsize=16)
@@ -136,44 +135,3 @@ def expert_trajectory(
     s = np.clip(np.arange(1, n_steps + 1) / ramp_steps, 0.0, 1.0)
     s = 0.5 - 0.5 * np.cos(np.pi * s)  # smooth start and stop
     return (1 - s)[:, None] * start + s[:, None] * goal
-
-
-class ScriptedExpert:
-    """A demonstrator: ramps from the first observed pose to the task's target pose, then holds.
-
-    For an object task (``grasp_hold``, ``pinch_object``) the target depends on the object the
-    observation shows: the plan is made by :class:`~.object_experts.ObjectExpert`.
-    ``expert(obs) -> action`` (degrees, float32); call ``reset()`` at each episode start.
-    """
-
-    def __init__(self, task: str, hand: HandConfig | None = None, ramp_steps: int = 20):
-        self.task = task
-        self.hand = hand or load_hand_config()
-        self.ramp_steps = max(1, ramp_steps)
-        self._object = None
-        if get_task(task).scene in ("grasp", "pinch"):
-            from dexhand.lerobot_ext.env.object_experts import ObjectExpert  # imports this module
-
-            self._object = ObjectExpert(task, self.hand)
-            self.goal = None
-        else:
-            self.goal = task_goal(task, self.hand)
-        self.reset()
-
-    def reset(self) -> None:
-        self._plan: np.ndarray | None = None
-        self._step = 0
-        if self._object is not None:
-            self._object.reset()
-
-    def __call__(self, obs: dict[str, Any]) -> np.ndarray:
-        if self._object is not None:
-            return self._object(obs)
-        if self._plan is None:
-            start = np.asarray(obs["agent_pos"], dtype=float)
-            self._plan = expert_trajectory(
-                self.task, self.ramp_steps, start, self.ramp_steps, self.hand
-            )
-        action = self._plan[min(self._step, len(self._plan) - 1)]
-        self._step += 1
-        return action.astype(np.float32)

@@ -17,7 +17,7 @@ Reason for the length (about 400 lines): both experts share the rehearsal in a p
   starts, and the first that keeps the cube between the two (and no other finger) is used.
 
 Which finger, how far to curl and where to press all follow from the object: a fixed pose
-does not do (see :mod:`dexhand.lerobot_ext.env.baselines`).
+does not do (see :mod:`dexhand.envs.baselines`).
 """
 
 from __future__ import annotations
@@ -31,9 +31,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from dexhand.lerobot_ext.env.experts import pinch_pose
-from dexhand.lerobot_ext.env.hand_env import decode_object
-from dexhand.lerobot_ext.tasks import HOLD_STEPS, get_task
+from dexhand.envs.experts import pinch_pose
+from dexhand.envs.hand_env import decode_object
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.model.kinematics import ChainKinematics
 from dexhand.robots.safety import safe_command
@@ -52,6 +51,7 @@ from dexhand.robots.sim.objects import (
 )
 from dexhand.robots.sim.scene import build_scene_spec
 from dexhand.robots.sim.sim_robot import HandSim
+from dexhand.tasks import HOLD_STEPS, get_task
 
 PRE_STEPS = 15  # ramp from the start to the pre-shape ...
 CLOSE_STEPS = 15  # ... then to the grasp: closed by tick 30, before the turn (45)
