@@ -11,7 +11,7 @@ so the rates measure the client. Per protocol:
   of the bests (goal >= 0.8), ``robot_vs_plain_median`` the ratio of the medians.
 * ``faults_5pct``: the robot loop rate and the observations that raised with 5 % of replies
   affected by each fault, from connect on, with a low-latency adapter's 5 ms timeout margin and
-  late replies 2 ms beyond the timeout (the fault matrix of ``tests/test_robot_faults.py``);
+  late replies 2 ms beyond the timeout (the fault matrix of ``tests/robots/test_robot_faults.py``);
   ``faults_per_observation`` counts what the emulator injected (a seeded draw; 500
   observations, as 200 gave rates 10 % apart from run to run), and ``late.bound_hz`` is the rate
   no client can beat: the fault-free loop plus the time late replies held the line.

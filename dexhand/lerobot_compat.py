@@ -1,7 +1,8 @@
 """Every use of lerobot's private API, and every patch of a lerobot script, in one place.
 
 All of it is tied to the pinned lerobot version (``LEROBOT_VERSION``, see ``constraints.txt``);
-``tests/test_compat.py`` checks that each private name still exists there, so an upgrade fails
+``tests/test_lerobot_compat.py`` checks that each private name still exists there, so an
+upgrade fails
 in one test that names what moved instead of deep inside a recording.
 """
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-# The lerobot internal this module replaces (checked by tests/test_compat.py).
+# The lerobot internal this module replaces (checked by tests/test_lerobot_compat.py).
 PATCHED = "lerobot.datasets.dataset_reader:DatasetReader._query_hf_dataset"
 _CACHE = "_dexhand_columns"
 

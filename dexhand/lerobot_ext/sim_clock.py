@@ -7,7 +7,8 @@ the machine's load. The simulator has no wall clock to keep up with: inside :fun
 lerobot-record's loop reads a clock that advances exactly 1/fps per control period, so every
 episode holds ceil(T * fps) frames and the recording runs as fast as the CPU allows. Only
 ``lerobot_record``'s own ``time`` and ``precise_sleep`` are replaced (names checked by
-``tests/test_compat.py``); the loop, robot, teleoperator and dataset writer run unchanged. Not
+``tests/test_lerobot_compat.py``); the loop, robot, teleoperator and dataset writer run
+unchanged. Not
 for the real hand: its servos and a person at a camera run on the wall clock.
 """
 

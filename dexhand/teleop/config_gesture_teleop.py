@@ -72,6 +72,10 @@ class DexHandGestureConfig(TeleoperatorConfig):
     stats_window: int = 1000
     # Extra options for the source (e.g. {"width": 640, "fps": 30} for a webcam).
     source_options: dict[str, bool | int | float | str] = field(default_factory=dict)
+    # The operator's view in rerun (teleop/operator_view.py): spawn the viewer, and/or save
+    # the same to this .rrd file.
+    display: bool = False
+    display_save: str | None = None
 
     def __post_init__(self) -> None:
         check_hand(self.hand, "teleop.hand")

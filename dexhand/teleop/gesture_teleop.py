@@ -137,6 +137,8 @@ class DexHandGesture(Teleoperator):
         self.keypoints = np.full((21, 3), np.nan, np.float32)  # behind the last action
         self.robot: Any = None  # the robot a scene-reading source looks at (bind_robot)
         self._person: int | None = None  # the source's episode (a new person: start afresh)
+        self._viewing = bool(config.display or config.display_save)
+        self.view: Any = None  # the operator's rerun view (connect(), when asked for)
         self._reset_state()
 
     # -- setup ------------------------------------------------------------------------------
@@ -182,6 +184,7 @@ class DexHandGesture(Teleoperator):
         if tracked:
             opts.setdefault("model_complexity", cfg.model_complexity)
             opts.setdefault("mirrored", cfg.mirrored)
+            opts.setdefault("keep_image", self._viewing)
         source = make_source(cfg.source, hand=cfg.hand, **opts)
         if tracked and cfg.threaded:  # a file hands over every frame; a live camera the newest
             source = ThreadedSource(source, drop_old=kind != "video" or cfg.realtime)
@@ -236,6 +239,10 @@ class DexHandGesture(Teleoperator):
             source.bind_robot(self.robot)
         source.connect()
         self.source = source
+        if self._viewing:
+            from dexhand.teleop.operator_view import OperatorView
+
+            self.view = OperatorView(spawn=self.config.display, save=self.config.display_save)
         self._person = None
         self.filter.reset()
         self.stats = LatencyStats(self.config.stats_window)
@@ -257,6 +264,8 @@ class DexHandGesture(Teleoperator):
         self.output = np.clip(q, self.lower, self.upper)
         timings["total"] = 1000.0 * (time.perf_counter() - start)
         self.stats.add(timings, pose is not None and pose.detected)
+        if self.view is not None:
+            self.view.log(self, timings)
         return {k: float(v) for k, v in zip(self.keys, self.output, strict=True)}
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
@@ -266,6 +275,9 @@ class DexHandGesture(Teleoperator):
     def disconnect(self) -> None:
         source, self.source = self.source, None
         source.close()
+        view, self.view = self.view, None
+        if view is not None:
+            view.close()
 
     # -- pipeline -----------------------------------------------------------------------------
     def _new_person(self) -> None:

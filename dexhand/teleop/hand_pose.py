@@ -32,6 +32,13 @@ class HandPose:
     timestamp: float  # seconds, monotonic within a source
     detected: bool = True
     timings_ms: dict[str, float] = field(default_factory=dict)  # e.g. capture, tracking
+    # The camera frame (H, W, 3) RGB and the 21 landmarks on it (pixels, NaN if none), kept
+    # by camera sources only when asked (``keep_image``): what the operator view shows.
+    image: np.ndarray | None = None
+    image_points: np.ndarray | None = None
+    # time.perf_counter() when the frame came from the camera or file (camera sources): where
+    # the glass-to-servo latency starts (benchmarks/bench_latency.py)
+    captured_at: float | None = None
 
 
 class HandPoseSource(Protocol):

@@ -67,6 +67,7 @@ class MediaPipeSource:
         min_detection_confidence: float = 0.5,
         min_tracking_confidence: float = 0.5,
         video_mode: bool = True,
+        keep_image: bool = False,
     ) -> None:
         if model_complexity not in (0, 1):
             raise ValueError(f"model_complexity must be 0 or 1, got {model_complexity}")
@@ -80,6 +81,8 @@ class MediaPipeSource:
             min_detection_confidence=min_detection_confidence,
             min_tracking_confidence=min_tracking_confidence,
         )
+        self.keep_image = keep_image  # each HandPose carries its frame and image landmarks
+        self._image_points: np.ndarray | None = None
         self._hands: Any = None
         self._n = 0
         self._t0 = 0.0
@@ -108,16 +111,21 @@ class MediaPipeSource:
             raise RuntimeError("MediaPipeSource.process() before connect()")
         rgb.flags.writeable = False  # lets MediaPipe avoid a copy
         result = self._hands.process(rgb)
+        self._image_points = None
         if not result.multi_hand_world_landmarks:
             return _NAN_KP.copy(), 0.0, None
         candidates = []
-        for lms, cls in zip(result.multi_hand_world_landmarks, result.multi_handedness,
-                            strict=True):  # fmt: skip
+        for lms, cls, image_lms in zip(result.multi_hand_world_landmarks,
+                                       result.multi_handedness, result.multi_hand_landmarks,
+                                       strict=True):  # fmt: skip
             top = cls.classification[0]
             label = self._label(top.label)
-            candidates.append((label == self.hand, top.score, label, lms))
-        _, score, label, lms = max(candidates, key=lambda c: (c[0], c[1]))
+            candidates.append((label == self.hand, top.score, label, lms, image_lms))
+        _, score, label, lms, image_lms = max(candidates, key=lambda c: (c[0], c[1]))
         kp = np.array([[p.x, p.y, p.z] for p in lms.landmark], dtype=float)
+        if self.keep_image:
+            h, w = rgb.shape[:2]
+            self._image_points = np.array([[p.x * w, p.y * h] for p in image_lms.landmark])
         if self.mirrored:
             kp[:, 0] *= -1.0  # back to the real hand's chirality
         return kp, float(score), label
@@ -136,8 +144,13 @@ class MediaPipeSource:
             time.monotonic() - self._t0)  # fmt: skip
         self._n += 1
         timings = {"capture": 1000 * (t1 - t0), "tracking": 1000 * (t2 - t1)}
-        return HandPose(kp, self.hand, score, stamp, detected=self.last_label is not None,
-                        timings_ms=timings)  # fmt: skip
+        pose = HandPose(kp, self.hand, score, stamp, detected=self.last_label is not None,
+                        timings_ms=timings, captured_at=t1)  # fmt: skip
+        if self.keep_image:
+            points = self._image_points
+            pose.image = frame
+            pose.image_points = np.full((21, 2), np.nan) if points is None else points
+        return pose
 
     def close(self) -> None:
         if self._hands is not None:

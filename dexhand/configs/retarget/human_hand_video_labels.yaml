@@ -1,5 +1,5 @@
 # Hand-labelled gestures of ../shared/data/human_hand_video.mp4 (621 frames, 30 fps, a right
-# hand filmed from the palm side), used by tests/test_retarget.py and
+# hand filmed from the palm side), used by tests/teleop/test_retarget.py and
 # benchmarks/bench_retarget.py. Frame ranges are inclusive, 0-based.
 #
 # How they were found: the thumb-tip-to-fingertip distances of the MediaPipe world keypoints

@@ -122,8 +122,9 @@ def run(args: argparse.Namespace) -> int:
         path = args.calibration_dir / f"{args.id}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(emu.true_calibration(), indent=4))
+    print(emu.port, flush=True)  # the first line printed, as the docstring promises
+    if args.calibration_dir is not None:
         print(f"calibration written to {path}", file=sys.stderr)
-    print(emu.port, flush=True)
     summary = ", ".join(f.kind for f in faults) or "none"
     print(f"emulating {args.protocol} ({emu.model}, 16 servos), faults: {summary}", file=sys.stderr)
     stop = threading.Event()

@@ -17,6 +17,8 @@ seed, so the new episodes are not a replay of the first session's.
 from __future__ import annotations
 
 import argparse
+import difflib
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -53,6 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--fps", type=int, default=None)
     parser.add_argument("--source", default=None, help="teleop.source, e.g. webcam:0, synthetic:3")
     parser.add_argument("--port", default=None, help="serial port of the real hand")
+    parser.add_argument("--display", action="store_true",
+                        help="the operator's view in rerun (dexhand_gesture)")  # fmt: skip
+    parser.add_argument("--display-save", default=None, metavar="FILE.rrd",
+                        help="write the operator's view to a rerun file")  # fmt: skip
     parser.add_argument(
         "--no-resume", action="store_true", help="fail instead of appending to an existing dataset"
     )
@@ -67,8 +73,35 @@ def run(args: argparse.Namespace) -> int:
 
 
 def task_text(task: str) -> str:
-    """The env's description of a known task name (so eval and data agree); else ``task``."""
-    return TASK_DESCRIPTIONS.get(task, task)
+    """The env's description of a known task name (so eval and data agree); else ``task``,
+    free text, which must read as a sentence: a single word that is no task name is a typo."""
+    if task in TASK_DESCRIPTIONS:
+        return TASK_DESCRIPTIONS[task]
+    if len(task.split()) == 1:
+        close = difflib.get_close_matches(task, TASKS, n=1)
+        hint = f"did you mean {close[0]}? " if close else ""
+        raise OptionError(
+            f"--task {task!r} is no task name ({', '.join(TASKS)}); {hint}free text for a task "
+            "of your own is recorded as given, but must be more than one word"
+        )
+    return task
+
+
+def announce(root: Path, resume: bool, task: str) -> None:
+    """Say before recording whether the session appends and what task text it records."""
+    if resume:
+        episodes = saved_episodes(root)
+        print(f"appending to {root} ({episodes} episodes saved so far)")
+    text = TASK_DESCRIPTIONS.get(task)
+    print(f"task: {task} ({text!r})" if text else f"task (free text): {task!r}")
+
+
+def saved_episodes(root: Path) -> int:
+    """The episode count the dataset's ``meta/info.json`` states (0 if it cannot be read)."""
+    try:
+        return int(json.loads((root / "meta" / "info.json").read_text())["total_episodes"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
 
 
 def refuse_empty_recording(episodes: int | None) -> None:
@@ -92,6 +125,8 @@ def record_args(
     source: str | None = None,
     port: str | None = None,
     resume: bool | None = None,
+    display: bool = False,
+    display_save: str | None = None,
     extra: list[str] | None = None,
 ) -> tuple[list[str], Path]:
     """The lerobot-record arguments and the dataset root (``resume=None``: if it exists)."""
@@ -118,6 +153,8 @@ def record_args(
         "dataset.fps": fps,
         "teleop.source": source,
         "robot.port": port,
+        "teleop.display": True if display else None,
+        "teleop.display_save": display_save,
     }
     options.update({k: v for k, v in optional.items() if v is not None})
     if str(options.get("robot.type")) == "dexhand_sim" and "dataset.fps" in options:
@@ -161,6 +198,7 @@ def require_port(given: dict[str, str], preset: str | Path) -> None:
 def record(dataset: str | Path, task: str, **kwargs: Any) -> Path:
     """Run lerobot-record (see :func:`record_args`); returns the dataset root."""
     args, root = record_args(dataset, task, **kwargs)
+    announce(root, "--resume=true" in args, str(task))
     root.parent.mkdir(parents=True, exist_ok=True)
     existed = root.exists()
     try:

@@ -4,7 +4,9 @@ The loop is LeRobot's own ``teleop_loop`` (the one ``lerobot-teleoperate`` runs)
 ``dexhand_gesture`` teleoperator and the chosen robot; this command only builds the two
 configs with the project's defaults, stops at the end of a finite source (unless ``--loop``),
 and prints the loop rate and per-stage latency statistics at the end (``--stats-json`` writes
-them). ``--display`` streams to rerun through LeRobot (needs ``rerun-sdk``).
+them). ``--display`` shows the operator's view in rerun (:mod:`dexhand.teleop.operator_view`:
+the camera with the tracked hand, the pinches, what the retargeter aimed at against what the
+robot reached, the stage timings); ``--display-save FILE.rrd`` writes it to a file.
 """
 
 from __future__ import annotations
@@ -50,7 +52,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="extra dexhand_gesture config field (repeatable), e.g. hold_s=1",
     )
-    p.add_argument("--display", action="store_true", help="stream to rerun (LeRobot)")
+    p.add_argument("--display", action="store_true",
+                   help="the operator's view in rerun: camera + landmarks, pinches, targets "
+                        "vs the robot, stage timings (spawns the viewer)")  # fmt: skip
+    p.add_argument("--display-save", type=Path, default=None, metavar="FILE.rrd",
+                   help="write the operator's view to a rerun file")  # fmt: skip
     p.add_argument("--stats-json", type=Path, default=None, help="write the final statistics")
     p.set_defaults(func=run)
 
@@ -94,6 +100,10 @@ def build_configs(args: argparse.Namespace) -> tuple[Any, Any]:
         teleop_args.append(f"--retarget_config={args.retarget_config}")
     if args.model_complexity is not None:
         teleop_args.append(f"--model_complexity={args.model_complexity}")
+    if args.display:
+        teleop_args.append("--display=true")
+    if args.display_save:
+        teleop_args.append(f"--display_save={args.display_save}")
     teleop_args += _pairs(args.teleop_opt, "--teleop-opt")
     teleop_cfg = _parse(DexHandGestureConfig, teleop_args, "dexhand_gesture")
     try:
@@ -141,11 +151,9 @@ def run(args: argparse.Namespace) -> int:
     from dexhand.teleop.gesture_teleop import SourceEnded
 
     teleop_cfg, robot_cfg = build_configs(args)
-    if args.display:
+    if args.display or args.display_save:
         try:
-            from lerobot.utils.visualization_utils import init_visualization
-
-            init_visualization("rerun", session_name="dexhand_teleop")
+            import rerun  # noqa: F401
         except ImportError as err:
             raise SystemExit(f"dexhand teleop: --display needs rerun-sdk ({err})") from None
     teleop = make_teleoperator_from_config(teleop_cfg)
@@ -156,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     reason = "duration"
     try:
-        teleop_loop(teleop, robot, args.fps, *processors, display_data=args.display,
+        teleop_loop(teleop, robot, args.fps, *processors, display_data=False,
                     duration=args.duration)  # fmt: skip
     except SourceEnded:
         reason = "end of source"

@@ -91,6 +91,9 @@ def train_args(
         options["steps"] = steps
     if batch_size is not None:
         options["batch_size"] = batch_size
+    total = int(options.get("steps") or 0)
+    if total and "log_freq" in options:  # a short run still shows its loss: ten lines at most
+        options["log_freq"] = max(1, min(int(options["log_freq"]), total // 10))
     if resume:
         config = output / PRETRAINED / "train_config.json"
         if not config.is_file():

@@ -11,7 +11,7 @@ linear algebra still costs 20-45 %. So :class:`FingerProblem` unrolls both: the 
 value, gradient and Gauss-Newton Hessian for one chain, and the 4x4 change of variables
 (``M = L^-T`` as its 10 upper-triangle entries, from :func:`inverse_cholesky4`).
 
-It computes the same problem as :class:`GroupProblem` (tests/test_retarget.py checks value,
+It computes the same problem as :class:`GroupProblem` (tests/teleop/test_retarget.py checks value,
 gradient, Hessian and preconditioner against it to round-off).
 """
 

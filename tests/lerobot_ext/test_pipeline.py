@@ -169,6 +169,11 @@ def test_dexhand_train_arguments(toy, tmp_path):
     assert "--policy.type=dexbc" in args and "--steps=7" in args
     assert f"--dataset.root={toy}" in args and "--policy.push_to_hub=false" in args
     assert out == tmp_path / "r"
+    assert "--log_freq=1" in args  # a short run prints its loss (the preset logs every 250)
+    args, _ = train_cmd.train_args(toy, "dexbc", steps=100, output=tmp_path / "r")
+    assert "--log_freq=10" in args
+    args, _ = train_cmd.train_args(toy, "dexbc", steps=8000, output=tmp_path / "r")
+    assert "--log_freq=250" in args
     args, _ = train_cmd.train_args(toy, "act", output=tmp_path / "a", extra=["--steps=3"])
     assert "--policy.pretrained_backbone_weights=null" in args
     assert args.count("--steps=3") == 1 and not any(a.startswith("--steps=2") for a in args)

@@ -25,6 +25,7 @@ require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
+from dexhand.errors import OptionError  # noqa: E402
 from dexhand.lerobot_ext.commands import record as record_cmd  # noqa: E402
 from dexhand.lerobot_ext.commands import replay as replay_cmd  # noqa: E402
 
@@ -112,7 +113,7 @@ def test_ctrl_c_in_dexhand_record_keeps_the_saved_episodes_exactly(tmp_path):
     """
     root = tmp_path / "interrupted"
     env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
-    fixtures = Path(__file__).with_name("pipeline_fixtures.py")
+    fixtures = Path(__file__).resolve().parents[1] / "pipeline_fixtures.py"
     pause = KEPT * FRAMES_PER_EPISODE + 5
     cmd = [sys.executable, str(fixtures), str(FPS), str(pause), *_dexhand_record(root, 5, 7)]
     log = tmp_path / "stderr.log"
@@ -238,9 +239,15 @@ def test_dexhand_record_defaults(tmp_path, monkeypatch):
     assert any(a.startswith("--dataset.single_task=Pinch the index") for a in args)
     (root / "meta").mkdir(parents=True)
     (root / "meta" / "info.json").write_text("{}")
-    args, _ = record_cmd.record_args("mine", "wave", extra=["--teleop.source=webcam:1"])
+    text = "wave at the camera"
+    args, _ = record_cmd.record_args("mine", text, extra=["--teleop.source=webcam:1"])
     assert "--resume=true" in args  # an existing dataset is appended to
-    assert "--dataset.single_task=wave" in args and "--teleop.source=webcam:1" in args
+    assert f"--dataset.single_task={text}" in args and "--teleop.source=webcam:1" in args
+    # a misspelt task name is not recorded as free text
+    with pytest.raises(OptionError, match="did you mean pinch_index"):
+        record_cmd.record_args("mine", "pinch_indx")
+    with pytest.raises(OptionError, match="more than one word"):
+        record_cmd.record_args("mine", "wave")
     with pytest.raises(SystemExit, match="no record preset"):
         record_cmd.record_args("mine", "pinch_index", preset="moon")
 

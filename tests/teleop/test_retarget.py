@@ -20,7 +20,7 @@ from dexhand.teleop.retarget.retargeter import Retargeter
 from dexhand.teleop.retarget.solver import GroupProblem
 from dexhand.teleop.retarget.terms import Term
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 LABELS = REPO / "dexhand" / "configs" / "retarget" / "human_hand_video_labels.yaml"
 
 

@@ -52,7 +52,7 @@ def test_config_rejects_bad_values(kwargs, message):
 
 
 def test_config_accepts_image_datasets():
-    """Cameras are inputs (tests/test_vision_policy.py); the state stays required."""
+    """Cameras are inputs (tests/policies/test_vision_policy.py); the state stays required."""
     cfg = _config()
     cfg.input_features["observation.images.front"] = PolicyFeature(
         type=FeatureType.VISUAL, shape=(3, 96, 128)

@@ -28,7 +28,7 @@ from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
 from dexhand.teleop.retarget.metrics import thumb_gaps_mm
 from dexhand.teleop.retarget.retargeter import Retargeter
 
-CONFIGS = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "retarget"
+CONFIGS = Path(__file__).resolve().parents[2] / "dexhand" / "configs" / "retarget"
 LABELS = CONFIGS / "human_hand_video_labels.yaml"
 # The pinch a person calls each handshape, written out here (not read from the hand).
 EXPECTED = {

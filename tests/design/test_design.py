@@ -22,7 +22,7 @@ from dexhand.design.space import (
 from dexhand.robots.model.hand_config import load_hand_config
 from dexhand.robots.model.kinematics import ChainKinematics
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 # A palm layout well away from the default (mm, deg), inside the stated bounds.
 LAYOUT = {
@@ -332,7 +332,7 @@ def test_the_shipped_optimized_design_runs_the_sim_env_and_keeps_the_interface()
     from dexhand.envs.hand_env import DexHandEnv
     from dexhand.robots.model.export import build_mjcf
 
-    path = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "hand" / "optimized.yaml"
+    path = Path(__file__).resolve().parents[2] / "dexhand" / "configs" / "hand" / "optimized.yaml"
     design, default = load_hand_config(path), load_hand_config()
     assert design.joint_names == default.joint_names and design.servo_ids == default.servo_ids
     np.testing.assert_array_equal(design.lower, default.lower)

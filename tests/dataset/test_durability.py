@@ -1,6 +1,6 @@
 """Durable recordings: SIGKILL at any moment keeps every saved episode; SIGTERM acts as Ctrl-C.
 
-Recording sessions run in children of one warm server (tests/durability_fixtures.py) on the
+Recording sessions run in children of one warm server (tests/dataset/durability_fixtures.py) on the
 virtual clock of tests/pipeline_fixtures.py, so each kill lands at a chosen, reproducible point:
 mid-episode or inside an episode's save. Episodes last EPISODE_S at FPS, i.e. exactly FRAMES
 frames, with no camera. The reference of "saved" is the child's journal, written after each save

@@ -2,7 +2,8 @@
 
 Why: a recording process that starts from scratch spends ~10 s importing torch, lerobot and
 MuJoCo on a 2-core machine; killing ten of them would cost minutes. The server imports once and
-forks a child per session (``python tests/durability_fixtures.py``; one JSON request per stdin
+forks a child per session (``python tests/dataset/durability_fixtures.py``; one JSON request
+per stdin
 line, JSON events on stdout). The plugin registrations are *not* run in the server, so a native
 ``lerobot-record`` child gets the durability patches only through lerobot's plugin discovery.
 
@@ -204,5 +205,5 @@ def serve() -> None:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).parent))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # pipeline_fixtures
     serve()

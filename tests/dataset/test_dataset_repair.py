@@ -1,6 +1,7 @@
 """The durable writer and the repair, in-process: per-episode files, atomic metadata, repair rules.
 
-tests/test_durability.py kills real recording sessions; these check the pieces on toy datasets
+tests/dataset/test_durability.py kills real recording sessions; these check the pieces on toy
+datasets
 (2 float features, a few frames per episode) written by lerobot's own LeRobotDataset.
 """
 
