@@ -7,11 +7,12 @@ a live camera), the gesture teleoperator (filter, retargeting), then the robot's
 pseudo-terminal in another process, STS protocol) and the MuJoCo twin ``dexhand_sim``.
 
 Per frame that reached the robot, with ``t0`` the moment the frame came out of the camera
-(``HandPose.captured_at``): ``tracking`` (MediaPipe), ``queue`` (tracked until the control
-loop took it), ``filter``, ``retarget``, ``teleop_other`` (the rest of ``get_action``),
-``safety`` (``send_action`` up to the write: clamps, step limits, ticks), ``write`` (the
-sync write of the 16 goals leaving for the bus; on the twin, setting the actuator targets),
-and ``total`` (``t0`` to the end of the write). p50 / p95 / max in ms. The first
+(``HandPose.captured_at``): ``tracking`` (MediaPipe), ``queue`` (tracked until the
+teleoperator's read returns the pose: the control loop's phase), ``filter``, ``retarget``,
+``teleop_other`` (the rest of ``get_action``), ``safety`` (``send_action`` up to the write:
+clamps, step limits, ticks), ``write`` (the sync write of the 16 goals leaving for the bus;
+on the twin, setting the actuator targets), and ``total`` (``t0`` to the end of the write).
+p50 / p95 / max in ms. The first
 ``WARMUP`` frames are left out (MediaPipe's first detection). A live camera adds its own
 exposure and transfer before ``t0`` (not measurable here).
 """
@@ -42,7 +43,8 @@ def _teleop():
 
 
 def _instrument(robot, write_attr: tuple[object, str]) -> dict[str, float]:
-    """Wrap the robot's write so each call stamps its start and end."""
+    """Wrap ``owner.name`` (the robot's write, the source's read) so that each call stamps
+    its start and end (``write_start``, ``write_end``)."""
     owner, name = write_attr
     original = getattr(owner, name)
     stamps: dict[str, float] = {}
@@ -62,25 +64,25 @@ def measure(robot, write_attr: tuple[object, str], frames: int = FRAMES) -> dict
     teleop = _teleop()
     teleop.connect()
     stamps = _instrument(robot, write_attr)
+    taken = _instrument(teleop, (teleop.source, "read"))  # when the loop got the pose
     rows: list[dict[str, float]] = []
     seen: set[int] = set()
     period = 1.0 / FPS
     try:
         next_tick = time.perf_counter()
         while len(rows) < frames + WARMUP:
-            start = time.perf_counter()
             action = teleop.get_action()
             got = time.perf_counter()
             robot.send_action(action)
             pose = teleop.last_pose
             if pose is not None and pose.captured_at is not None and id(pose) not in seen:
                 seen.add(id(pose))
-                t = dict(pose.timings_ms)
+                t = teleop.last_timings
                 tracked = pose.captured_at + t.get("tracking", 0.0) / 1e3
-                teleop_ms = 1e3 * (got - start)
+                teleop_ms = 1e3 * (got - taken["write_end"])
                 rows.append({
                     "tracking": t.get("tracking", 0.0),
-                    "queue": 1e3 * (start - tracked),
+                    "queue": 1e3 * (taken["write_end"] - tracked),
                     "filter": t.get("filter", 0.0),
                     "retarget": t.get("retarget", 0.0),
                     "teleop_other": teleop_ms - t.get("filter", 0.0) - t.get("retarget", 0.0),

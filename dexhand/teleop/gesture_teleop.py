@@ -133,6 +133,7 @@ class DexHandGesture(Teleoperator):
         self.filter = make_filter(config.filter)
         self.stats = LatencyStats(config.stats_window)
         self.last_pose: HandPose | None = None
+        self.last_timings: dict[str, float] = {}
         self.state = "rest"  # tracking | holding | easing | rest | reacquiring
         self.keypoints = np.full((21, 3), np.nan, np.float32)  # behind the last action
         self.robot: Any = None  # the robot a scene-reading source looks at (bind_robot)
@@ -263,6 +264,7 @@ class DexHandGesture(Teleoperator):
         q = np.where(np.isfinite(q), q, self.output)  # never NaN
         self.output = np.clip(q, self.lower, self.upper)
         timings["total"] = 1000.0 * (time.perf_counter() - start)
+        self.last_timings = timings  # this frame's stages (ms), for a view or a benchmark
         self.stats.add(timings, pose is not None and pose.detected)
         if self.view is not None:
             self.view.log(self, timings)
