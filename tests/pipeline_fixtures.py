@@ -38,6 +38,55 @@ def run_native(script: str, args: list[str]) -> Any:
         sys.argv = saved
 
 
+def train_dexbc(dataset: Path, out: Path, steps: int, log_freq: int) -> Path:
+    """lerobot-train a small dexbc (hidden 64, batch 32, seed 0) on ``dataset`` into ``out``;
+    returns the policy folder."""
+    run_native(
+        "train",
+        [
+            "--policy.type=dexbc",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--policy.hidden_dim=64",
+            "--policy.optimizer_lr=3e-3",
+            f"--dataset.repo_id=local/{dataset.name}",
+            f"--dataset.root={dataset}",
+            f"--output_dir={out}",
+            f"--steps={steps}",
+            "--batch_size=32",
+            f"--save_freq={steps}",
+            f"--log_freq={log_freq}",
+            "--num_workers=0",
+            "--env_eval_freq=0",
+            "--wandb.enable=false",
+            "--seed=0",
+        ],
+    )
+    return out / "checkpoints" / "last" / "pretrained_model"
+
+
+def replay_on_sim(dataset: Path, episode: int) -> Any:
+    """lerobot-replay one episode of ``dataset`` on dexhand_sim; the probe of what was sent and
+    observed (``dexhand replay``'s TrackingProbe)."""
+    import lerobot.scripts.lerobot_replay as replay_script
+
+    from dexhand.lerobot_ext.commands import replay as replay_cmd
+
+    probe = replay_cmd.TrackingProbe()
+    with replay_cmd.probed(probe, replay_script):
+        run_native(
+            "replay",
+            [
+                "--robot.type=dexhand_sim",
+                f"--dataset.repo_id=local/{dataset.name}",
+                f"--dataset.root={dataset}",
+                f"--dataset.episode={episode}",
+                "--play_sounds=false",
+            ],
+        )
+    return probe
+
+
 def record_args(root: Path, task: str, episodes: int, seconds: float, **extra: Any) -> list[str]:
     """lerobot-record arguments for a short synthetic-teleop recording on dexhand_sim."""
     options = {

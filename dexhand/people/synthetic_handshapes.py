@@ -35,23 +35,7 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import least_squares
 
-from dexhand.people.hand_model import (
-    _OPEN,
-    _PINCH_CURL,
-    _RELAXED,
-    _SPLAY,
-    _THUMB_HI,
-    _THUMB_LO,
-    _THUMB_NATURAL,
-    HandAngles,
-    HandShape,
-    _curl,
-    _rx,
-    _ry,
-    finger_points,
-    hand_points,
-    thumb_points,
-)
+from dexhand.people import hand_model as hm
 from dexhand.teleop.keypoints import thumb_tip_distances
 
 
@@ -60,7 +44,7 @@ class PosedHand(Protocol):
     that this module, which the synthetic hand calls, does not import it back."""
 
     seed: int
-    shape: HandShape
+    shape: hm.HandShape
     pinch_gap: float
 
     def _vary(
@@ -72,23 +56,23 @@ class PosedHand(Protocol):
         gap: float | None = None,
     ) -> tuple[np.ndarray, float]: ...  # fmt: skip
 
-    def angles(self, gesture: str) -> HandAngles: ...
+    def angles(self, gesture: str) -> hm.HandAngles: ...
 
-    def keypoints(self, gesture: str | HandAngles) -> np.ndarray: ...
+    def keypoints(self, gesture: str | hm.HandAngles) -> np.ndarray: ...
 
 
 # A finger folded into the palm while counting: each hand folds between loosely and tightly
 # (drawn once per handshape), then every finger varies about that like the gestures do.
-_FOLD_LOOSE, _FOLD_TIGHT = _curl(50, 60, 25), _curl(85, 100, 60)
-_FIST = _curl(85, 100, 60)
-_O_CURL = {"index": _curl(40, 55, 30), "middle": _curl(45, 55, 30),
-           "ring": _curl(50, 55, 30), "pinky": _curl(55, 55, 30)}  # fmt: skip
-_DEEP_PINCH = {"index": _curl(55, 55, 30, 3), "middle": _curl(55, 55, 30, 4),
-               "ring": _curl(60, 60, 30, 8)}  # fmt: skip
+_FOLD_LOOSE, _FOLD_TIGHT = hm._curl(50, 60, 25), hm._curl(85, 100, 60)
+_FIST = hm._curl(85, 100, 60)
+_O_CURL = {"index": hm._curl(40, 55, 30), "middle": hm._curl(45, 55, 30),
+           "ring": hm._curl(50, 55, 30), "pinky": hm._curl(55, 55, 30)}  # fmt: skip
+_DEEP_PINCH = {"index": hm._curl(55, 55, 30, 3), "middle": hm._curl(55, 55, 30, 4),
+               "ring": hm._curl(60, 60, 30, 8)}  # fmt: skip
 REACH_M = 0.004  # the thumb tip must end this close to its resting target
 # Resting across the fingers the thumb adducts further than in any pinch (the ring finger's
 # middle phalanx is out of reach at the gestures' -45 deg CMC abduction bound).
-_REST_LO = _THUMB_LO.copy()
+_REST_LO = hm._THUMB_LO.copy()
 _REST_LO[0] = np.radians(-75.0)
 
 
@@ -98,8 +82,10 @@ def phalanx_surface(
     """A point on the back of a finger's middle phalanx: fraction ``t`` from PIP to DIP,
     ``depth`` (m) out along the dorsal normal (keypoints are joint centres: finger and thumb
     each about 7-8 mm thick)."""
-    pts = finger_points(hand.shape, finger, a)
-    rot = _rx(-(_SPLAY[finger] + a[1])) @ _ry(a[0]) @ _ry(a[2])  # the middle phalanx's frame
+    pts = hm.finger_points(hand.shape, finger, a)
+    rot = (
+        hm._rx(-(hm._SPLAY[finger] + a[1])) @ hm._ry(a[0]) @ hm._ry(a[2])
+    )  # the middle phalanx's frame
     return pts[1] + t * (pts[2] - pts[1]) - depth * rot[:, 0]  # flexion turns toward +x
 
 
@@ -114,32 +100,32 @@ def _rest_thumb(
     surface: Callable[[float], np.ndarray],
     u0: float,
     name: str,
-) -> HandAngles:
+) -> hm.HandAngles:
     """Thumb angles putting its tip on ``surface(u)``, ``u`` in [0, 1] free but kept near the
     drawn ``u0`` (a resting thumb slides to where it reaches)."""
 
     def residual(x: np.ndarray) -> np.ndarray:
-        tip = thumb_points(hand.shape, x[:4])[3]
-        reg = np.r_[0.003 * (x[:4] - _THUMB_NATURAL), 0.02 * (x[4] - u0)]
+        tip = hm.thumb_points(hand.shape, x[:4])[3]
+        reg = np.r_[0.003 * (x[:4] - hm._THUMB_NATURAL), 0.02 * (x[4] - u0)]
         return np.r_[(tip - surface(x[4])) / hand.shape.scale, reg]
 
-    x0 = np.r_[_THUMB_NATURAL, u0]
-    sol = least_squares(residual, x0, bounds=(np.r_[_REST_LO, 0.0], np.r_[_THUMB_HI, 1.0]))
+    x0 = np.r_[hm._THUMB_NATURAL, u0]
+    sol = least_squares(residual, x0, bounds=(np.r_[_REST_LO, 0.0], np.r_[hm._THUMB_HI, 1.0]))
     thumb = sol.x[:4]
-    miss = float(np.linalg.norm(thumb_points(hand.shape, thumb)[3] - surface(sol.x[4])))
+    miss = float(np.linalg.norm(hm.thumb_points(hand.shape, thumb)[3] - surface(sol.x[4])))
     if miss > REACH_M:
         raise RuntimeError(f"seed {hand.seed}: {name}: the thumb misses its rest by {miss:.4f} m")
-    return HandAngles(fingers, thumb)
+    return hm.HandAngles(fingers, thumb)
 
 
 def _counting(
     hand: PosedHand, rng: np.random.Generator, straight: tuple[str, ...], name: str
-) -> HandAngles:
+) -> hm.HandAngles:
     """Fingers in ``straight`` held up, the rest folded, the thumb on a folded middle phalanx."""
     return _redrawn(lambda: _counting_once(hand, rng, straight, name))
 
 
-def _redrawn(build: Callable[[], HandAngles], tries: int = 8) -> HandAngles:
+def _redrawn(build: Callable[[], hm.HandAngles], tries: int = 8) -> hm.HandAngles:
     """``build()`` again with fresh draws while the thumb cannot reach its rest (a hand whose
     thumb is too short for that fold or opening), up to ``tries`` times, then its error."""
     for _ in range(tries - 1):
@@ -152,12 +138,12 @@ def _redrawn(build: Callable[[], HandAngles], tries: int = 8) -> HandAngles:
 
 def _counting_once(
     hand: PosedHand, rng: np.random.Generator, straight: tuple[str, ...], name: str
-) -> HandAngles:
+) -> hm.HandAngles:
     fold = _fold(rng)
     fingers = {f: hand._vary(fold, 4.0, rng) for f in ("index", "middle", "ring", "pinky")}
     for i, f in enumerate(straight):
         spread = np.radians([0.0, rng.uniform(0.0, 8.0) * (1 - 2 * i), 0.0, 0.0])
-        fingers[f] = np.maximum(hand._vary(_OPEN, 2.0, rng), np.radians([0, -10, 0, 0])) + spread
+        fingers[f] = np.maximum(hand._vary(hm._OPEN, 2.0, rng), np.radians([0, -10, 0, 0])) + spread
     folded = [f for f in ("middle", "ring") if f not in straight]
     under = folded[int(rng.integers(len(folded)))]
     depth = rng.uniform(0.012, 0.016) * hand.shape.scale
@@ -169,7 +155,7 @@ def _counting_once(
     return _rest_thumb(hand, fingers, surface, rng.uniform(0.1, 0.9), name)
 
 
-def _fist_thumb_over(hand: PosedHand, rng: np.random.Generator) -> HandAngles:
+def _fist_thumb_over(hand: PosedHand, rng: np.random.Generator) -> hm.HandAngles:
     fingers = {f: hand._vary(_FIST, 4.0, rng) for f in ("index", "middle", "ring", "pinky")}
     t, depth = rng.uniform(0.3, 0.7), rng.uniform(0.012, 0.016) * hand.shape.scale
     mid = phalanx_surface(hand, "middle", fingers["middle"], t, depth)
@@ -181,12 +167,12 @@ def _fist_thumb_over(hand: PosedHand, rng: np.random.Generator) -> HandAngles:
     return _rest_thumb(hand, fingers, surface, rng.uniform(0.0, 1.0), "fist_thumb_over")
 
 
-def _loose_o(hand: PosedHand, rng: np.random.Generator) -> HandAngles:
+def _loose_o(hand: PosedHand, rng: np.random.Generator) -> hm.HandAngles:
     fingers = {f: hand._vary(c, 4.0, rng) for f, c in _O_CURL.items()}
-    tips = {f: finger_points(hand.shape, f, fingers[f])[3] for f in ("index", "middle")}
+    tips = {f: hm.finger_points(hand.shape, f, fingers[f])[3] for f in ("index", "middle")}
     across = tips["index"] - tips["middle"]
     centre = 0.5 * (tips["index"] + tips["middle"]) + rng.uniform(-0.03, 0.03) * across
-    thumb0 = thumb_points(hand.shape, np.radians([45.0, 40.0, 20.0, 15.0]))[3]
+    thumb0 = hm.thumb_points(hand.shape, np.radians([45.0, 40.0, 20.0, 15.0]))[3]
     away = thumb0 - centre
     away -= away.dot(across) / across.dot(across) * across  # as far from either tip
     away /= np.linalg.norm(away)
@@ -198,7 +184,7 @@ def _loose_o(hand: PosedHand, rng: np.random.Generator) -> HandAngles:
         return centre + gap * (np.cos(turn) * away + np.sin(turn) * side)
 
     angles = _rest_thumb(hand, fingers, surface, 0.5, "loose_o")
-    d = thumb_tip_distances(hand_points(hand.shape, angles))
+    d = thumb_tip_distances(hm.hand_points(hand.shape, angles))
     if min(d["ring"], d["pinky"]) < 1.15 * max(d["index"], d["middle"]):
         raise RuntimeError(f"seed {hand.seed}: loose_o: the thumb turned to the ring or pinky")
     return angles
@@ -206,26 +192,28 @@ def _loose_o(hand: PosedHand, rng: np.random.Generator) -> HandAngles:
 
 def _pinch(
     hand: PosedHand, rng: np.random.Generator, finger: str, gap: float, curled: bool
-) -> HandAngles:
+) -> hm.HandAngles:
     """The thumb ``gap`` (m) from ``finger``'s tip; the others relaxed, or folded if ``curled``
     (then the index, and for a ring pinch the middle finger too, stays straight)."""
     if curled:
         up = {"index": (), "middle": ("index",), "ring": ("index", "middle")}[finger]
         fold = _fold(rng)
         fingers = {f: hand._vary(fold, 4.0, rng) for f in ("index", "middle", "ring", "pinky")}
-        fingers |= {f: hand._vary(_OPEN, 2.0, rng) for f in up}
+        fingers |= {f: hand._vary(hm._OPEN, 2.0, rng) for f in up}
         fingers[finger] = hand._vary(_DEEP_PINCH[finger], 4.0, rng)
     else:
-        fingers = {f: hand._vary(_RELAXED, 4.0, rng) for f in ("index", "middle", "ring", "pinky")}
+        fingers = {
+            f: hand._vary(hm._RELAXED, 4.0, rng) for f in ("index", "middle", "ring", "pinky")
+        }
         if finger == "ring":
-            fingers["pinky"] = hand._vary(_curl(40, 40, 20), 4.0, rng)
-        fingers[finger] = hand._vary(_PINCH_CURL[finger], 3.0, rng)
+            fingers["pinky"] = hand._vary(hm._curl(40, 40, 20), 4.0, rng)
+        fingers[finger] = hand._vary(hm._PINCH_CURL[finger], 3.0, rng)
     thumb, curl = hand._thumb_ik(None, finger, fingers, gap)
     fingers[finger] = fingers[finger] * np.array([curl, 1.0, curl, curl])
-    return HandAngles(fingers, thumb)
+    return hm.HandAngles(fingers, thumb)
 
 
-def solve_handshape(hand: PosedHand, name: str, rng: np.random.Generator) -> HandAngles:
+def solve_handshape(hand: PosedHand, name: str, rng: np.random.Generator) -> hm.HandAngles:
     """Joint angles of handshape ``name`` (one of ``synthetic_hand.HANDSHAPES``) on ``hand``."""
     if name == "count_one":
         return _counting(hand, rng, ("index",), name)
@@ -265,5 +253,5 @@ def tracked_keypoints(
         f: a * np.array([k, 1.0, k, k]) if a[0] + a[2] > np.radians(120.0) else a
         for f, a in angles.fingers.items()
     }
-    kp = hand.keypoints(HandAngles(fingers, angles.thumb))
+    kp = hand.keypoints(hm.HandAngles(fingers, angles.thumb))
     return kp + rng.normal(0.0, noise_m, kp.shape) if noise_m > 0 else kp

@@ -198,6 +198,10 @@ LEROBOT_CASES = {  # opening the dataset probes the video backend
         "record --dataset {d}/ds9 --task pinch_index --source webcam:9",
         "dexhand record: error: Failed to open OpenCVCamera(9)",
     ),
+    "a misspelt lerobot option after -- (was lerobot-train's 810-line usage)": (
+        "train --dataset {d}/toy --steps 5 --output {d}/typo -- --polcy.hidden_dim=8",
+        "lerobot-train: error: unrecognized arguments: --polcy.hidden_dim=8",
+    ),
     "a report path under a file (was 'File exists' after the replay)": (
         "replay --dataset {d}/toy --report {d}/a_file/r.json",
         "dexhand replay: error: --report {d}/a_file/r.json: {d}/a_file is a file, not a folder",
@@ -242,6 +246,8 @@ def test_lerobot_command_error_is_its_last_line_without_torchcodec_noise(case, i
     assert "Traceback" not in proc.stderr, proc.stderr[-2000:]
     assert proc.stderr.strip().splitlines()[-1].startswith(line)
     assert "torchcodec" not in proc.stderr.lower(), proc.stderr[-3000:]
+    if "misspelt" in case:  # one usage line, not lerobot-train's 810-line option list
+        assert len(proc.stderr.splitlines()) <= 5, proc.stderr[-3000:]
 
 
 def test_a_session_that_saved_no_episode_leaves_no_dataset(inputs, results):

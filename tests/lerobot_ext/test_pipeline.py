@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pipeline_fixtures import make_expert_dataset, require_lerobot_datasets, run_native
+from pipeline_fixtures import make_expert_dataset, require_lerobot_datasets, run_native, train_dexbc
 
 require_lerobot_datasets()
 
@@ -51,28 +51,7 @@ def trained(expert, tmp_path_factory) -> Path:
     """lerobot-train --policy.type=dexbc, 100 steps on the expert's demonstrations."""
     out = tmp_path_factory.mktemp("train") / "run"
     with torch_threads(1):  # a tiny MLP: one thread, immune to the other processes
-        run_native(
-            "train",
-            [
-                "--policy.type=dexbc",
-                "--policy.device=cpu",
-                "--policy.push_to_hub=false",
-                "--policy.hidden_dim=64",
-                "--policy.optimizer_lr=3e-3",
-                f"--dataset.repo_id=local/{expert.name}",
-                f"--dataset.root={expert}",
-                f"--output_dir={out}",
-                f"--steps={TRAIN_STEPS}",
-                "--batch_size=32",
-                f"--save_freq={TRAIN_STEPS}",
-                "--log_freq=50",
-                "--num_workers=0",
-                "--env_eval_freq=0",
-                "--wandb.enable=false",
-                "--seed=0",
-            ],
-        )
-    return out / "checkpoints" / "last" / "pretrained_model"
+        return train_dexbc(expert, out, TRAIN_STEPS, log_freq=50)
 
 
 def test_toy_dataset_loads_with_the_recorded_layout(toy, hand_config):

@@ -17,6 +17,7 @@ import pytest
 from pipeline_fixtures import (
     dexhand_record_args,
     record_args,
+    replay_on_sim,
     require_lerobot_datasets,
     run_native,
 )
@@ -183,20 +184,7 @@ def test_native_lerobot_replay_sends_every_recorded_action_through_the_safety_ru
 ):
     """lerobot-replay on dexhand_sim, every frame: what reaches the sim is the dataset's action,
     clamped to present +- 20 deg and then to the joint limits (the rule, written out here)."""
-    probe = replay_cmd.TrackingProbe()
-    import lerobot.scripts.lerobot_replay as replay_script
-
-    with replay_cmd.probed(probe, replay_script):
-        run_native(
-            "replay",
-            [
-                "--robot.type=dexhand_sim",
-                f"--dataset.repo_id=local/{recorded.name}",
-                f"--dataset.root={recorded}",
-                "--dataset.episode=1",
-                "--play_sounds=false",
-            ],
-        )
+    probe = replay_on_sim(recorded, 1)
     names = [f"{n}.pos" for n in hand_config.joint_names]
     actions = _episode_actions(_load(recorded), 1).astype(float)
     sent = np.array([[a[k] for k in names] for a in probe.sent])

@@ -10,14 +10,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pipeline_fixtures import record_args, require_lerobot_datasets, run_native, virtual_clock
+from pipeline_fixtures import (
+    record_args,
+    replay_on_sim,
+    require_lerobot_datasets,
+    run_native,
+    virtual_clock,
+)
 
 require_lerobot_datasets()
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 from lerobot.utils.feature_utils import dataset_to_policy_features  # noqa: E402
-
-from dexhand.lerobot_ext.commands import replay as replay_cmd  # noqa: E402
 
 FPS = 10  # low: few frames, exact on the virtual clock
 EPISODE_S = 1.0
@@ -112,20 +116,7 @@ def test_lerobot_train_dexbc_trains_on_a_keypoint_recording(gesture, tmp_path):
 
 
 def test_lerobot_replay_sends_the_recorded_actions_of_a_keypoint_recording(gesture):
-    import lerobot.scripts.lerobot_replay as replay_script
-
-    probe = replay_cmd.TrackingProbe()
-    with replay_cmd.probed(probe, replay_script):
-        run_native(
-            "replay",
-            [
-                "--robot.type=dexhand_sim",
-                f"--dataset.repo_id=local/{gesture.name}",
-                f"--dataset.root={gesture}",
-                "--dataset.episode=0",
-                "--play_sounds=false",
-            ],
-        )
+    probe = replay_on_sim(gesture, 0)
     assert len(probe.sent) == math.ceil(EPISODE_S * FPS)
 
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
-from pipeline_fixtures import require_lerobot_datasets, run_native
+from pipeline_fixtures import require_lerobot_datasets, run_native, train_dexbc
 
 require_lerobot_datasets()
 
@@ -210,28 +210,7 @@ def vision_trained(vision_toy, tmp_path_factory) -> Path:
     """lerobot-train --policy.type=dexbc on the camera dataset, 60 steps at batch 32."""
     out = tmp_path_factory.mktemp("train_vision") / "run"
     with torch_threads(1):
-        run_native(
-            "train",
-            [
-                "--policy.type=dexbc",
-                "--policy.device=cpu",
-                "--policy.push_to_hub=false",
-                "--policy.hidden_dim=64",
-                "--policy.optimizer_lr=3e-3",
-                f"--dataset.repo_id=local/{vision_toy.name}",
-                f"--dataset.root={vision_toy}",
-                f"--output_dir={out}",
-                f"--steps={TRAIN_STEPS}",
-                "--batch_size=32",
-                f"--save_freq={TRAIN_STEPS}",
-                "--log_freq=20",
-                "--num_workers=0",
-                "--env_eval_freq=0",
-                "--wandb.enable=false",
-                "--seed=0",
-            ],
-        )
-    return out / "checkpoints" / "last" / "pretrained_model"
+        return train_dexbc(vision_toy, out, TRAIN_STEPS, log_freq=20)
 
 
 def _load(path: Path):

@@ -85,6 +85,20 @@ def random_pose(hand, rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(np.degrees(hand.lower), np.degrees(hand.upper))
 
 
+def goal_deg_to_the_tick(emu: ServoEmulator) -> np.ndarray:
+    """Joint angles (servo-ID order) of the goals the servos hold, from their mounting, with
+    the encoder zero taken to the tick (as in the emulator's true calibration), so a goal is a
+    whole number of ticks from it: the robot may round a goal inward by up to one tick, never
+    outward."""
+    out = []
+    with emu._lock:
+        for sid in emu.hand.servo_ids:
+            s = emu.servos[sid]
+            actual = s.actual_from_present(s.get("Goal_Position"))
+            out.append(s.direction * (actual - round(s.zero_actual)) / emu.layout.ticks_per_deg)
+    return np.array(out)
+
+
 def true_goal_deg(emu: ServoEmulator) -> np.ndarray:
     """Every servo's Goal_Position register as a joint angle, through the emulator's mounting.
 

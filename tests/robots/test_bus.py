@@ -14,12 +14,7 @@ import time
 
 import numpy as np
 import pytest
-from bus_fixtures import (  # noqa: F401
-    FAST_TIMEOUT_MS,
-    emulator_factory,
-    protocol,
-    random_pose,
-)
+from bus_fixtures import FAST_TIMEOUT_MS, random_pose
 from lerobot.motors import Motor, MotorNormMode
 from lerobot.motors.feetech import FeetechMotorsBus
 
@@ -60,7 +55,7 @@ def read_positions(bus, emu) -> dict[int, int]:
     return {i: bus._from_bytes(b) for i, b in blocks.items()}
 
 
-def test_read_write_match_the_servos(emulator_factory, protocol):  # noqa: F811
+def test_read_write_match_the_servos(emulator_factory, protocol):
     emu = emulator_factory(protocol)
     bus = checked_bus(emu)
     rng = np.random.default_rng(1)
@@ -88,7 +83,7 @@ FAULTS = [
 
 
 @pytest.mark.parametrize("fault", FAULTS, ids=[f.kind for f in FAULTS])
-def test_reply_faults_never_return_a_wrong_value(emulator_factory, protocol, fault):  # noqa: F811
+def test_reply_faults_never_return_a_wrong_value(emulator_factory, protocol, fault):
     emu = emulator_factory(protocol, seed=7)
     bus = checked_bus(emu)
     emu.faults = [fault]  # after connect, so the handshake itself is clean
@@ -110,7 +105,7 @@ def test_reply_faults_never_return_a_wrong_value(emulator_factory, protocol, fau
     assert ok >= 20, f"only {ok} of 25 reads recovered ({errors} errors)"
 
 
-def test_late_reply_plain_lerobot_lies_checked_bus_does_not(emulator_factory):  # noqa: F811
+def test_late_reply_plain_lerobot_lies_checked_bus_does_not(emulator_factory):
     """SPEC §5: a reply later than the timeout becomes the next request's answer."""
     emu = emulator_factory("feetech-sts")
     late = FaultSpec("late", rate=1.0, delay_ms=80, motor=3)
@@ -137,7 +132,7 @@ def test_late_reply_plain_lerobot_lies_checked_bus_does_not(emulator_factory):  
     assert got == truth  # the late reply was flushed (the kernel may drop it uncounted)
 
 
-def test_missing_motor_at_connect_lists_the_ids(emulator_factory, protocol):  # noqa: F811
+def test_missing_motor_at_connect_lists_the_ids(emulator_factory, protocol):
     emu = emulator_factory(protocol, faults=[FaultSpec("missing", motor=6)])
     bus = make_bus(
         protocol,
@@ -151,7 +146,7 @@ def test_missing_motor_at_connect_lists_the_ids(emulator_factory, protocol):  # 
     assert "middle_mcp_abd" in str(info.value)
 
 
-def test_status_error_bits_are_named(emulator_factory, protocol):  # noqa: F811
+def test_status_error_bits_are_named(emulator_factory, protocol):
     emu = emulator_factory(protocol)
     bus = checked_bus(emu)
     emu.faults = [FaultSpec("error_bits", motor=2, bits=("overheat", "overload"))]
@@ -165,7 +160,7 @@ def test_status_error_bits_are_named(emulator_factory, protocol):  # noqa: F811
     assert {"overheat", "overload"} <= set(bus.stats.servo_errors[2])
 
 
-def test_persistent_drop_is_a_clear_error(emulator_factory, protocol):  # noqa: F811
+def test_persistent_drop_is_a_clear_error(emulator_factory, protocol):
     emu = emulator_factory(protocol)
     bus = checked_bus(emu, retries=2)
     emu.faults = [FaultSpec("drop", rate=1.0, motor=9)]
@@ -173,7 +168,7 @@ def test_persistent_drop_is_a_clear_error(emulator_factory, protocol):  # noqa: 
         read_positions(bus, emu)
 
 
-def test_disconnect_is_a_port_error(emulator_factory, protocol):  # noqa: F811
+def test_disconnect_is_a_port_error(emulator_factory, protocol):
     """The cable pulled during a read: PortLostError naming the port, not a missing reply."""
     emu = emulator_factory(protocol)
     bus = checked_bus(emu)
@@ -184,7 +179,7 @@ def test_disconnect_is_a_port_error(emulator_factory, protocol):  # noqa: F811
     assert f"serial port '{emu.port}' failed" in str(info.value)
 
 
-def test_every_call_after_a_lost_port_is_port_lost_error(emulator_factory):  # noqa: F811
+def test_every_call_after_a_lost_port_is_port_lost_error(emulator_factory):
     emu = emulator_factory("feetech-sts")
     bus = checked_bus(emu)
     emu.faults = [FaultSpec("disconnect", rate=1.0)]
@@ -194,7 +189,7 @@ def test_every_call_after_a_lost_port_is_port_lost_error(emulator_factory):  # n
         read_positions(bus, emu)
 
 
-def test_two_protocols_in_one_process_do_not_corrupt_each_other(emulator_factory):  # noqa: F811
+def test_two_protocols_in_one_process_do_not_corrupt_each_other(emulator_factory):
     """scservo_sdk keeps the byte order in a module global set by the last PacketHandler."""
     sts = emulator_factory("feetech-sts")
     bus_sts = checked_bus(sts)
@@ -207,7 +202,7 @@ def test_two_protocols_in_one_process_do_not_corrupt_each_other(emulator_factory
     assert sts.register(4, "Max_Torque_Limit") == 700
 
 
-def test_late_reply_of_a_failed_read_never_answers_the_next_one(emulator_factory):  # noqa: F811
+def test_late_reply_of_a_failed_read_never_answers_the_next_one(emulator_factory):
     """SPEC §5, the hard case: the late reply lands in the middle of a read of another register.
 
     A Present_Position read of motor 3 gives up before its reply (80 ms late) comes; the next
@@ -228,7 +223,7 @@ def test_late_reply_of_a_failed_read_never_answers_the_next_one(emulator_factory
     assert bus.stats.bad_replies >= 1  # the stale reply was seen as one too many
 
 
-def test_a_servo_that_keeps_answering_late_is_waited_for(emulator_factory):  # noqa: F811
+def test_a_servo_that_keeps_answering_late_is_waited_for(emulator_factory):
     """Replies 5 margins late: each late window is twice the last, so the third catches one.
 
     Margin 20 ms (late windows 10, 20, 40 ms): the first reply arrives at 100 ms, inside the
@@ -324,7 +319,7 @@ def test_two_cut_replies_in_a_row_are_not_one_reply():
     assert frames and all(f == CORRUPT for f in frames)
 
 
-def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):  # noqa: F811
+def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):
     """One bad reply of 16 costs a re-ask of that motor, not a new read of all 16."""
     from dexhand import lerobot_compat as compat
 
@@ -364,7 +359,7 @@ def test_a_failed_reply_is_asked_again_alone(emulator_factory, monkeypatch):  # 
 
 
 @pytest.mark.parametrize("baudrate", [1_000_000, 57_600])
-def test_timeout_is_the_wire_time_plus_the_margin(emulator_factory, baudrate):  # noqa: F811
+def test_timeout_is_the_wire_time_plus_the_margin(emulator_factory, baudrate):
     """A reply is waited for during the wire time of the transaction plus the margin."""
     emu = emulator_factory("feetech-sts")
     margin_ms, resync_ms = 5.0, 1.0
@@ -387,7 +382,7 @@ def test_timeout_is_the_wire_time_plus_the_margin(emulator_factory, baudrate):  
     assert elapsed_ms <= wire_ms + margin_ms + resync_ms + 30  # slack: a loaded host
 
 
-def test_error_counters_per_motor(emulator_factory):  # noqa: F811
+def test_error_counters_per_motor(emulator_factory):
     emu = emulator_factory("feetech-sts")
     bus = checked_bus(emu, timeout_margin_ms=10, retries=2)
     cases = [
@@ -409,7 +404,7 @@ def test_error_counters_per_motor(emulator_factory):  # noqa: F811
     assert bus.stats.timeouts == 3 and bus.stats.bad_replies == 3
 
 
-def test_transient_status_flag_is_checked_again(emulator_factory, protocol):  # noqa: F811
+def test_transient_status_flag_is_checked_again(emulator_factory, protocol):
     """A flag on one reply is re-read; only a flag that persists raises (see the robot tests)."""
     emu = emulator_factory(protocol, seed=2)
     bus = checked_bus(emu)
@@ -419,7 +414,7 @@ def test_transient_status_flag_is_checked_again(emulator_factory, protocol):  # 
     assert bus.stats.per_motor[2].status_errors >= 1
 
 
-def test_status_error_at_connect_is_named_as_such(emulator_factory, protocol):  # noqa: F811
+def test_status_error_at_connect_is_named_as_such(emulator_factory, protocol):
     """An overloaded servo answers its ping: it is reported as overloaded, not as missing."""
     emu = emulator_factory(protocol, faults=[FaultSpec("error_bits", motor=5, bits=("overload",))])
     bus = make_bus(
@@ -434,7 +429,7 @@ def test_status_error_at_connect_is_named_as_such(emulator_factory, protocol):  
     assert not isinstance(info.value, MissingMotorsError)
 
 
-def test_disconnect_releases_the_port_when_torque_off_fails(emulator_factory, caplog):  # noqa: F811
+def test_disconnect_releases_the_port_when_torque_off_fails(emulator_factory, caplog):
     """The first servo's replies are lost: every other one still goes limp, the port closes."""
     emu = emulator_factory("feetech-sts")
     bus = checked_bus(emu, retries=1)
@@ -447,7 +442,7 @@ def test_disconnect_releases_the_port_when_torque_off_fails(emulator_factory, ca
     assert "torque off failed on index_mcp_flex" in caplog.text
 
 
-def test_writes_wait_while_the_port_takes_no_bytes(emulator_factory):  # noqa: F811
+def test_writes_wait_while_the_port_takes_no_bytes(emulator_factory):
     """Goal writes faster than the servos read them fill the OS buffer: wait, do not fail."""
     import threading
 
@@ -487,7 +482,7 @@ def test_one_late_reply_does_not_stop_the_polling_for_the_next_ones():
 
 @pytest.mark.parametrize("fault", ["late", "corrupt", "error_bits"])
 def test_scs_reads_in_step_skip_the_exchange_and_hand_it_the_irregular_ones(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
     fault,
 ):

@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pytest
-from bus_fixtures import emulator_factory  # noqa: F401
 from lerobot.motors import Motor, MotorNormMode
 
 from dexhand.robots.bus.checked_bus import BusOptions
@@ -31,7 +30,7 @@ def _bus(emu):
     return bus
 
 
-def test_first_order_motion_toward_the_goal(emulator_factory):  # noqa: F811
+def test_first_order_motion_toward_the_goal(emulator_factory):
     emu = emulator_factory("feetech-sts", tau_s=0.05)
     bus = _bus(emu)
     start = emu.present_ticks(1)
@@ -47,7 +46,7 @@ def test_first_order_motion_toward_the_goal(emulator_factory):  # noqa: F811
     assert abs(emu.present_ticks(1) - (start + 400)) <= 1
 
 
-def test_dynamixel_eeprom_is_locked_while_torque_is_on(emulator_factory):  # noqa: F811
+def test_dynamixel_eeprom_is_locked_while_torque_is_on(emulator_factory):
     emu = emulator_factory("dynamixel")
     bus = _bus(emu)
     bus.write("Torque_Enable", "thumb_ip", 1)
@@ -129,7 +128,7 @@ def test_emulate_command_serves_lerobot_calibrate(tmp_path: Path):
         proc.wait(timeout=10)
 
 
-def test_late_replies_of_one_sync_read_hold_the_line_once(emulator_factory):  # noqa: F811
+def test_late_replies_of_one_sync_read_hold_the_line_once(emulator_factory):
     """Two servos 30 ms late in one sync read: both replies leave 30 ms after the request, so
     the line was held 30 ms, not 60 (the benchmark's bound on the loop rate counts this)."""
     emu = emulator_factory("feetech-sts")

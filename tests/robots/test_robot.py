@@ -8,15 +8,10 @@ import time
 
 import numpy as np
 import pytest
-from bus_fixtures import (  # noqa: F401
-    emulator_factory,
+from bus_fixtures import (
     positions,
-    protocol,
     random_pose,
-    robot_factory,
     tick_deg,
-    true_goal_deg,
-    wait_for,
     write_true_calibration,
 )
 
@@ -40,7 +35,7 @@ def test_bad_config_values_are_named():
         DexHandConfig(port="x", disconnect_behavior="explode")
 
 
-def test_connect_read_write_per_protocol(emulator_factory, robot_factory, protocol):  # noqa: F811
+def test_connect_read_write_per_protocol(emulator_factory, robot_factory, protocol):
     emu = emulator_factory(protocol)
     robot = robot_factory(emu, use_velocity=True, use_load=True, use_temperature=True)
     robot.connect()
@@ -73,7 +68,7 @@ def test_connect_read_write_per_protocol(emulator_factory, robot_factory, protoc
     assert np.abs(positions(robot.get_observation(), robot) - sent_arr).max() <= 2 * tol
 
 
-def test_clamping_step_limit_and_non_finite(emulator_factory, robot_factory):  # noqa: F811
+def test_clamping_step_limit_and_non_finite(emulator_factory, robot_factory):
     emu = emulator_factory("feetech-sts")
     robot = robot_factory(emu, max_relative_target=5.0)
     robot.connect()
@@ -105,7 +100,7 @@ def test_clamping_step_limit_and_non_finite(emulator_factory, robot_factory):  #
 
 
 @pytest.mark.parametrize("behavior,torque", [("hold", 1), ("torque_off", 0)])
-def test_disconnect_behavior(emulator_factory, robot_factory, behavior, torque):  # noqa: F811
+def test_disconnect_behavior(emulator_factory, robot_factory, behavior, torque):
     emu = emulator_factory("dynamixel")
     robot = robot_factory(emu, disconnect_behavior=behavior)
     robot.connect()
@@ -131,9 +126,9 @@ def _scripted_calibration(robot, emu):
 
 
 def test_scripted_calibration_recovers_the_mounting(
-    emulator_factory,  # noqa: F811
-    robot_factory,  # noqa: F811
-    protocol,  # noqa: F811
+    emulator_factory,
+    robot_factory,
+    protocol,
     tmp_path,
 ):
     emu = emulator_factory(protocol, seed=5)
@@ -154,7 +149,7 @@ def test_scripted_calibration_recovers_the_mounting(
     assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 3 * tick_deg(emu)
 
 
-def test_missing_calibration_without_terminal_is_a_clear_error(emulator_factory, robot_factory):  # noqa: F811
+def test_missing_calibration_without_terminal_is_a_clear_error(emulator_factory, robot_factory):
     emu = emulator_factory("feetech-sts")
     robot = robot_factory(emu, calibrated=False, id="nobody")
     with pytest.raises(CalibrationError, match="no calibration for robot id 'nobody'"):
@@ -162,7 +157,7 @@ def test_missing_calibration_without_terminal_is_a_clear_error(emulator_factory,
     assert not robot.bus.is_connected
 
 
-def test_corrupt_and_mismatched_calibration_files(emulator_factory, tmp_path):  # noqa: F811
+def test_corrupt_and_mismatched_calibration_files(emulator_factory, tmp_path):
     emu = emulator_factory("feetech-sts")
 
     def make(**kw):
@@ -197,7 +192,7 @@ def test_corrupt_and_mismatched_calibration_files(emulator_factory, tmp_path):  
         make(id="sts", protocol="feetech-scs")
 
 
-def test_calibration_file_applies_without_interaction(emulator_factory, robot_factory, tmp_path):  # noqa: F811
+def test_calibration_file_applies_without_interaction(emulator_factory, robot_factory, tmp_path):
     emu = emulator_factory("feetech-sts")
     path = write_true_calibration(emu, tmp_path, "given")
     robot = robot_factory(emu, calibrated=False, id="other", calibration_file=path)
@@ -209,7 +204,7 @@ def test_calibration_file_applies_without_interaction(emulator_factory, robot_fa
     assert json.loads((tmp_path / "other.json").read_text()) == truth
 
 
-def test_plugin_builds_the_robot_from_its_config(emulator_factory, tmp_path):  # noqa: F811
+def test_plugin_builds_the_robot_from_its_config(emulator_factory, tmp_path):
     from lerobot.robots import RobotConfig
     from lerobot.robots.utils import make_robot_from_config
 

@@ -16,17 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from bus_fixtures import (  # noqa: F401
-    FAST_TIMEOUT_MS,
-    emulator_factory,
-    positions,
-    protocol,
-    random_pose,
-    robot_factory,
-    tick_deg,
-    true_goal_deg,
-    wait_for,
-)
+from bus_fixtures import FAST_TIMEOUT_MS, positions, random_pose, tick_deg, true_goal_deg, wait_for
 
 from dexhand.robots.bus.checked_bus import MotorErrors
 from dexhand.robots.bus.emulator_faults import FAULT_KINDS, FaultSpec
@@ -56,7 +46,7 @@ MISSING_ID, MISSING_LABEL = 6, r"motor 6 \(middle_mcp_abd\)"
 EXTRAS = {"use_velocity": True, "use_load": True, "use_temperature": True}
 
 
-def limp_robot(emulator_factory, robot_factory, protocol: str, **config):  # noqa: F811
+def limp_robot(emulator_factory, robot_factory, protocol: str, **config):
     """A connected robot with torque off, so the joints stay where the test puts them."""
     emu = emulator_factory(protocol, seed=11)
     config.setdefault("timeout_margin_ms", FAST_TIMEOUT_MS)
@@ -115,7 +105,7 @@ def test_fault_matrix_covers_every_fault_the_emulator_injects():
 
 @pytest.mark.parametrize("rate", list(MATRIX_RATES))
 @pytest.mark.parametrize("kind", REPLY_FAULTS)
-def test_fault_matrix_through_the_robot(emulator_factory, robot_factory, protocol, kind, rate):  # noqa: F811
+def test_fault_matrix_through_the_robot(emulator_factory, robot_factory, protocol, kind, rate):
     """Under each reply fault, from connect on: never a wrong value, and the hand stays usable.
 
     Connect must succeed; every observation either returns the servos' true state or raises
@@ -162,9 +152,9 @@ def test_fault_matrix_through_the_robot(emulator_factory, robot_factory, protoco
 
 
 def test_missing_servo_is_named_at_connect_and_at_every_read(
-    emulator_factory,  # noqa: F811
-    robot_factory,  # noqa: F811
-    protocol,  # noqa: F811
+    emulator_factory,
+    robot_factory,
+    protocol,
 ):
     emu = emulator_factory(protocol, seed=11, faults=[FaultSpec("missing", motor=MISSING_ID)])
     robot = robot_factory(emu, timeout_margin_ms=MATRIX_MARGIN_MS, retries=2)
@@ -192,9 +182,9 @@ PERSISTENT = {  # one servo always faulty -> the error that names it
 
 
 def test_persistent_fault_names_the_servo_then_reads_recover(
-    emulator_factory,  # noqa: F811
-    robot_factory,  # noqa: F811
-    protocol,  # noqa: F811
+    emulator_factory,
+    robot_factory,
+    protocol,
 ):
     emu, robot = limp_robot(emulator_factory, robot_factory, protocol, use_temperature=True)
     rng = np.random.default_rng(9)
@@ -224,9 +214,9 @@ def test_persistent_fault_names_the_servo_then_reads_recover(
 
 @pytest.mark.parametrize("call", ["get_observation", "send_action"])
 def test_every_call_after_a_lost_port_is_port_lost_error(
-    emulator_factory,  # noqa: F811
-    robot_factory,  # noqa: F811
-    protocol,  # noqa: F811
+    emulator_factory,
+    robot_factory,
+    protocol,
     call,
 ):
     emu, robot = limp_robot(emulator_factory, robot_factory, protocol)
@@ -241,7 +231,7 @@ def test_every_call_after_a_lost_port_is_port_lost_error(
                 robot.send_action({"index_pip.pos": 1.0})
 
 
-def test_disconnect_after_a_lost_port_releases_it(emulator_factory, robot_factory, caplog):  # noqa: F811
+def test_disconnect_after_a_lost_port_releases_it(emulator_factory, robot_factory, caplog):
     emu, robot = limp_robot(emulator_factory, robot_factory, "feetech-sts")
     emu.faults = [FaultSpec("disconnect", rate=1.0)]
     with pytest.raises(PortLostError):
@@ -316,7 +306,7 @@ def _late_replies_of(emu, sid: int, delays: list[float], monkeypatch) -> None:
 
 
 @pytest.mark.parametrize("next_motor", [3, 4])
-def test_a_reply_still_owed_never_answers_the_next_read(emulator_factory, monkeypatch, next_motor):  # noqa: F811
+def test_a_reply_still_owed_never_answers_the_next_read(emulator_factory, monkeypatch, next_motor):
     """SCS, motor 3: its Present_Position reply comes 80 ms late, past the first late window
     (margin 40 ms: window until about 60 ms), so it is asked again; the late reply is taken in
     the second round, and the re-ask's own reply, 10 ms late, is still owed when the read
@@ -342,9 +332,9 @@ def test_a_reply_still_owed_never_answers_the_next_read(emulator_factory, monkey
 
 
 def test_a_reply_later_than_every_window_never_answers_the_next_read(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
-    protocol,  # noqa: F811
+    protocol,
 ):
     """Motor 9 answers its next two replies 60 ms late, later than every window at a 5 ms
     margin: the read of Present_Position takes the first one after five re-asks, and the second
@@ -369,7 +359,7 @@ def test_a_reply_later_than_every_window_never_answers_the_next_read(
 
 
 def _scs_read_with_fault(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
     fault: str,
     margin_ms: float,
@@ -409,7 +399,7 @@ def _scs_read_with_fault(
 
 @pytest.mark.parametrize("observation", [False, True], ids=["read", "observation"])
 def test_a_cut_reply_of_one_motor_is_asked_again_at_its_deadline(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
     observation,
 ):
@@ -424,7 +414,7 @@ def test_a_cut_reply_of_one_motor_is_asked_again_at_its_deadline(
     assert 0.3 <= elapsed < 0.3 + 0.075, f"the read took {elapsed * 1000:.0f} ms"
 
 
-def test_a_lost_reply_of_one_motor_does_not_hold_up_the_others(emulator_factory, monkeypatch):  # noqa: F811
+def test_a_lost_reply_of_one_motor_does_not_hold_up_the_others(emulator_factory, monkeypatch):
     """SCS: motor 9's reply is lost once; after its re-ask the reply still owed is carried (the
     next motors know it by its ID) instead of waited out in a quiet guard after motor 9's read
     (guard 200 ms here, margin 20 ms: lost reply + late window about 30 ms)."""
@@ -434,7 +424,7 @@ def test_a_lost_reply_of_one_motor_does_not_hold_up_the_others(emulator_factory,
 
 
 @pytest.mark.parametrize("fault", ["drop", "late"])
-def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkeypatch, fault):  # noqa: F811
+def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkeypatch, fault):
     """SCS observation read, motor 9's first reply lost (or late by 30 ms, past its 100 ms
     timeout): the other 15 motors are asked while it may still come. Lost, it is asked again
     after them at once; late, its reply comes during motor 10's read, known by its ID and kept
@@ -452,7 +442,7 @@ def test_scs_asks_a_failed_motor_again_after_the_others(emulator_factory, monkey
 
 
 def test_scs_a_lost_reply_is_not_waited_for_at_the_motors_next_read(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
 ):
     """SCS observation, motor 9's first reply lost (margin 100 ms): it is asked again after
@@ -490,7 +480,7 @@ def test_scs_a_lost_reply_is_not_waited_for_at_the_motors_next_read(
 
 
 def test_scs_a_late_reply_past_its_carried_time_is_still_known_by_its_id(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
 ):
     """SCS observation read, motors 9 and 10 both answer their first try 15 ms past the 40 ms
@@ -527,9 +517,9 @@ def test_scs_a_late_reply_past_its_carried_time_is_still_known_by_its_id(
 
 
 def test_motors_behind_whose_owed_replies_come_first_need_no_ping(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
-    protocol,  # noqa: F811
+    protocol,
 ):
     """Motors 3, 4 and 5 are behind by one reply each (the end of an earlier read that gave up
     on them); their owed replies come while motor 3 is pinged. Those of 4 and 5 are counted off
@@ -562,7 +552,7 @@ def test_motors_behind_whose_owed_replies_come_first_need_no_ping(
     assert bus._behind == {} and bus.stats.bad_replies == 0
 
 
-def test_the_late_window_allows_for_the_adapters_latency(emulator_factory, monkeypatch):  # noqa: F811
+def test_the_late_window_allows_for_the_adapters_latency(emulator_factory, monkeypatch):
     """An adapter that hands over each reply 3 ms after the servo sent it (a USB adapter's
     latency timer): a reply 1.5 ms past its 5 ms timeout arrives 4.5 ms past it, after a late
     window of 2.5 ms. The window starts the latency the prompt replies showed later, so the
@@ -584,7 +574,7 @@ def test_the_late_window_allows_for_the_adapters_latency(emulator_factory, monke
 
 
 def test_scs_keeps_a_late_reply_already_buffered_when_the_next_motor_starts(
-    emulator_factory,  # noqa: F811
+    emulator_factory,
     monkeypatch,
 ):
     """Motor 9's reply comes 5 ms past its timeout and is in the buffer before motor 10 is

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bus_fixtures import emulator_factory, protocol, robot_factory, tick_deg  # noqa: F401
+from bus_fixtures import goal_deg_to_the_tick, tick_deg
 from joint_limits import LOWER, UPPER
 
 from dexhand.robots.bus.emulator import ServoEmulator
@@ -41,22 +41,6 @@ def swept_robot(robot_factory, emu: ServoEmulator, directory: Path, **config) ->
     path = directory / "swept.json"
     path.write_text(json.dumps(cal, indent=4))
     return robot_factory(emu, calibrated=False, id="swept", calibration_file=path, **config)
-
-
-def true_goal_deg(emu: ServoEmulator) -> np.ndarray:
-    """Joint angles (servo-ID order) of the goals the servos hold, from their mounting.
-
-    The encoder zero is taken to the tick (as in the emulator's true calibration), so a goal
-    is a whole number of ticks from it: the robot may round a goal inward by up to one tick,
-    never outward.
-    """
-    out = []
-    with emu._lock:
-        for sid in emu.hand.servo_ids:
-            s = emu.servos[sid]
-            actual = s.actual_from_present(s.get("Goal_Position"))
-            out.append(s.direction * (actual - round(s.zero_actual)) / emu.layout.ticks_per_deg)
-    return np.array(out)
 
 
 def _send(robot: DexHand, values: np.ndarray | dict[str, float]) -> np.ndarray:
@@ -94,13 +78,13 @@ def test_goal_registers_are_clamped_to_limits_and_step(
     robot = swept_robot(robot_factory, emu, tmp_path)
     assert robot.config.max_relative_target == STEP_DEG
     robot.connect()
-    prev = true_goal_deg(emu)
+    prev = goal_deg_to_the_tick(emu)
     assert np.abs(prev - start).max() <= tick + EPS  # configure holds the present pose
 
     # Past the near limit: the step (10) would allow limit + 5; the limit wins.
     near = np.where(up, UPPER, LOWER)
     sent = _send(robot, np.where(up, UPPER + 30, LOWER - 30))
-    goal = true_goal_deg(emu)
+    goal = goal_deg_to_the_tick(emu)
     assert np.abs(sent - goal).max() <= EPS  # what send_action returns is what was written
     _within_a_tick_inward(goal, near, prev, tick)
     assert np.all(goal <= UPPER + EPS) and np.all(goal >= LOWER - EPS)
@@ -110,7 +94,7 @@ def test_goal_registers_are_clamped_to_limits_and_step(
     prev = goal
     for _ in range(19):
         sent = _send(robot, np.where(up, LOWER - 30, UPPER + 30))
-        goal = true_goal_deg(emu)
+        goal = goal_deg_to_the_tick(emu)
         assert np.abs(sent - goal).max() <= EPS
         assert np.abs(goal - prev).max() <= STEP_DEG + EPS  # never more than one step
         expected = np.clip(np.clip(far, prev - STEP_DEG, prev + STEP_DEG), LOWER, UPPER)
@@ -130,10 +114,10 @@ def test_step_is_counted_from_the_previous_goal(emulator_factory, robot_factory,
     robot.connect()
     robot.bus.disable_torque()
     start = emu.joint_angles_deg()
-    prev = true_goal_deg(emu)
+    prev = goal_deg_to_the_tick(emu)
     for _ in range(3):
         _send(robot, np.full(16, 60.0))
-        goal = true_goal_deg(emu)
+        goal = goal_deg_to_the_tick(emu)
         _within_a_tick_inward(goal, prev + STEP_DEG, prev, tick)  # 10 from the previous goal
         prev = goal
     assert np.all(goal - start >= 3 * (STEP_DEG - tick) - tick)  # 30 out, not 10
@@ -149,12 +133,12 @@ def test_without_a_step_limit_only_the_joint_limits_clamp(
     tick = tick_deg(emu)
     robot = swept_robot(robot_factory, emu, tmp_path, max_relative_target=None)
     robot.connect()
-    prev = true_goal_deg(emu)
+    prev = goal_deg_to_the_tick(emu)
     _send(robot, UPPER + 30)
-    _within_a_tick_inward(true_goal_deg(emu), UPPER, prev, tick)
-    prev = true_goal_deg(emu)
+    _within_a_tick_inward(goal_deg_to_the_tick(emu), UPPER, prev, tick)
+    prev = goal_deg_to_the_tick(emu)
     _send(robot, LOWER - 30)
-    _within_a_tick_inward(true_goal_deg(emu), LOWER, prev, tick)
+    _within_a_tick_inward(goal_deg_to_the_tick(emu), LOWER, prev, tick)
 
 
 def test_step_from_the_present_position_when_asked(emulator_factory, robot_factory, tmp_path):
@@ -169,7 +153,7 @@ def test_step_from_the_present_position_when_asked(emulator_factory, robot_facto
     for _ in range(3):
         _send(robot, np.full(16, 60.0))
         # 10 from the present position as read (within half a tick of the true one), rounded
-        assert np.abs(true_goal_deg(emu) - (start + STEP_DEG)).max() <= 1.5 * tick + EPS
+        assert np.abs(goal_deg_to_the_tick(emu) - (start + STEP_DEG)).max() <= 1.5 * tick + EPS
     assert np.abs(emu.joint_angles_deg() - start).max() <= EPS  # the hand never moved
 
 
@@ -232,8 +216,8 @@ def test_non_finite_action_is_rejected_whole_and_nothing_is_written(
     assert _goal_registers(emu) == regs
     # The loop may go on: a finite action is applied from the goals held before the rejection.
     sent = _send(robot, np.full(16, 5.0 + 2 * STEP_DEG))
-    _within_a_tick_inward(true_goal_deg(emu), first + STEP_DEG, first, tick)
-    assert np.abs(sent - true_goal_deg(emu)).max() <= EPS
+    _within_a_tick_inward(goal_deg_to_the_tick(emu), first + STEP_DEG, first, tick)
+    assert np.abs(sent - goal_deg_to_the_tick(emu)).max() <= EPS
 
 
 def test_missing_joints_keep_their_previous_goal(emulator_factory, robot_factory, tmp_path):
@@ -244,7 +228,7 @@ def test_missing_joints_keep_their_previous_goal(emulator_factory, robot_factory
     regs = _goal_registers(emu)
     missing = {"ring_mcp_abd", "thumb_ip"}
     sent = _send(robot, {f"{n}.pos": 8.0 for n in names if n not in missing})
-    goal = true_goal_deg(emu)
+    goal = goal_deg_to_the_tick(emu)
     held = np.array([n in missing for n in names])
     assert np.array_equal(sent[held], first[held])
     for sid, keep in zip(emu.hand.servo_ids, held, strict=True):

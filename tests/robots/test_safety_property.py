@@ -285,18 +285,6 @@ def test_dexhand_env_holds_the_contract(seed, step):
             env.close()
 
 
-def _goal_deg(emu) -> np.ndarray:
-    """Every Goal_Position register as a joint angle through the emulator's own mounting (the
-    encoder zero to the tick, as its true calibration has it)."""
-    out = []
-    with emu._lock:
-        for sid in emu.hand.servo_ids:
-            s = emu.servos[sid]
-            actual = s.actual_from_present(s.get("Goal_Position"))
-            out.append(s.direction * (actual - round(s.zero_actual)) / emu.layout.ticks_per_deg)
-    return np.array(out)
-
-
 @pytest.mark.parametrize("protocol", ["feetech-sts", "dynamixel"])
 @settings(max_examples=4, deadline=None, suppress_health_check=list(HealthCheck))
 @given(seed=st.integers(0, 2**31), step=st.floats(1.0, 30.0))
@@ -304,7 +292,7 @@ def test_dexhand_on_the_emulator_holds_the_contract(protocol, seed, step):
     """A narrowed hand config with the servos outside its limits at connect: the goals written
     move toward the limits by one step per command (one tick of rounding), never jump; once
     inside, never out."""
-    from bus_fixtures import write_true_calibration
+    from bus_fixtures import goal_deg_to_the_tick, write_true_calibration
 
     from dexhand.robots.bus.emulator import ServoEmulator
     from dexhand.robots.real.dexhand_robot import DexHand, DexHandConfig
@@ -330,7 +318,7 @@ def test_dexhand_on_the_emulator_holds_the_contract(protocol, seed, step):
         robot.connect()
         tick = 1.0 / emu.layout.ticks_per_deg
         try:
-            prev = _goal_deg(emu)
+            prev = goal_deg_to_the_tick(emu)
             names = robot.hand.joint_names
             for _ in range(int(math.ceil(180 / step)) + 2):
                 target = rng.uniform(-200, 200, len(names))
@@ -338,7 +326,7 @@ def test_dexhand_on_the_emulator_holds_the_contract(protocol, seed, step):
                     {f"{n}.pos": float(v) for n, v in zip(names, target, strict=True)}
                 )
                 robot.get_observation()  # the broadcast write is handled once a read returns
-                goal = _goal_deg(emu)
+                goal = goal_deg_to_the_tick(emu)
                 for k in range(len(goal)):
                     check_command(goal[k], prev[k], target[k], lower[k], upper[k], step,
                                   tol=1e-9, grid=tick)  # fmt: skip

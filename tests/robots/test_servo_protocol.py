@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from bus_fixtures import FAST_TIMEOUT_MS, emulator_factory  # noqa: F401
+from bus_fixtures import FAST_TIMEOUT_MS
 from lerobot.motors import Motor, MotorNormMode
 
 from dexhand.robots.bus.checked_bus import BusOptions
@@ -20,7 +20,7 @@ CASES = [("feetech-sts", b) for b in sorted(FEETECH_BITS)] + [
 
 
 @pytest.mark.parametrize(("protocol", "bit"), CASES)
-def test_injected_error_bit_comes_back_by_the_same_name(emulator_factory, protocol, bit):  # noqa: F811
+def test_injected_error_bit_comes_back_by_the_same_name(emulator_factory, protocol, bit):
     emu = emulator_factory(protocol)
     motors = {
         n: Motor(i, emu.model, MotorNormMode.DEGREES)

@@ -136,8 +136,26 @@ def run_lerobot(script: str, args: list[str], **kwargs: Any) -> Any:
 
     dexhand.lerobot_ext.registrations.register_all()  # also works from a source checkout
     register_third_party_plugins()
-    with _argv([f"lerobot-{script}", *args]):
+    with _argv([f"lerobot-{script}", *args]), _short_usage(script):
         return getattr(module, func_name)(**kwargs)
+
+
+@contextmanager
+def _short_usage(script: str) -> Iterator[None]:
+    """A bad lerobot option prints one usage line instead of lerobot-<script>'s whole option
+    list (810 lines for train): the error line after it names the option."""
+    original = argparse.ArgumentParser.format_usage
+
+    def format_usage(parser: argparse.ArgumentParser) -> str:
+        if parser.prog == f"lerobot-{script}":
+            return f"usage: lerobot-{script} [options] (all of them: lerobot-{script} --help)\n"
+        return original(parser)
+
+    argparse.ArgumentParser.format_usage = format_usage  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        argparse.ArgumentParser.format_usage = original  # type: ignore[method-assign]
 
 
 def add_passthrough(parser: argparse.ArgumentParser, script: str) -> None:

@@ -26,16 +26,7 @@ from typing import Any
 
 from dexhand.errors import OptionError, require_at_least, require_positive
 from dexhand.lerobot_ext.cli import add_command
-from dexhand.lerobot_ext.commands.pipeline_common import (
-    add_passthrough,
-    dataset_exists,
-    episode_count,
-    lerobot_args,
-    load_preset,
-    options_from,
-    resolve_dataset,
-    run_lerobot,
-)
+from dexhand.lerobot_ext.commands import pipeline_common as common
 from dexhand.tasks import TASK_DESCRIPTIONS, TASKS
 from dexhand.teleop.tracking import check_video_source
 
@@ -62,12 +53,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--no-resume", action="store_true", help="fail instead of appending to an existing dataset"
     )
-    add_passthrough(parser, "record")
+    common.add_passthrough(parser, "record")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    root = record(**options_from(args, record_args, resume=None if not args.no_resume else False))
+    root = record(
+        **common.options_from(args, record_args, resume=None if not args.no_resume else False)
+    )
     print(f"dataset: {root}")
     return 0
 
@@ -130,20 +123,20 @@ def record_args(
     extra: list[str] | None = None,
 ) -> tuple[list[str], Path]:
     """The lerobot-record arguments and the dataset root (``resume=None``: if it exists)."""
-    repo_id, root = resolve_dataset(dataset)
+    repo_id, root = common.resolve_dataset(dataset)
     if not str(task).strip():
         raise SystemExit("--task must not be empty")
     refuse_empty_recording(episodes)
     require_positive("--episode-s", episode_s, ": an episode needs at least one frame")
     require_at_least("--reset-s", reset_s, 0)
     require_at_least("--fps", fps, 1)
-    options: dict[str, Any] = dict(load_preset("record", preset))
+    options: dict[str, Any] = dict(common.load_preset("record", preset))
     options.update(
         {
             "dataset.repo_id": repo_id,
             "dataset.root": root,
             "dataset.single_task": task_text(task),
-            "resume": dataset_exists(root) if resume is None else resume,
+            "resume": common.dataset_exists(root) if resume is None else resume,
         }
     )
     optional = {
@@ -159,12 +152,12 @@ def record_args(
     options.update({k: v for k, v in optional.items() if v is not None})
     if str(options.get("robot.type")) == "dexhand_sim" and "dataset.fps" in options:
         options.setdefault("robot.control_hz", options["dataset.fps"])  # one tick per frame
-    if options["resume"] is False and dataset_exists(root):
+    if options["resume"] is False and common.dataset_exists(root):
         raise OptionError(
             f"the dataset {root} exists and --no-resume was given: leave out --no-resume to "
             "add episodes to it, or give a new --dataset"
         )
-    args = lerobot_args(options, extra)
+    args = common.lerobot_args(options, extra)
     given = dict(a[2:].split("=", 1) for a in args if a.startswith("--") and "=" in a)
     refuse_empty_passthrough(given)
     require_port(given, preset)
@@ -202,7 +195,7 @@ def record(dataset: str | Path, task: str, **kwargs: Any) -> Path:
     root.parent.mkdir(parents=True, exist_ok=True)
     existed = root.exists()
     try:
-        run_lerobot("record", args)
+        common.run_lerobot("record", args)
     finally:
         drop_empty_stub(root, existed)
     return root
@@ -212,7 +205,7 @@ def drop_empty_stub(root: Path, existed: bool) -> None:
     """A session that created ``root`` and saved no episode (its camera failed, a stop before
     the first save) leaves only lerobot's metadata stub: removed, so that the next run starts
     afresh instead of resuming a dataset nothing can load."""
-    if existed or not root.is_dir() or episode_count(root) > 0:
+    if existed or not root.is_dir() or common.episode_count(root) > 0:
         return
     if any(p.suffix in (".parquet", ".mp4") for p in root.rglob("*")):
         return  # episode files without metadata: for the repair on resume, not for deletion
