@@ -6,7 +6,9 @@ module of the command being run is imported, so ``dexhand --help`` stays fast.
 
 Errors. A *user error* is printed as one line, ``dexhand <command>: error: <message>``, and
 exits with code 2 (argparse's code for bad usage); ``--debug`` (anywhere on the command line,
-or ``DEXHAND_DEBUG=1``) prints the traceback as well. User errors are (:data:`USER_ERRORS`):
+or ``DEXHAND_DEBUG=1``) prints the traceback as well. The lerobot-backed commands leave out
+the config dump each lerobot script logs first (25-150 lines); ``--verbose`` keeps it.
+User errors are (:data:`USER_ERRORS`):
 
 - :class:`dexhand.errors.DexHandUserError` and its subclasses (``HandConfigError``, ...);
 - ``ValueError``: the project's convention for bad input is a ``ValueError`` whose message
@@ -71,6 +73,7 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
     ConnectionError,
 )
 DEBUG_FLAG = "--debug"
+VERBOSE_FLAG = "--verbose"  # lerobot's config dump at the start of each script, kept
 
 
 def add_command(
@@ -85,6 +88,9 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dexhand", description=__doc__.splitlines()[0])
     parser.add_argument(
         DEBUG_FLAG, action="store_true", help="show the traceback of an error (any position)"
+    )
+    parser.add_argument(
+        VERBOSE_FLAG, action="store_true", help="keep lerobot's config dump (any position)"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = argv[0] if argv and not argv[0].startswith("-") else None
@@ -172,7 +178,9 @@ def is_user_error(err: BaseException) -> bool:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = DEBUG_FLAG in argv or os.environ.get("DEXHAND_DEBUG", "") not in ("", "0")
-    argv = [a for a in argv if a != DEBUG_FLAG]
+    if VERBOSE_FLAG in argv:
+        os.environ["DEXHAND_VERBOSE"] = "1"  # read by pipeline_common.run_lerobot
+    argv = [a for a in argv if a not in (DEBUG_FLAG, VERBOSE_FLAG)]
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -335,3 +335,25 @@ def test_require_at_least(value, minimum, ok):
     else:
         with pytest.raises(OptionError, match=r"^--n must be at least"):
             require_at_least("--n", value, minimum)
+
+
+def test_the_config_dump_is_left_out_unless_verbose(caplog, monkeypatch):
+    """lerobot's scripts open with their whole config as a pretty-printed dict (25-150 lines):
+    dropped inside run_lerobot, kept with --verbose; every other line passes."""
+    import logging
+    from pprint import pformat
+
+    from dexhand.lerobot_ext.commands.pipeline_common import _no_config_dump
+
+    dump = pformat({f"option_{i}": "x" * 20 for i in range(12)})
+    assert "\n" in dump
+    monkeypatch.delenv("DEXHAND_VERBOSE", raising=False)
+    with caplog.at_level(logging.INFO), _no_config_dump():
+        logging.info(dump)
+        logging.info("step:1 loss:0.5")
+    assert [r.getMessage() for r in caplog.records] == ["step:1 loss:0.5"]
+    caplog.clear()
+    monkeypatch.setenv("DEXHAND_VERBOSE", "1")
+    with caplog.at_level(logging.INFO), _no_config_dump():
+        logging.info(dump)
+    assert [r.getMessage() for r in caplog.records] == [dump]

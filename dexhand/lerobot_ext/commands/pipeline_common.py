@@ -13,6 +13,7 @@ import contextlib
 import importlib
 import inspect
 import json
+import logging
 import os
 import sys
 from collections.abc import Callable, Iterator, Mapping
@@ -136,8 +137,33 @@ def run_lerobot(script: str, args: list[str], **kwargs: Any) -> Any:
 
     dexhand.lerobot_ext.registrations.register_all()  # also works from a source checkout
     register_third_party_plugins()
-    with _argv([f"lerobot-{script}", *args]), _short_usage(script):
+    with _argv([f"lerobot-{script}", *args]), _short_usage(script), _no_config_dump():
         return getattr(module, func_name)(**kwargs)
+
+
+def _is_config_dump(record: logging.LogRecord) -> bool:
+    """lerobot's scripts log their whole config first, as a pretty-printed dict."""
+    message = record.msg if isinstance(record.msg, str) else ""
+    return record.levelno == logging.INFO and message.startswith("{") and "\n" in message
+
+
+@contextmanager
+def _no_config_dump() -> Iterator[None]:
+    """Leave lerobot's config dump out of the output, unless ``--verbose`` (DEXHAND_VERBOSE).
+
+    On the root logger, where lerobot's ``logging.info`` goes: its ``init_logging()`` replaces
+    the handlers, not the logger's filters."""
+    if os.environ.get("DEXHAND_VERBOSE", "") not in ("", "0"):
+        yield
+        return
+    root = logging.getLogger()
+    drop = logging.Filter()
+    drop.filter = lambda record: not _is_config_dump(record)  # type: ignore[method-assign]
+    root.addFilter(drop)
+    try:
+        yield
+    finally:
+        root.removeFilter(drop)
 
 
 @contextmanager
