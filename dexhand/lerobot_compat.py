@@ -369,6 +369,60 @@ def install_teleop_recording() -> None:
     _patch("lerobot.datasets.dataset_writer:compute_episode_stats", _nan_free_stats, _TELEOP)
 
 
+# lerobot-train internals wrapped so that Ctrl-C keeps the training done so far
+# (checkpoint_on_interrupt), each with why. lerobot-train saves only every save_freq steps and
+# dies on KeyboardInterrupt wherever it is, so an interrupted run kept nothing since its last
+# save (nothing at all in a run shorter than save_freq).
+INTERRUPT_PATCHES: dict[str, str] = {
+    "lerobot.scripts.lerobot_train:should_save_checkpoint": (
+        "after a Ctrl-C the step in progress ends with lerobot's own checkpoint"
+    ),
+    "lerobot.scripts.lerobot_train:update_last_checkpoint": (
+        "once that checkpoint is the last one, the run stops (KeyboardInterrupt)"
+    ),
+}
+
+
+@contextmanager
+def checkpoint_on_interrupt() -> Iterator[dict[str, bool]]:
+    """Inside, the first Ctrl-C lets lerobot-train finish its step, save a checkpoint (``last``
+    points to it, so ``--resume`` continues from there) and stop with KeyboardInterrupt; a
+    second Ctrl-C stops at once. Yields the state (``interrupted``)."""
+    import signal
+
+    import lerobot.scripts.lerobot_train as script
+
+    state = {"interrupted": False}
+    should_save, update_last = script.should_save_checkpoint, script.update_last_checkpoint
+
+    def on_sigint(signum: int, frame: Any) -> None:
+        state["interrupted"] = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # a second Ctrl-C: at once
+
+    def should_save_checkpoint(*args: Any, **kwargs: Any) -> bool:
+        return state["interrupted"] or should_save(*args, **kwargs)
+
+    def update_last_checkpoint(*args: Any, **kwargs: Any) -> Any:
+        out = update_last(*args, **kwargs)
+        if state["interrupted"]:
+            raise KeyboardInterrupt
+        return out
+
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():  # signals reach main only
+        yield state
+        return
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    script.should_save_checkpoint = should_save_checkpoint
+    script.update_last_checkpoint = update_last_checkpoint
+    try:
+        yield state
+    finally:
+        script.should_save_checkpoint, script.update_last_checkpoint = should_save, update_last
+        signal.signal(signal.SIGINT, previous)
+
+
 def missing_private_names() -> list[str]:
     """Private lerobot names used above that the installed lerobot no longer has."""
     from lerobot.motors.motors_bus import MotorsBus
@@ -385,7 +439,7 @@ def missing_private_names() -> list[str]:
     ):
         if not callable(getattr(module, name, None)):
             missing.append(f"{module.__name__}.{name}")
-    for target in (*DURABLE_PATCHES, *TELEOP_RECORDING_PATCHES):
+    for target in (*DURABLE_PATCHES, *TELEOP_RECORDING_PATCHES, *INTERRUPT_PATCHES):
         try:
             found = _lookup(target)[2]
         except (ImportError, AttributeError):

@@ -357,3 +357,31 @@ def test_the_config_dump_is_left_out_unless_verbose(caplog, monkeypatch):
     with caplog.at_level(logging.INFO), _no_config_dump():
         logging.info(dump)
     assert [r.getMessage() for r in caplog.records] == [dump]
+
+
+def test_ctrl_c_in_training_keeps_a_checkpoint_to_resume_from(inputs, tmp_path):
+    """The first Ctrl-C ends the step in progress with lerobot's own checkpoint (``last``
+    points to it) and exits 130; before, a run shorter than save_freq kept nothing."""
+    import json
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "dexhand", "train", "--dataset", str(inputs / "toy"),
+           "--steps", "100000", "--output", str(out), "--", "--log_freq=1"]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    lines = []
+    for line in proc.stdout:  # wait until it trains
+        lines.append(line)
+        if "step:5 " in line:
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    rest, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, "".join(lines)[-2000:] + rest[-2000:]
+    assert "interrupted: checkpoint saved" in rest
+    state = out / "checkpoints" / "last" / "training_state" / "training_step.json"
+    step = json.loads(state.read_text())["step"]
+    assert 5 <= step < 100000
+    assert (out / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()

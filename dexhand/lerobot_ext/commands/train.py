@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from dexhand import lerobot_compat as compat
 from dexhand.errors import OptionError, require_at_least
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
@@ -153,6 +154,11 @@ def train(
         shutil.rmtree(output)
     if threads is not None and "--policy.type=dexbc" in args:
         args.append(f"--policy.torch_threads={threads}")  # the policy sets its threads (1)
-    with torch_threads(threads):
-        run_lerobot("train", args)
+    with torch_threads(threads), compat.checkpoint_on_interrupt() as state:
+        try:
+            run_lerobot("train", args)
+        except KeyboardInterrupt:
+            if state["interrupted"] and (output / PRETRAINED).is_dir():
+                print(f"interrupted: checkpoint saved, `--resume` continues from {output}")
+            raise
     return output / PRETRAINED
