@@ -1,0 +1,84 @@
+"""The learning loop's speed: what a lerobot-train step costs, and how much of it is learning.
+
+One real ``dexhand train`` run per policy on a camera dataset like the object tasks' (the toy
+vision layout of tests/toy_dataset.py: 96x128 RGB frames stored as images, 16-joint state
+and action, ``EPISODES`` episodes of ``FRAMES`` frames), CPU, the train presets
+(``num_workers=0``): dexbc from images at half resolution (batch 64, as the cpu learning
+preset) and ACT (batch 8). lerobot-train logs, per step, ``updt_s`` (forward + backward +
+optimizer step on the batch already in memory: the floor) and ``data_s`` (drawing the batch
+from the dataset and preprocessing it). Reported, over the logged windows after the first:
+
+- ``floor_steps_per_s``: 1 / updt_s, the rate if loading cost nothing;
+- ``real_steps_per_s``: 1 / (updt_s + data_s), what the run gets;
+- ``real_over_floor``: how many times slower the real step is (1.0: bound by the model);
+- ``loader_samples_per_s``: batch size / data_s.
+"""
+
+from __future__ import annotations
+
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+EPISODES = 8
+FRAMES = 60
+RUNS = {  # name: (preset, steps, extra lerobot options)
+    "dexbc_images": ("dexbc", 120, ["--policy.image_downsample=2"]),
+    "act_images": ("act", 40, []),
+}
+LOG = re.compile(r"step:(\d+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
+
+
+def _dataset(root: Path) -> Path:
+    code = (
+        "import sys; sys.path.insert(0, 'tests'); from toy_dataset import make_toy_vision_dataset;"
+        f"make_toy_vision_dataset({str(root)!r}, episodes_per_target={EPISODES // 2},"
+        f" n_frames={FRAMES}, camera='palm')"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True)
+    return root
+
+
+def _train(dataset: Path, out: Path, preset: str, steps: int, extra: list[str]) -> dict:
+    log_freq = max(1, steps // 12)
+    cmd = [sys.executable, "-m", "dexhand", "train", "--dataset", str(dataset), "--preset",
+           preset, "--steps", str(steps), "--output", str(out), "--",
+           f"--log_freq={log_freq}", f"--save_freq={steps}", *extra]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1800)
+    if proc.returncode != 0:
+        raise RuntimeError(f"dexhand train failed: {proc.stderr[-2000:]}")
+    windows = [(float(u), float(d)) for s, u, d in LOG.findall(proc.stdout + proc.stderr)]
+    windows = windows[1:]  # the first window holds the warm-up
+    update = statistics.median(u for u, _ in windows)
+    data = statistics.median(d for _, d in windows)
+    batch = 64 if preset == "dexbc" else 8
+    return {
+        "steps": steps,
+        "batch_size": batch,
+        "update_s": round(update, 4),
+        "data_s": round(data, 4),
+        "floor_steps_per_s": round(1.0 / update, 1),
+        "real_steps_per_s": round(1.0 / (update + data), 1),
+        "real_over_floor": round((update + data) / update, 2),
+        "loader_samples_per_s": round(batch / data, 1) if data > 0 else None,
+    }
+
+
+def run() -> dict:
+    result: dict = {"dataset": f"toy vision, {EPISODES} x {FRAMES} frames of 96x128 images"}
+    with tempfile.TemporaryDirectory() as tmp:
+        dataset = _dataset(Path(tmp) / "vision")
+        for name, (preset, steps, extra) in RUNS.items():
+            result[name] = _train(dataset, Path(tmp) / name, preset, steps, extra)
+            print(f"{name}: {result[name]}", file=sys.stderr)
+    return result
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run(), indent=2))
