@@ -12,6 +12,10 @@ from the dataset and preprocessing it). Reported, over the logged windows after 
 - ``real_steps_per_s``: 1 / (updt_s + data_s), what the run gets;
 - ``real_over_floor``: how many times slower the real step is (1.0: bound by the model);
 - ``loader_samples_per_s``: batch size / data_s.
+
+``dexbc_images`` reads the camera frames from the frame cache (lerobot_ext/frame_cache.py,
+``dexhand train``'s default), ``dexbc_images_no_cache`` decodes them per sample as lerobot
+does; the first step of the cached run builds the cache (outside the windows kept).
 """
 
 from __future__ import annotations
@@ -26,9 +30,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 EPISODES = 8
 FRAMES = 60
-RUNS = {  # name: (preset, steps, extra lerobot options)
-    "dexbc_images": ("dexbc", 120, ["--policy.image_downsample=2"]),
-    "act_images": ("act", 40, []),
+RUNS = {  # name: (preset, steps, dexhand train flags, extra lerobot options)
+    "dexbc_images": ("dexbc", 120, [], ["--policy.image_downsample=2"]),
+    "dexbc_images_no_cache": ("dexbc", 120, ["--no-frame-cache"], ["--policy.image_downsample=2"]),
+    "act_images": ("act", 40, [], []),
 }
 LOG = re.compile(r"step:(\d+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
 
@@ -43,10 +48,12 @@ def _dataset(root: Path) -> Path:
     return root
 
 
-def _train(dataset: Path, out: Path, preset: str, steps: int, extra: list[str]) -> dict:
+def _train(
+    dataset: Path, out: Path, preset: str, steps: int, flags: list[str], extra: list[str]
+) -> dict:
     log_freq = max(1, steps // 12)
     cmd = [sys.executable, "-m", "dexhand", "train", "--dataset", str(dataset), "--preset",
-           preset, "--steps", str(steps), "--output", str(out), "--",
+           preset, "--steps", str(steps), "--output", str(out), *flags, "--",
            f"--log_freq={log_freq}", f"--save_freq={steps}", *extra]  # fmt: skip
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
@@ -72,8 +79,8 @@ def run() -> dict:
     result: dict = {"dataset": f"toy vision, {EPISODES} x {FRAMES} frames of 96x128 images"}
     with tempfile.TemporaryDirectory() as tmp:
         dataset = _dataset(Path(tmp) / "vision")
-        for name, (preset, steps, extra) in RUNS.items():
-            result[name] = _train(dataset, Path(tmp) / name, preset, steps, extra)
+        for name, (preset, steps, flags, extra) in RUNS.items():
+            result[name] = _train(dataset, Path(tmp) / name, preset, steps, flags, extra)
             print(f"{name}: {result[name]}", file=sys.stderr)
     return result
 

@@ -1,5 +1,9 @@
 """Every use of lerobot's private API, and every patch of a lerobot script, in one place.
 
+Reason for the length: this is the one module that knows lerobot's internals (the bus
+helpers, the durable-recording, teleop-recording and interrupt patches, each with a table of
+why), so that an upgrade of lerobot is read and checked here and nowhere else.
+
 All of it is tied to the pinned lerobot version (``LEROBOT_VERSION``, see ``constraints.txt``);
 ``tests/test_lerobot_compat.py`` checks that each private name still exists there, so an
 upgrade fails

@@ -85,8 +85,8 @@ def _part(module: str) -> str:
 
 
 def graph() -> str:
-    """The README's architecture picture: each layer's parts, bottom to top, and the imports
-    between parts (counted over modules), as a Mermaid flowchart."""
+    """The README's architecture picture: each layer's parts, bottom to top, and an arrow
+    where a part imports another, as a Mermaid flowchart."""
     edges: dict[tuple[str, str], int] = {}
     for a, targets in import_graph().items():
         for b in {_part(t) for t in targets}:
@@ -102,7 +102,7 @@ def graph() -> str:
         lines.append(f"  subgraph L{i}[layer {i}]")
         lines += [f"    {node(n)}[{n.removeprefix('dexhand.')}]" for n in parts]
         lines.append("  end")
-    lines += [f"  {node(a)} -->|{n}| {node(b)}" for (a, b), n in sorted(edges.items())]
+    lines += [f"  {node(a)} --> {node(b)}" for a, b in sorted(edges)]
     lines.append("```")
     return "\n".join(lines)
 

@@ -23,8 +23,9 @@ _CACHE = "_dexhand_columns"
 
 
 def _column(reader: Any, key: str) -> torch.Tensor:
-    """The whole ``key`` column of the reader's loaded table as one tensor, cached."""
-    table = reader.hf_dataset
+    """The whole ``key`` column of the reader's loaded table as one tensor, cached (the frame
+    cache stands in for the table while it reads a sample: its ``source_table``)."""
+    table = getattr(reader.hf_dataset, "source_table", reader.hf_dataset)
     cache = reader.__dict__.get(_CACHE)
     if cache is None or cache[0] is not table:  # a new table (load, resume): new columns
         cache = (table, {})

@@ -25,3 +25,6 @@ def register_all() -> None:
     from dexhand.lerobot_ext import fast_columns
 
     fast_columns.install()  # action chunks of image datasets read without decoding the images
+    from dexhand.lerobot_ext import frame_cache
+
+    frame_cache.install()  # camera frames decoded once (dexhand train, DEXHAND_FRAME_CACHE=1)

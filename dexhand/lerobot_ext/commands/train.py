@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shutil
 from pathlib import Path
 from typing import Any
 
 from dexhand import lerobot_compat as compat
 from dexhand.errors import OptionError, require_at_least
+from dexhand.lerobot_ext import frame_cache
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
@@ -50,6 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--resume", action="store_true", help="continue the run in --output")
     group.add_argument("--overwrite", action="store_true", help="delete --output first")
+    parser.add_argument(
+        "--no-frame-cache", dest="frame_cache_on", action="store_false",
+        help="decode camera frames every sample, as lerobot does (default: decoded once into "
+        "<dataset>/cache, see lerobot_ext/frame_cache.py)",
+    )  # fmt: skip
     add_passthrough(parser, "train")
     parser.set_defaults(func=run)
 
@@ -139,6 +146,7 @@ def train(
     *,
     overwrite: bool = False,
     threads: int | None = None,
+    frame_cache_on: bool = True,
     **options: Any,
 ) -> Path:
     """Run lerobot-train (``options``: :func:`train_args`'s); returns the policy folder.
@@ -154,7 +162,8 @@ def train(
         shutil.rmtree(output)
     if threads is not None and "--policy.type=dexbc" in args:
         args.append(f"--policy.torch_threads={threads}")  # the policy sets its threads (1)
-    with torch_threads(threads), compat.checkpoint_on_interrupt() as state:
+    cache = frame_cache.enabled() if frame_cache_on else contextlib.nullcontext()
+    with torch_threads(threads), cache, compat.checkpoint_on_interrupt() as state:
         try:
             run_lerobot("train", args)
         except KeyboardInterrupt:

@@ -1,0 +1,150 @@
+"""Camera frames decoded once: a uint8 cache beside a dataset that lerobot-train reads from.
+
+Why: a training step from images is bound by the loader. Of lerobot 0.6.1's ~1.5 ms per
+sample of a 96x128 image dataset, about two thirds go to decoding the PNG frame and turning
+it into a float tensor, one sample at a time, every epoch (benchmarks/bench_learning_loop.py).
+
+What: the first time a dataset is trained on, every frame of each camera is decoded once into
+``<root>/cache/frames-<fingerprint>-<rows>/<camera>.npy`` (uint8, (frames, 3, H, W), memory-mapped).
+While :func:`enabled` is active, lerobot's reader takes each sample's frames from there, as
+uint8, and lerobot-train turns the whole batch into floats at once (its loop divides uint8
+camera batches by 255: the same operation, so the same values, as the per-sample
+conversion). Everything else of the sample is lerobot's own code on the frame-less row.
+
+The dataset stays the source of truth: the fingerprint covers ``meta/info.json`` and the
+names, sizes and times of the data files, so a dataset that grows (a resumed recording) or
+changes gets a new cache; delete ``cache/`` any time. Samples whose frames lerobot would
+transform or window (image transforms, delta timestamps on a camera, videos) are read by
+lerobot as before.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+# The lerobot internal the cache wraps (checked by tests/test_lerobot_compat.py).
+PATCHED = "lerobot.datasets.dataset_reader:DatasetReader.get_item"
+# On inside enabled(), or in every process with DEXHAND_FRAME_CACHE=1 (native lerobot-train).
+_STATE = {"enabled": os.environ.get("DEXHAND_FRAME_CACHE", "") not in ("", "0")}
+_CACHE = "_dexhand_frame_cache"
+
+
+def fingerprint(root: Path) -> str:
+    """A digest of what the dataset holds: its info.json and its data files' names, sizes and
+    modification times."""
+    h = hashlib.sha256((root / "meta" / "info.json").read_bytes())
+    for p in sorted((root / "data").rglob("*.parquet")):
+        st = p.stat()
+        h.update(f"{p.relative_to(root)}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()[:16]
+
+
+def _folder(root: Path, table: Any) -> Path:
+    """The cache folder of this dataset's content and of the rows the table holds (a reader
+    loads a subset of the episodes when asked to)."""
+    rows = np.asarray(table.select_columns(["index"]).with_format("numpy")["index"])
+    selection = hashlib.sha256(rows.astype(np.int64).tobytes()).hexdigest()[:8]
+    return root / "cache" / f"frames-{fingerprint(root)}-{selection}"
+
+
+def build(root: Path, table: Any, keys: list[str]) -> dict[str, np.ndarray]:
+    """The cache of ``keys`` for the loaded table (built if missing): uint8 (N, 3, H, W)."""
+    folder = _folder(root, table)
+    frames: dict[str, np.ndarray] = {}
+    for key in keys:
+        path = folder / f"{key}.npy"
+        if not path.is_file():
+            folder.mkdir(parents=True, exist_ok=True)
+            raw = table.select_columns([key]).with_format(None)
+            first = np.asarray(raw[0][key].convert("RGB"))
+            tmp = path.with_suffix(".tmp.npy")
+            out = np.lib.format.open_memmap(tmp, "w+", np.uint8, (len(raw), 3, *first.shape[:2]))
+            for i, row in enumerate(raw):
+                out[i] = np.asarray(row[key].convert("RGB")).transpose(2, 0, 1)
+            out.flush()
+            del out
+            tmp.replace(path)
+        frames[key] = np.load(path, mmap_mode="r")
+    return frames
+
+
+class _FramelessRows:
+    """Stands in for the reader's table in :func:`get_item`: a row without its frames, the
+    frames from the cache (uint8 CHW tensors)."""
+
+    def __init__(self, table: Any, frames: dict[str, np.ndarray]) -> None:
+        self.source_table = table  # what fast_columns reads whole columns from
+        rest = table.select_columns([c for c in table.column_names if c not in frames])
+        rest = rest.with_format("numpy")  # each column once, as the tensors lerobot makes
+        self.columns = {c: torch.from_numpy(np.stack(rest[c])) for c in rest.column_names}
+        self.frames = frames
+
+    def __getitem__(self, idx: int) -> dict:
+        row = {key: column[idx].clone() for key, column in self.columns.items()}
+        for key, cache in self.frames.items():
+            row[key] = torch.from_numpy(np.array(cache[idx]))  # a copy: the map is read-only
+        return row
+
+
+def _rows(reader: Any) -> _FramelessRows | None:
+    """The frame-less rows of the reader's loaded table, or None where lerobot must read."""
+    meta = reader._meta
+    keys = list(meta.image_keys)
+    windowed = set(reader.delta_indices or {}) & set(keys)
+    if not keys or meta.video_keys or windowed or reader._image_transforms is not None:
+        return None
+    table = reader.hf_dataset
+    cached = reader.__dict__.get(_CACHE)
+    if cached is None or cached[0] is not table:  # a new table (load, resume): a new cache
+        cached = (table, _FramelessRows(table, build(Path(meta.root), table, keys)))
+        reader.__dict__[_CACHE] = cached
+    return cached[1]
+
+
+@contextmanager
+def enabled() -> Iterator[None]:
+    """Inside, lerobot's dataset reader takes camera frames from the cache."""
+    install()
+    saved = _STATE["enabled"]
+    _STATE["enabled"] = True
+    try:
+        yield
+    finally:
+        _STATE["enabled"] = saved
+
+
+def install() -> None:
+    """Wrap ``DatasetReader.get_item`` (idempotent); it reads the cache only inside
+    :func:`enabled`."""
+    from lerobot.datasets.dataset_reader import DatasetReader
+
+    original = DatasetReader.get_item
+    if getattr(original, "_dexhand_frame_cache", False):
+        return
+
+    def get_item(self: Any, idx: int) -> dict:
+        rows = _rows(self) if _STATE["enabled"] else None
+        if rows is None:
+            return original(self, idx)
+        table = self.hf_dataset
+        self.hf_dataset = rows  # get_item reads this sample's row from it, nothing else
+        try:
+            return original(self, idx)
+        finally:
+            self.hf_dataset = table
+
+    get_item._dexhand_frame_cache = True  # type: ignore[attr-defined]
+    DatasetReader.get_item = get_item
+
+
+def cache_mb(root: Path) -> float:
+    """The size of every frame cache of a dataset (MB)."""
+    return round(sum(p.stat().st_size for p in (root / "cache").rglob("*.npy")) / 1e6, 1)
