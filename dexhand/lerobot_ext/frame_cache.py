@@ -76,6 +76,16 @@ def build(root: Path, table: Any, keys: list[str]) -> dict[str, np.ndarray]:
     return frames
 
 
+class _MetaView:
+    """Dataset metadata whose ``episodes`` are plain rows; everything else is the metadata's."""
+
+    def __init__(self, meta: Any, episodes: list[dict]) -> None:
+        self.meta, self.episodes = meta, episodes
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.meta, name)
+
+
 class _FramelessRows:
     """Stands in for the reader's table in :func:`get_item`: a row without its frames, the
     frames from the cache (uint8 CHW tensors)."""
@@ -86,6 +96,17 @@ class _FramelessRows:
         rest = rest.with_format("numpy")  # each column once, as the tensors lerobot makes
         self.columns = {c: torch.from_numpy(np.stack(rest[c])) for c in rest.column_names}
         self.frames = frames
+
+    def meta_view(self, meta: Any) -> _MetaView:
+        """The reader's metadata with its episodes as a list of plain rows (lerobot looks up
+        one episode's bounds per sample; a row of its episodes table costs more than the rest
+        of the sample)."""
+        if getattr(self, "_meta_view", None) is None or self._meta_view.meta is not meta:
+            bounds = ("dataset_from_index", "dataset_to_index")
+            table = meta.episodes.select_columns(list(bounds)).with_format(None)
+            episodes = [{k: row[k] for k in bounds} for row in table]
+            self._meta_view = _MetaView(meta, episodes)
+        return self._meta_view
 
     def __getitem__(self, idx: int) -> dict:
         row = {key: column[idx].clone() for key, column in self.columns.items()}
@@ -134,12 +155,13 @@ def install() -> None:
         rows = _rows(self) if _STATE["enabled"] else None
         if rows is None:
             return original(self, idx)
-        table = self.hf_dataset
+        table, meta = self.hf_dataset, self._meta
         self.hf_dataset = rows  # get_item reads this sample's row from it, nothing else
+        self._meta = rows.meta_view(meta)  # and each episode's bounds from a list
         try:
             return original(self, idx)
         finally:
-            self.hf_dataset = table
+            self.hf_dataset, self._meta = table, meta
 
     get_item._dexhand_frame_cache = True  # type: ignore[attr-defined]
     DatasetReader.get_item = get_item
