@@ -65,7 +65,7 @@ def build(root: Path, table: Any, keys: list[str]) -> dict[str, np.ndarray]:
             folder.mkdir(parents=True, exist_ok=True)
             raw = table.select_columns([key]).with_format(None)
             first = np.asarray(raw[0][key].convert("RGB"))
-            tmp = path.with_suffix(".tmp.npy")
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")  # loader workers build side by side
             out = np.lib.format.open_memmap(tmp, "w+", np.uint8, (len(raw), 3, *first.shape[:2]))
             for i, row in enumerate(raw):
                 out[i] = np.asarray(row[key].convert("RGB")).transpose(2, 0, 1)
@@ -96,12 +96,13 @@ class _FramelessRows:
         rest = rest.with_format("numpy")  # each column once, as the tensors lerobot makes
         self.columns = {c: torch.from_numpy(np.stack(rest[c])) for c in rest.column_names}
         self.frames = frames
+        self._meta_view: _MetaView | None = None
 
     def meta_view(self, meta: Any) -> _MetaView:
         """The reader's metadata with its episodes as a list of plain rows (lerobot looks up
         one episode's bounds per sample; a row of its episodes table costs more than the rest
         of the sample)."""
-        if getattr(self, "_meta_view", None) is None or self._meta_view.meta is not meta:
+        if self._meta_view is None or self._meta_view.meta is not meta:
             bounds = ("dataset_from_index", "dataset_to_index")
             table = meta.episodes.select_columns(list(bounds)).with_format(None)
             episodes = [{k: row[k] for k in bounds} for row in table]
