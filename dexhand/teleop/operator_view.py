@@ -43,11 +43,13 @@ class OperatorView:
             raise ValueError("OperatorView: give spawn=True or a save path (or both)")
         self.rr = rr
         self.rec = rr.RecordingStream("dexhand_teleop")
+        if spawn:
+            self.rec.spawn(connect=False)  # the viewer, reached through the sink below
+        sinks = [rr.GrpcSink()] if spawn else []
         if save is not None:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(str(save))
-        if spawn:
-            self.rec.spawn(connect=save is None)
+            sinks.append(rr.FileSink(str(save)))
+        self.rec.set_sinks(*sinks)  # the viewer and the file get every frame alike
         self.frame = 0
 
     def log(self, teleop: Any, timings: dict[str, float]) -> None:
