@@ -13,6 +13,11 @@ from the dataset and preprocessing it). Reported, over the logged windows after 
 - ``real_over_floor``: how many times slower the real step is (1.0: bound by the model);
 - ``loader_samples_per_s``: batch size / data_s.
 
+Evaluation (``eval``): a state-only dexbc trained briefly on the toy pinch dataset, run by
+``dexhand eval`` (lerobot-eval) for ``EVAL_EPISODES`` episodes of pinch_index: one env at a
+time, ``EVAL_EPISODES`` envs stepped together (lerobot's synchronous vector env), and the same
+asynchronous (one process per env); episodes/s from lerobot-eval's own ``eval_s``.
+
 ``dexbc_images`` reads the camera frames from the frame cache (lerobot_ext/frame_cache.py,
 ``dexhand train``'s default), ``dexbc_images_no_cache`` decodes them per sample as lerobot
 does; the first step of the cached run builds the cache (outside the windows kept).
@@ -20,6 +25,7 @@ does; the first step of the cached run builds the cache (outside the windows kep
 
 from __future__ import annotations
 
+import json
 import re
 import statistics
 import subprocess
@@ -35,6 +41,10 @@ RUNS = {  # name: (preset, steps, dexhand train flags, extra lerobot options)
     "dexbc_images_no_cache": ("dexbc", 120, ["--no-frame-cache"], ["--policy.image_downsample=2"]),
     "act_images": ("act", 40, [], []),
 }
+EVAL_EPISODES = 10
+EVAL_MODES = {"serial": ["--batch-size", "1"], "vectorised": ["--batch-size", str(EVAL_EPISODES)],
+              "vectorised_async": ["--batch-size", str(EVAL_EPISODES), "--",
+                                   "--eval.use_async_envs=true"]}  # fmt: skip
 LOG = re.compile(r"step:(\d+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
 
 
@@ -75,6 +85,30 @@ def _train(
     }
 
 
+def _eval_rates(tmp: Path) -> dict:
+    """Episodes/s of lerobot-eval, one env at a time against vectorised (sync and async)."""
+    code = (
+        "import sys; sys.path.insert(0, 'tests'); from toy_dataset import make_toy_dataset;"
+        f"make_toy_dataset({str(tmp / 'pinch')!r}, episodes_per_task=2, n_frames=30)"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True)
+    policy = tmp / "pinch_run"
+    cmd = [sys.executable, "-m", "dexhand", "train", "--dataset", str(tmp / "pinch"),
+           "--steps", "20", "--output", str(policy)]  # fmt: skip
+    subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, timeout=900)
+    out: dict = {"episodes": EVAL_EPISODES}
+    for mode, flags in EVAL_MODES.items():
+        folder = tmp / f"eval_{mode}"
+        cmd = [sys.executable, "-m", "dexhand", "eval", "--policy",
+               str(policy / "checkpoints" / "last" / "pretrained_model"), "--tasks", "pinch_index",
+               "--episodes", str(EVAL_EPISODES), "--videos", "0", "--output", str(folder),
+               *flags]  # fmt: skip
+        subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, timeout=900)
+        info = json.loads((folder / "eval_info.json").read_text())["overall"]
+        out[f"{mode}_episodes_per_s"] = round(info["n_episodes"] / info["eval_s"], 2)
+    return out
+
+
 def run() -> dict:
     result: dict = {"dataset": f"toy vision, {EPISODES} x {FRAMES} frames of 96x128 images"}
     with tempfile.TemporaryDirectory() as tmp:
@@ -82,10 +116,10 @@ def run() -> dict:
         for name, (preset, steps, flags, extra) in RUNS.items():
             result[name] = _train(dataset, Path(tmp) / name, preset, steps, flags, extra)
             print(f"{name}: {result[name]}", file=sys.stderr)
+        result["eval"] = _eval_rates(Path(tmp))
+        print(f"eval: {result['eval']}", file=sys.stderr)
     return result
 
 
 if __name__ == "__main__":
-    import json
-
     print(json.dumps(run(), indent=2))
