@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from dexhand.teleop import photos
+from dexhand.teleop.pinch import PINCH_FINGERS
 
 REPO = Path(__file__).resolve().parents[2]
 ASL_DEV = REPO.parent / "shared" / "data" / "asl_dev"
@@ -103,10 +104,11 @@ def robot_pinches(kp: np.ndarray, cfg=None, hand_config=None) -> list[str]:
     rt.calibrate(flat)
     q = np.array([rt.retarget(k) for k in flat]).reshape(*kp.shape[:2], -1)[:, -1]
     gaps = thumb_gaps_mm(q, rt)
-    closed = np.stack([gaps[f] < CLOSED_MM for f in ("index", "middle", "ring")], axis=-1)
-    names = ("index", "middle", "ring")
+    closed = np.stack([gaps[f] < CLOSED_MM for f in PINCH_FINGERS], axis=-1)
     return [
-        names[int(np.argmax(c))] if c.sum() == 1 else ("none" if c.sum() == 0 else "several")
+        PINCH_FINGERS[int(np.argmax(c))]
+        if c.sum() == 1
+        else ("none" if c.sum() == 0 else "several")
         for c in closed
     ]
 

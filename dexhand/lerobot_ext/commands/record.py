@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -90,9 +89,9 @@ def announce(root: Path, resume: bool, task: str) -> None:
 
 
 def saved_episodes(root: Path) -> int:
-    """The episode count the dataset's ``meta/info.json`` states (0 if it cannot be read)."""
+    """:func:`episode_count`, 0 where info.json cannot be read (the repair reports that)."""
     try:
-        return int(json.loads((root / "meta" / "info.json").read_text())["total_episodes"])
+        return common.episode_count(root)
     except (OSError, ValueError, KeyError, TypeError):
         return 0
 
