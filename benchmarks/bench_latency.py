@@ -42,20 +42,19 @@ def _teleop():
     return DexHandGesture(cfg)
 
 
-def _instrument(robot, write_attr: tuple[object, str]) -> dict[str, float]:
+def _instrument(owner: object, name: str) -> dict[str, float]:
     """Wrap ``owner.name`` (the robot's write, the source's read) so that each call stamps
-    its start and end (``write_start``, ``write_end``)."""
-    owner, name = write_attr
+    its ``start`` and ``end``."""
     original = getattr(owner, name)
     stamps: dict[str, float] = {}
 
-    def write(*args, **kwargs):
-        stamps["write_start"] = time.perf_counter()
+    def stamped(*args, **kwargs):
+        stamps["start"] = time.perf_counter()
         out = original(*args, **kwargs)
-        stamps["write_end"] = time.perf_counter()
+        stamps["end"] = time.perf_counter()
         return out
 
-    setattr(owner, name, write)
+    setattr(owner, name, stamped)
     return stamps
 
 
@@ -63,8 +62,8 @@ def measure(robot, write_attr: tuple[object, str], frames: int = FRAMES) -> dict
     """Run the loop on a connected ``robot``; per-stage p50 / p95 / max (ms)."""
     teleop = _teleop()
     teleop.connect()
-    stamps = _instrument(robot, write_attr)
-    taken = _instrument(teleop, (teleop.source, "read"))  # when the loop got the pose
+    stamps = _instrument(*write_attr)
+    taken = _instrument(teleop.source, "read")  # when the loop got the pose
     rows: list[dict[str, float]] = []
     seen: set[int] = set()
     period = 1.0 / FPS
@@ -79,16 +78,16 @@ def measure(robot, write_attr: tuple[object, str], frames: int = FRAMES) -> dict
                 seen.add(id(pose))
                 t = teleop.last_timings
                 tracked = pose.captured_at + t.get("tracking", 0.0) / 1e3
-                teleop_ms = 1e3 * (got - taken["write_end"])
+                teleop_ms = 1e3 * (got - taken["end"])
                 rows.append({
                     "tracking": t.get("tracking", 0.0),
-                    "queue": 1e3 * (taken["write_end"] - tracked),
+                    "queue": 1e3 * (taken["end"] - tracked),
                     "filter": t.get("filter", 0.0),
                     "retarget": t.get("retarget", 0.0),
                     "teleop_other": teleop_ms - t.get("filter", 0.0) - t.get("retarget", 0.0),
-                    "safety": 1e3 * (stamps["write_start"] - got),
-                    "write": 1e3 * (stamps["write_end"] - stamps["write_start"]),
-                    "total": 1e3 * (stamps["write_end"] - pose.captured_at),
+                    "safety": 1e3 * (stamps["start"] - got),
+                    "write": 1e3 * (stamps["end"] - stamps["start"]),
+                    "total": 1e3 * (stamps["end"] - pose.captured_at),
                 })  # fmt: skip
             next_tick += period
             time.sleep(max(0.0, next_tick - time.perf_counter()))
