@@ -39,7 +39,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "retarget
 FRAMES = 4  # the last frames of each photo's hold
 FOLDS = 5
 L2 = 0.1
-SYNTHETIC_WEIGHT = 1.0
+SYNTHETIC_WEIGHT = 3.0
 SYNTHETIC_SEEDS = range(40)  # the tests use seeds 100-111
 
 

@@ -21,6 +21,10 @@ pinky included, which the robot lacks), the activation is the product of three g
    - ``reach = |tip - MCP| / (finger length from the MCP)``: how far the finger reaches out
      from its knuckle, 1 straight. A pinching finger reaches out to meet the thumb; a finger
      the thumb rests on is curled into the palm, its tip back near its knuckle.
+   - ``rival_reach``: the reach of the finger whose tip is the next nearest the thumb (the
+     ``other`` of the margin). Where the margin is small because a straight finger stands
+     beside the pinch (ASL 8: the index up beside the middle pinch) it is near 1; where the
+     thumb lies on a cluster of curled fingers it is low.
    - ``behind``: how far the fingertip lies back toward the wrist from the thumb tip along the
      hand's axis (wrist to middle knuckle).
    - ``extension``: the fingertip's distance to the wrist over the finger's length.
@@ -31,28 +35,31 @@ held for a few frames and tracked by MediaPipe, give the pinches (ASL 9, 8, 7: i
 ring) against the thumb resting on curled fingers (ASL 1, 2, 3), the thumb on the little
 finger (6) and open hands (4, 5); the weights are a logistic regression on them, with the
 synthetic handshapes as extra data (``scripts/fit_pinch_model.py``, which prints its
-cross-validation by photo). The features on the last tracked frame of each photo, for the
-fingers that pass the distance and nearest gates (5-95 %):
+cross-validation by photo). The features on the last four tracked frames of each photo, for
+the fingers that pass the distance and nearest gates (5-95 %):
 
-| feature | real pinches | thumb on curled middle (ASL 1) | thumb on curled ring (ASL 2) |
+| feature | real pinches | thumb on curled middle (ASL 1) | on curled ring (ASL 2) |
 |---|---|---|---|
-| margin | 0.11 to 0.38 | 0.01 to 0.17 | 0.01 to 0.10 |
+| margin | 0.11 to 0.39 | 0.01 to 0.17 | 0.01 to 0.10 |
 | reach | 0.68 to 0.87 | 0.39 to 0.66 | 0.56 to 0.76 |
+| rival_reach | 0.93 to 0.99 | 0.46 to 0.94 | 0.55 to 0.81 |
 | behind | -0.09 to 0.08 | -0.03 to 0.19 | -0.01 to 0.22 |
-| extension | 0.60 to 0.82 | 0.42 to 0.67 | 0.44 to 0.67 |
+| extension | 0.60 to 0.82 | 0.42 to 0.67 | 0.44 to 0.68 |
 
-Margin and reach carry the decision (with those two alone the cross-validated shares are
-within a point of all four, on every digit); ``behind``,
-the gate that cut a quarter of real ring pinches when it was a hard ramp (on real tracked
-pinches the fingertip often lies back from the thumb tip: 26 % of the photos' pinches at
-0.025 or more, where that ramp began to close), enters only with the small weight the real
-photos give it (its sign is not a rule: behind and reach move together on curled fingers).
+Margin and reach carry the decision; ``rival_reach`` adds the middle pinches whose margin is
+small next to the straight index (cross-validated ASL 8: 94.4 -> 97.2 %), and the synthetic
+pinches with the other fingers tucked (``pinch_<finger>_curled``, where the rival is curled)
+keep 99 % with it, so it does not demand that the other fingers stand up. ``behind``, the
+gate that cut a quarter of real ring pinches when it was a hard ramp (on real tracked pinches
+the fingertip often lies back from the thumb tip: 26 % of the photos' pinches at 0.025 or
+more, where that ramp began to close), enters only with the small weight the real photos give
+it; its sign and that of ``extension`` are not rules (they move with reach on curled fingers).
 :func:`explain` returns the gates and each feature's share of the shape logit, for any frame.
 
-Looked at and left out: whether the *other* fingers are extended (it separates the ASL photos
-best, but only because the ASL pinches hold the other fingers up: a pinch with the others
-tucked is as much a pinch); the thumb's own flexion; the direction of the distal phalanx
-against the thumb's; the height of the fingertip above the palm (no gain over reach).
+Looked at and left out (no cross-validated gain): the log of ``other / d_f``; the thumb tip's
+distance to the finger's DIP or PIP against its tip; the direction of the distal phalanx
+against the thumb's; the second-nearest tip; the thumb's own flexion; the height of the
+fingertip above the palm.
 
 The retargeter turns an activation ``a`` into a thumb-to-fingertip term whose target is the
 human vector shrunk by ``1 - a`` and whose weight grows with ``a``.
@@ -77,7 +84,8 @@ from dexhand.teleop.keypoints import (
 )
 
 PINCH_FINGERS = ("index", "middle", "ring")  # the pinky only competes (the robot lacks it)
-SHAPE_FEATURES = ("margin", "reach", "behind", "extension")  # the shape score's inputs
+# the shape score's inputs
+SHAPE_FEATURES = ("margin", "reach", "rival_reach", "behind", "extension")
 
 
 @dataclass(frozen=True)
@@ -90,11 +98,12 @@ class PinchThresholds:
     open: float = 0.27
     nearest_full: float = 0.8
     nearest_zero: float = 1.0
-    shape_bias: float = -25.375
-    w_margin: float = 51.603
-    w_reach: float = 26.116
-    w_behind: float = 3.141
-    w_extension: float = 1.094
+    shape_bias: float = -33.367
+    w_margin: float = 76.83
+    w_reach: float = 26.325
+    w_rival_reach: float = 17.199
+    w_behind: float = -8.018
+    w_extension: float = -10.811
     shape_zero: float = -1.0
     shape_full: float = 1.0
 
@@ -115,7 +124,9 @@ class PinchThresholds:
     def shape_logit(self, features: dict[str, float]) -> float:
         """The shape score (logit) of one finger's :func:`shape_features`."""
         return (self.shape_bias + self.w_margin * features["margin"]
-                + self.w_reach * features["reach"] + self.w_behind * features["behind"]
+                + self.w_reach * features["reach"]
+                + self.w_rival_reach * features["rival_reach"]
+                + self.w_behind * features["behind"]
                 + self.w_extension * features["extension"])  # fmt: skip
 
     def shape_gate(self, logit: float) -> float:
@@ -186,10 +197,11 @@ def shape_features(
     pts = _points(kp)
     size = hand_size(pts) if size is None else size
     dist = thumb_distances(pts, size) if dist is None else dist
-    other = min(d for g, d in dist.items() if g != finger)
+    rival = min((g for g in dist if g != finger), key=dist.__getitem__)
     return {
-        "margin": other - dist[finger],
+        "margin": dist[rival] - dist[finger],
         "reach": reach(pts, finger),
+        "rival_reach": reach(pts, rival),
         "behind": behind(pts, finger, size),
         "extension": extension(pts, finger),
     }

@@ -170,7 +170,7 @@ def test_tracker_like_counting_poses_rarely_pinch_and_curled_pinches_still_do(ha
     the thumb resting on a curled finger makes no pinch (top activation below 0.5) in >= 85 %
     of frames, while the pinches that look most like it (the other fingers folded, or the tips
     5-15 mm apart) keep >= 90 %. Measured with the shape score fitted on real hands: count_two
-    86 %, pinch_middle_curled 92 %, the others >= 90 %; with issue 13's gates, tuned on these
+    93 %, pinch_middle_curled 91 %, the others >= 98 %; with issue 13's gates, tuned on these
     synthetic poses: 93 / 92.5 % and >= 97 %, at 66-88 % of real pinches (the real photos
     decide: test_pinch_real_hands.py).
     Through the retargeter the robot keeps >= 93.5 % on each (benchmarks/bench_gestures.py)."""

@@ -20,16 +20,18 @@ retargeter:
     nearest_zero: 1.0
     # shape: logit = shape_bias + sum w_<feature> * feature, fitted on real tracked hands
     # (scripts/fit_pinch_model.py --write); 0 below shape_zero, full above shape_full
-    shape_bias: -25.375
-    w_margin: 51.603        # the next tip's distance minus this one's
-    w_reach: 26.116         # fingertip-to-MCP over the finger's length from the MCP
-    w_behind: 3.141        # fingertip back from the thumb tip along wrist -> middle MCP
-    w_extension: 1.094     # fingertip-to-wrist over the finger's length
+    shape_bias: -33.367
+    w_margin: 76.83        # the next tip's distance minus this one's
+    w_reach: 26.325         # fingertip-to-MCP over the finger's length from the MCP
+    w_rival_reach: 17.199     # reach of the finger whose tip is next nearest the thumb
+    w_behind: -8.018        # fingertip back from the thumb tip along wrist -> middle MCP
+    w_extension: -10.811     # fingertip-to-wrist over the finger's length
     shape_zero: -1.0
     shape_full: 1.0
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
   seed_every: 5          # after a seed that did not help, solves to wait before another
+  restart_above: 20000.0 # mm^2: a pinch solve ending above this is tried again from the open hand
   seed_steps: 6          # grid points per joint of the seed tables
   max_evals: 30          # objective evaluations per group solve
   max_time_ms: 20.0      # per frame, all groups (a safety net: a 30 fps loop has 33 ms)

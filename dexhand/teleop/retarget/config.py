@@ -46,6 +46,7 @@ class RetargetConfig:
     seed_chains: tuple[str, ...] = CHAINS  # chains that may restart from a seed table
     seed_above: float = 200.0  # mm^2: warm-start objective above which a seed is tried
     seed_every: int = 5  # after a seed that did not help, solves to wait before another
+    restart_above: float = 20000.0  # mm^2: a pinch solve ending above this restarts open
     seed_steps: int = 6  # grid points per joint of the seed tables
     max_evals: int = 30  # per group solve
     max_time_ms: float = 20.0  # per frame, all groups together (a safety net)

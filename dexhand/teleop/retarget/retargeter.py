@@ -131,6 +131,7 @@ class RetargetInfo:
     activations: dict[str, float] = field(default_factory=dict)
     failures: int = 0  # cumulative count of solves that fell back to the previous solution
     timeouts: int = 0  # cumulative count of groups skipped because the frame's time ran out
+    restarts: int = 0  # cumulative count of pinch solves tried again from the open hand
 
 
 def robot_hand_size_mm(chain: ChainKinematics) -> float:
@@ -259,7 +260,9 @@ class Retargeter:
     def _retarget(self, kp: np.ndarray, hand: str | None) -> np.ndarray:
         """One frame: ``kp`` (21, 3) m, in the palm frame if ``hand`` is None."""
         start, cpu_start = time.perf_counter(), time.thread_time()
-        info = RetargetInfo(failures=self.info.failures, timeouts=self.info.timeouts)
+        info = RetargetInfo(
+            failures=self.info.failures, timeouts=self.info.timeouts, restarts=self.info.restarts
+        )
         if not math.isfinite(kp.sum()):  # any NaN or inf (an inf sum is not finite either)
             info.detected, info.alpha = False, self.alpha()
             info.ms = (time.perf_counter() - start) * 1e3
@@ -293,6 +296,9 @@ class Retargeter:
             prob, idx, seed = data
             prob.terms = self.builder.group_terms(group, pinched, kp_mm, act)
             x, evals, ok = prob.solve([q_old[i] for i in idx], deadline, seed)
+            if pinched and ok and prob.best_f > self.cfg.restart_above:
+                x, evals, ok = self._restart(prob, idx, q_old, deadline, x, evals)
+                info.restarts += 1
             info.evaluations += evals
             if ok:
                 objective += prob.best_f
@@ -314,6 +320,25 @@ class Retargeter:
         info.cpu_ms = (time.thread_time() - cpu_start) * 1e3
         self.info = info
         return self.q.copy()
+
+    @staticmethod
+    def _restart(
+        prob: GroupProblem, idx: list[int], q_old: list[float], deadline: float,
+        x: list[float], evals: int,
+    ) -> tuple[list[float], int, bool]:  # fmt: skip
+        """Solve a pinch group again from the open hand (q = 0) and keep the better result.
+
+        Why: a warm start from a pose far from the pinch (another person's hand, a re-acquired
+        hand) can hold the thumb and the finger in a local minimum short of the contact (a
+        ring gap stuck at 35 mm on real photos, where a solve from the open hand closes it to
+        about 1 mm). Only a clearly poor objective triggers it (``cfg.restart_above``), so a
+        held pinch never switches between equally good solutions."""
+        first_f, first_x = prob.best_f, x
+        x2, evals2, ok2 = prob.solve([q_old[i] for i in idx], deadline, None, [0.0] * len(idx))
+        if ok2 and prob.best_f < first_f:
+            return x2, evals + evals2, True
+        prob.best_f = first_f
+        return first_x, evals + evals2, True
 
     def _vote_chirality(self, kp_palm: list, hand: str) -> None:
         """Live check of ``hand``: warn once when most frames look like the other hand."""

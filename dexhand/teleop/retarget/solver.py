@@ -289,8 +289,12 @@ class GroupProblem:
         q0: Sequence[float],
         deadline: float | None = None,
         seed: Callable[[list[float]], list[float]] | None = None,
+        start: Sequence[float] | None = None,
     ) -> tuple[list[float], int, bool]:
         """Minimise from the previous solution ``q0``; returns (q, evaluations, ok).
+
+        ``start``: begin the search there instead of at ``q0`` (the step term still pulls
+        toward ``q0``): a second solve from another start when the first one stayed poor.
 
         ``deadline`` (a ``time.perf_counter()`` value) stops the solve early with the best
         point so far. ``seed(q0)`` proposes a global start, tried when the objective at ``q0``
@@ -300,6 +304,8 @@ class GroupProblem:
         lo, hi = self.lower_list, self.upper_list
         x0 = self._clip(q0)
         self.q_prev = x0
+        if start is not None:
+            x0 = self._clip(start)
         self.deadline = deadline
         m_at = self._m_at
         reuse = m_at is not None and self._near(x0, m_at, REUSE_STEP)
