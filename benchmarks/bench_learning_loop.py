@@ -18,6 +18,12 @@ Evaluation (``eval``): a state-only dexbc trained briefly on the toy pinch datas
 time, ``EVAL_EPISODES`` envs stepped together (lerobot's synchronous vector env), and the same
 asynchronous (one process per env); episodes/s from lerobot-eval's own ``eval_s``.
 
+Recording (``record``): ``RECORD_EPISODES`` scripted-expert episodes of grasp_hold with the
+palm camera, 5 s each on simulated time (as the learning benchmark records them), in one
+process and sharded over ``RECORD_WORKERS`` processes then merged by lerobot-edit-dataset
+(lerobot_ext/sharded_record.py); episodes/s over the whole command, start-up and merge
+included.
+
 ``dexbc_images`` reads the camera frames from the frame cache (lerobot_ext/frame_cache.py,
 ``dexhand train``'s default), ``dexbc_images_no_cache`` decodes them per sample as lerobot
 does; the first step of the cached run builds the cache (outside the windows kept).
@@ -45,6 +51,7 @@ EVAL_EPISODES = 10
 EVAL_MODES = {"serial": ["--batch-size", "1"], "vectorised": ["--batch-size", str(EVAL_EPISODES)],
               "vectorised_async": ["--batch-size", str(EVAL_EPISODES), "--",
                                    "--eval.use_async_envs=true"]}  # fmt: skip
+RECORD_EPISODES, RECORD_WORKERS = 8, 2
 LOG = re.compile(r"step:(\d+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
 
 
@@ -109,6 +116,26 @@ def _eval_rates(tmp: Path) -> dict:
     return out
 
 
+def _record_rates(tmp: Path) -> dict:
+    """Episodes/s of a simulated expert recording, serial against sharded."""
+    import time
+
+    out: dict = {"episodes": RECORD_EPISODES, "workers": RECORD_WORKERS}
+    for mode, workers in (("serial", 1), ("sharded", RECORD_WORKERS)):
+        code = (
+            "from dexhand.lerobot_ext.learning.stages import record_demos\n"
+            "if __name__ == '__main__':\n"
+            f"    record_demos(__import__('pathlib').Path({str(tmp / mode)!r}), 'grasp_hold',"
+            f" 'expert', {RECORD_EPISODES}, 'palm', 5.0, 0, {workers})"
+        )
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True,
+                       timeout=1800)  # fmt: skip
+        out[f"{mode}_episodes_per_s"] = round(RECORD_EPISODES / (time.perf_counter() - start), 3)
+    out["speedup"] = round(out["sharded_episodes_per_s"] / out["serial_episodes_per_s"], 2)
+    return out
+
+
 def run() -> dict:
     result: dict = {"dataset": f"toy vision, {EPISODES} x {FRAMES} frames of 96x128 images"}
     with tempfile.TemporaryDirectory() as tmp:
@@ -118,6 +145,8 @@ def run() -> dict:
             print(f"{name}: {result[name]}", file=sys.stderr)
         result["eval"] = _eval_rates(Path(tmp))
         print(f"eval: {result['eval']}", file=sys.stderr)
+        result["record"] = _record_rates(Path(tmp))
+        print(f"record: {result['record']}", file=sys.stderr)
     return result
 
 

@@ -33,6 +33,7 @@ _SCRIPTS = {
     "eval": ("lerobot.scripts.lerobot_eval", "eval_main"),
     "teleoperate": ("lerobot.scripts.lerobot_teleoperate", "teleoperate"),
     "rollout": ("lerobot.scripts.lerobot_rollout", "rollout"),
+    "edit-dataset": ("lerobot.scripts.lerobot_edit_dataset", "edit_dataset"),
 }
 
 

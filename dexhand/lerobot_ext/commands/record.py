@@ -29,6 +29,9 @@ from dexhand.lerobot_ext.commands import pipeline_common as common
 from dexhand.tasks import TASK_DESCRIPTIONS, TASKS
 from dexhand.teleop.tracking import check_video_source
 
+# Hand-pose sources no person drives: a recording from them may run in shards.
+UNATTENDED_SOURCES = ("synthetic", "operator")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = add_command(sub, "record", __doc__.splitlines()[0])
@@ -52,16 +55,49 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--no-resume", action="store_true", help="fail instead of appending to an existing dataset"
     )
+    parser.add_argument(
+        "--workers", type=int, default=1, help="processes sharing a simulated recording (merged)"
+    )
+    parser.add_argument(
+        "--first-episode", type=int, default=None, help="dexhand_sim: index of the first episode"
+    )
     common.add_passthrough(parser, "record")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    root = record(
-        **common.options_from(args, record_args, resume=None if not args.no_resume else False)
-    )
+    options = common.options_from(args, record_args, resume=None if not args.no_resume else False)
+    require_at_least("--workers", args.workers, 1)
+    if args.workers > 1:
+        root = record_in_shards(args.workers, **options)
+    else:
+        root = record(**options)
     print(f"dataset: {root}")
     return 0
+
+
+def record_in_shards(workers: int, dataset: str | Path, task: str, **options: Any) -> Path:
+    """``--workers N``: the episodes shared by N processes on simulated time, then merged
+    (:mod:`dexhand.lerobot_ext.sharded_record`)."""
+    from dexhand.lerobot_ext.sharded_record import record_sharded
+
+    if options.pop("first_episode", None) is not None:
+        raise OptionError("--first-episode and --workers: the shards choose their own ranges")
+    if options.pop("resume", None) is False and common.dataset_exists(
+        common.resolve_dataset(dataset)[1]
+    ):
+        raise OptionError(f"the dataset {dataset} exists and --no-resume was given")
+    kind = str(options.get("source") or "synthetic").split(":")[0]
+    if kind not in UNATTENDED_SOURCES:
+        raise OptionError(
+            f"--workers shards a recording nobody attends: --source {options['source']} is a "
+            f"person's camera or video (use one of {', '.join(UNATTENDED_SOURCES)})"
+        )
+    episodes = options.pop("episodes", None)
+    if episodes is None:
+        episodes = int(common.load_preset("record", options.get("preset", "sim"))[
+            "dataset.num_episodes"])  # fmt: skip
+    return record_sharded(record, dataset, task, episodes, workers, **options)
 
 
 def task_text(task: str) -> str:
@@ -119,6 +155,7 @@ def record_args(
     resume: bool | None = None,
     display: bool = False,
     display_save: str | None = None,
+    first_episode: int | None = None,
     extra: list[str] | None = None,
 ) -> tuple[list[str], Path]:
     """The lerobot-record arguments and the dataset root (``resume=None``: if it exists)."""
@@ -147,6 +184,7 @@ def record_args(
         "robot.port": port,
         "teleop.display": True if display else None,
         "teleop.display_save": display_save,
+        "robot.first_episode": first_episode,
     }
     options.update({k: v for k, v in optional.items() if v is not None})
     if str(options.get("robot.type")) == "dexhand_sim" and "dataset.fps" in options:

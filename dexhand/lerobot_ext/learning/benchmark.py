@@ -91,8 +91,9 @@ class Run:
             root = self.dataset(task, teleop)
             with _logged(self.out, f"record_{task}_{teleop}"):
                 info = stages.record_demos(
-                    root, task, teleop, episodes, p.camera, p.episode_s, p.record_seed
-                )
+                    root, task, teleop, episodes, p.camera, p.episode_s, p.record_seed,
+                    p.record_workers,
+                )  # fmt: skip
             info["demo_success_rate"] = stages.demonstration_success(root, task, p.record_seed)
             return info
 

@@ -62,6 +62,7 @@ class LearningPreset:
     record_seed: int = 0  # scene seeds of the recordings: record_seed + episode index
     eval_seed: int = 1000  # lerobot-eval seeds eval_seed .. eval_seed + episodes - 1
     episode_s: float = 5.0
+    record_workers: int = 1  # processes sharing each recording (sharded, merged by LeRobot)
     extra_train: tuple[str, ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
@@ -123,6 +124,7 @@ PRESETS: dict[str, LearningPreset] = {
         ),
         gesture_demos=50,
         curve_demos=(25, 50, 100),
+        record_workers=2,
     ),
     "gpu": LearningPreset(
         name="gpu",
@@ -137,6 +139,7 @@ PRESETS: dict[str, LearningPreset] = {
         gesture_demos=100,
         curve_demos=(10, 25, 50, 100),
         device="cuda",
+        record_workers=8,
     ),
     # The few-minute run of `dexhand demo` and of the tests: the same stages, tiny budgets.
     # `dexhand demo`'s object task: a few minutes of recording and training. The demonstrations

@@ -53,14 +53,20 @@ def record_options(
 
 
 def record_demos(
-    root: Path, task: str, teleop: str, episodes: int, camera: str, episode_s: float, seed: int
-) -> dict[str, Any]:
-    """Record up to ``episodes`` demonstrations into ``root`` (a partial dataset is resumed)."""
+    root: Path, task: str, teleop: str, episodes: int, camera: str, episode_s: float, seed: int,
+    workers: int = 1,
+) -> dict[str, Any]:  # fmt: skip
+    """Record up to ``episodes`` demonstrations into ``root`` (a partial dataset is resumed),
+    in ``workers`` shards merged by LeRobot (:mod:`~dexhand.lerobot_ext.sharded_record`)."""
     from dexhand.lerobot_ext.commands.record import record
+    from dexhand.lerobot_ext.sharded_record import record_sharded
 
     have = episode_count(root)
     start = time.perf_counter()
-    if have < episodes:
+    if have < episodes and workers > 1:  # the shards continue the scenes from episode `have`
+        options = record_options(task, teleop, camera, episode_s, seed)
+        record_sharded(record, root, task, episodes - have, workers, **options)
+    elif have < episodes:
         # A resumed session's robot counts its episodes from 0 again: its scenes continue.
         options = record_options(task, teleop, camera, episode_s, seed + have)
         with sim_time(FPS):  # every episode whole, whatever the machine's load

@@ -10,15 +10,13 @@ model the MJCF export saves, with the hand config's dynamics) inside the scene o
 One ``send_action`` is one control tick: the position targets are set and the physics advances
 by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (``realtime``).
 
-``--robot.task=grasp_hold`` (or ``pinch_object``) builds that task's scene (the env's: same
-object code, :mod:`dexhand.robots.sim.objects`) and runs its episode schedule tick by tick (the
-hand's turn, the let-go of a held object). Each episode gets a new object, drawn with seed
-``scene_seed + episode index`` (the env draws the same object for ``reset(seed=that)``): at
-``connect`` and at every :meth:`DexHandSim.start_episode`, which ``lerobot-record`` calls
-through :mod:`dexhand.robots.sim.record_hook` when it starts recording an episode.
-:class:`HandSim` and the safety contract are shared with the simulated task suite
-(:mod:`dexhand.envs`) so that recording on ``dexhand_sim`` and evaluating in the
-env see the same dynamics.
+``--robot.task=grasp_hold`` (or ``pinch_object``) builds that task's scene (the env's objects,
+:mod:`dexhand.robots.sim.objects`) and runs its episode schedule tick by tick. Each episode
+(index ``first_episode`` at ``connect``, then one more at every :meth:`DexHandSim.start_episode`,
+which lerobot-record calls through :mod:`dexhand.robots.sim.record_hook`) gets a new object,
+seed ``scene_seed + episode index``, the env's for ``reset(seed=that)``. :class:`HandSim` and
+the safety contract are shared with :mod:`dexhand.envs`: recording and evaluation see the
+same dynamics.
 """
 
 from __future__ import annotations
@@ -33,11 +31,9 @@ from typing import Any
 
 import numpy as np  # noqa: E402
 from lerobot.robots import Robot, RobotConfig  # noqa: E402
-from lerobot.utils.decorators import (  # noqa: E402
-    check_if_already_connected,
-    check_if_not_connected,
-)
+from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
+from dexhand.errors import require_at_least  # noqa: E402
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
@@ -179,6 +175,8 @@ class DexHandSimConfig(RobotConfig):
     # alone); its object is redrawn per episode with seed scene_seed + episode index.
     task: str | None = None
     scene_seed: int = 0
+    # Index of the first episode after connect (a shard of a recording starts at its range).
+    first_episode: int = 0
 
     def __post_init__(self):
         super().__post_init__()
@@ -187,6 +185,7 @@ class DexHandSimConfig(RobotConfig):
             raise ValueError(f"control_hz must be a positive number, got {self.control_hz}")
         if self.camera is not None and self.camera not in CAMERAS:
             raise ValueError(f"camera {self.camera!r} is not one of {list(CAMERAS)}")
+        require_at_least("first_episode", self.first_episode, 0)
         if self.camera_width < 1 or self.camera_height < 1:
             raise ValueError(
                 f"camera size must be positive, got {self.camera_width}x{self.camera_height}"
@@ -302,7 +301,7 @@ class DexHandSim(Robot):
         if self.config.task is not None:
             chains = [c.name for c in self.hand.chains]
             self.scene = objects.ObjectScene(self.sim.model, self.sim.data, chains)
-            self.episode_index = -1
+            self.episode_index = self.config.first_episode - 1
             self.start_episode()
             record_hook.install()
         self._sync_clock()

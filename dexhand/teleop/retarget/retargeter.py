@@ -176,6 +176,8 @@ class Retargeter:
         self.info = RetargetInfo()
         self._votes = [0, 0]  # detected frames whose digits curl in front of / behind the palm
         self.chirality_suspect = False  # set once the votes say the other hand
+        for prob in self._problems.values():  # a new person starts as on a new retargeter
+            prob.forget()
 
     def calibrate(self, keypoints: np.ndarray) -> float:
         """Fix the human hand size (m) to the median over frames (T, 21, 3); returns it."""

@@ -103,6 +103,14 @@ class GroupProblem:
         self._fk_cache: tuple[list[float] | None, list] = (None, [])  # the last point's FK
         self._fk_best = self._fk_cache  # ... and the best point's of the last solve
 
+    def forget(self) -> None:
+        """Drop what carries from one solve to the next (the Hessian kept for reuse, the wait
+        before the next seed, the cached FK): the next solve starts as on a fresh problem."""
+        self._m_at = None
+        self.seed_wait = 0
+        self._fk_cache = (None, [])
+        self._fk_best = self._fk_cache
+
     # -- objective ------------------------------------------------------------------------------
     def _kin(self, x: Sequence[float]) -> list:
         """FK of every chain of the group; reuses the last (or best) point's FK for that point.
