@@ -24,7 +24,9 @@ process and sharded over ``RECORD_WORKERS`` processes then merged by lerobot-edi
 (lerobot_ext/sharded_record.py); episodes/s over the whole command, start-up and merge
 included.
 
-``dexbc_images`` reads the camera frames from the frame cache (lerobot_ext/frame_cache.py,
+``dexbc_video`` and ``dexbc_video_no_cache``: the same dataset with the camera stored as a
+LeRobot video (``dataset_mb``: the sizes on disk). ``dexbc_images`` reads the camera frames
+from the frame cache (lerobot_ext/frame_cache.py,
 ``dexhand train``'s default), ``dexbc_images_no_cache`` decodes them per sample as lerobot
 does; the first step of the cached run builds the cache (outside the windows kept).
 """
@@ -42,10 +44,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 EPISODES = 8
 FRAMES = 60
-RUNS = {  # name: (preset, steps, dexhand train flags, extra lerobot options)
-    "dexbc_images": ("dexbc", 120, [], ["--policy.image_downsample=2"]),
-    "dexbc_images_no_cache": ("dexbc", 120, ["--no-frame-cache"], ["--policy.image_downsample=2"]),
-    "act_images": ("act", 40, [], []),
+_HALF = ["--policy.image_downsample=2"]
+RUNS = {  # name: (camera storage, preset, steps, dexhand train flags, extra lerobot options)
+    "dexbc_images": ("frames", "dexbc", 120, [], _HALF),
+    "dexbc_images_no_cache": ("frames", "dexbc", 120, ["--no-frame-cache"], _HALF),
+    "dexbc_video": ("video", "dexbc", 120, [], _HALF),
+    "dexbc_video_no_cache": ("video", "dexbc", 120, ["--no-frame-cache"], _HALF),
+    "act_images": ("frames", "act", 40, [], []),
 }
 EVAL_EPISODES = 10
 EVAL_MODES = {"serial": ["--batch-size", "1"], "vectorised": ["--batch-size", str(EVAL_EPISODES)],
@@ -55,14 +60,18 @@ RECORD_EPISODES, RECORD_WORKERS = 8, 2
 LOG = re.compile(r"step:(\d+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
 
 
-def _dataset(root: Path) -> Path:
+def _dataset(root: Path, video: bool = False) -> Path:
     code = (
         "import sys; sys.path.insert(0, 'tests'); from toy_dataset import make_toy_vision_dataset;"
         f"make_toy_vision_dataset({str(root)!r}, episodes_per_target={EPISODES // 2},"
-        f" n_frames={FRAMES}, camera='palm')"
+        f" n_frames={FRAMES}, camera='palm', video={video})"
     )
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True)
     return root
+
+
+def _mb(root: Path, folder: str) -> float:
+    return round(sum(p.stat().st_size for p in (root / folder).rglob("*") if p.is_file()) / 1e6, 2)
 
 
 def _train(
@@ -139,9 +148,14 @@ def _record_rates(tmp: Path) -> dict:
 def run() -> dict:
     result: dict = {"dataset": f"toy vision, {EPISODES} x {FRAMES} frames of 96x128 images"}
     with tempfile.TemporaryDirectory() as tmp:
-        dataset = _dataset(Path(tmp) / "vision")
-        for name, (preset, steps, flags, extra) in RUNS.items():
-            result[name] = _train(dataset, Path(tmp) / name, preset, steps, flags, extra)
+        datasets = {"frames": _dataset(Path(tmp) / "vision"),
+                    "video": _dataset(Path(tmp) / "vision_video", video=True)}  # fmt: skip
+        result["dataset_mb"] = {  # the camera's storage on disk (frames: PNG in the parquet)
+            "frames": _mb(datasets["frames"], "data"),
+            "video": round(_mb(datasets["video"], "data") + _mb(datasets["video"], "videos"), 2),
+        }
+        for name, (storage, preset, steps, flags, extra) in RUNS.items():
+            result[name] = _train(datasets[storage], Path(tmp) / name, preset, steps, flags, extra)
             print(f"{name}: {result[name]}", file=sys.stderr)
         result["eval"] = _eval_rates(Path(tmp))
         print(f"eval: {result['eval']}", file=sys.stderr)

@@ -71,7 +71,9 @@ def toy_episode(
     return state.astype(np.float32), action.astype(np.float32)
 
 
-def _create(root: str | Path, repo_id: str, fps: int, extra: dict) -> LeRobotDataset:
+def _create(
+    root: str | Path, repo_id: str, fps: int, extra: dict, use_videos: bool = False
+) -> LeRobotDataset:
     """An empty dexhand_sim-layout dataset: 16-joint state and action, plus ``extra`` features."""
     names = [f"{n}.pos" for n in toy_joint_names()]
     joints = {"dtype": "float32", "shape": (len(names),), "names": names}
@@ -82,7 +84,7 @@ def _create(root: str | Path, repo_id: str, fps: int, extra: dict) -> LeRobotDat
         features=features,
         root=root,
         robot_type="dexhand_sim",
-        use_videos=False,
+        use_videos=use_videos,
     )
 
 
@@ -138,6 +140,7 @@ def make_toy_vision_dataset(
     camera: str = "front",
     seed: int = 0,
     repo_id: str = "local/dexbc_toy_vision",
+    video: bool = False,
 ) -> LeRobotDataset:
     """The toy layout plus ``observation.images.<camera>``, whose marker sets the target pose.
 
@@ -146,8 +149,9 @@ def make_toy_vision_dataset(
     """
     h, w = VISION_IMAGE_HW
     image_key = f"observation.images.{camera}"
-    image = {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]}
-    ds = _create(root, repo_id, fps, {image_key: image})
+    dtype = "video" if video else "image"  # a video: encoded as lerobot-record does
+    image = {"dtype": dtype, "shape": (h, w, 3), "names": ["height", "width", "channels"]}
+    ds = _create(root, repo_id, fps, {image_key: image}, use_videos=video)
     rng = np.random.default_rng(seed)
     for _ in range(episodes_per_target):
         for variant, target in enumerate(VISION_TARGETS):

@@ -11,11 +11,17 @@ uint8, and lerobot-train turns the whole batch into floats at once (its loop div
 camera batches by 255: the same operation, so the same values, as the per-sample
 conversion). Everything else of the sample is lerobot's own code on the frame-less row.
 
+Videos (LeRobot's default camera storage) are decoded once too, an episode at a time, by
+lerobot's own decoder (``decode_video_frames``, the backend and tolerance of the reader, its
+uint8 frames): the frames each sample would have decoded on its own. So training on a video
+dataset reads the same memory-mapped uint8 frames as training on an image dataset, and the
+decoding, which costs more per frame for a video than for a PNG, happens once.
+
 The dataset stays the source of truth: the fingerprint covers ``meta/info.json`` and the
-names, sizes and times of the data files, so a dataset that grows (a resumed recording) or
-changes gets a new cache; delete ``cache/`` any time. Samples whose frames lerobot would
-transform or window (image transforms, delta timestamps on a camera, videos) are read by
-lerobot as before.
+names, sizes and times of the data and video files, so a dataset that grows (a resumed
+recording) or changes gets a new cache; delete ``cache/`` any time. Samples whose frames
+lerobot would transform or window (image transforms, delta timestamps on a camera) and depth
+videos are read by lerobot as before.
 """
 
 from __future__ import annotations
@@ -41,7 +47,8 @@ def fingerprint(root: Path) -> str:
     """A digest of what the dataset holds: its info.json and its data files' names, sizes and
     modification times."""
     h = hashlib.sha256((root / "meta" / "info.json").read_bytes())
-    for p in sorted((root / "data").rglob("*.parquet")):
+    files = [*(root / "data").rglob("*.parquet"), *(root / "videos").rglob("*.mp4")]
+    for p in sorted(files):
         st = p.stat()
         h.update(f"{p.relative_to(root)}:{st.st_size}:{st.st_mtime_ns}".encode())
     return h.hexdigest()[:16]
@@ -55,25 +62,55 @@ def _folder(root: Path, table: Any) -> Path:
     return root / "cache" / f"frames-{fingerprint(root)}-{selection}"
 
 
-def build(root: Path, table: Any, keys: list[str]) -> dict[str, np.ndarray]:
-    """The cache of ``keys`` for the loaded table (built if missing): uint8 (N, 3, H, W)."""
+def build(root: Path, table: Any, keys: list[str], videos: Any = None) -> dict[str, np.ndarray]:
+    """The cache of ``keys`` for the loaded table (built if missing): uint8 (N, 3, H, W).
+    ``videos``: the dataset reader, for keys stored as videos (decoded with its settings)."""
     folder = _folder(root, table)
     frames: dict[str, np.ndarray] = {}
     for key in keys:
         path = folder / f"{key}.npy"
         if not path.is_file():
             folder.mkdir(parents=True, exist_ok=True)
-            raw = table.select_columns([key]).with_format(None)
-            first = np.asarray(raw[0][key].convert("RGB"))
             tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")  # loader workers build side by side
-            out = np.lib.format.open_memmap(tmp, "w+", np.uint8, (len(raw), 3, *first.shape[:2]))
-            for i, row in enumerate(raw):
-                out[i] = np.asarray(row[key].convert("RGB")).transpose(2, 0, 1)
-            out.flush()
-            del out
+            is_video = videos is not None and key in videos._meta.video_keys
+            (_write_video if is_video else _write_images)(tmp, table, key, videos)
             tmp.replace(path)
         frames[key] = np.load(path, mmap_mode="r")
     return frames
+
+
+def _write_images(path: Path, table: Any, key: str, reader: Any = None) -> None:
+    """Every row's image of ``key`` (PNG in the parquet), decoded, into ``path``."""
+    raw = table.select_columns([key]).with_format(None)
+    first = np.asarray(raw[0][key].convert("RGB"))
+    out = np.lib.format.open_memmap(path, "w+", np.uint8, (len(raw), 3, *first.shape[:2]))
+    for i, row in enumerate(raw):
+        out[i] = np.asarray(row[key].convert("RGB")).transpose(2, 0, 1)
+    out.flush()
+
+
+def _write_video(path: Path, table: Any, key: str, reader: Any) -> None:
+    """Every row's frame of video ``key`` into ``path``: per episode, one call of lerobot's
+    decoder for all the timestamps of its rows (what each sample would query alone)."""
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    cols = table.select_columns(["episode_index", "timestamp"]).with_format("numpy")
+    episode, stamp = np.asarray(cols["episode_index"]), np.asarray(cols["timestamp"], float)
+    out = None
+    for ep in dict.fromkeys(episode.tolist()):  # the table's episodes, in order
+        rows = np.flatnonzero(episode == ep)
+        meta = reader._meta.episodes[ep]
+        start = meta[f"videos/{key}/from_timestamp"]
+        video = reader.root / reader._meta.get_video_file_path(ep, key)
+        decoded = decode_video_frames(video, [start + t for t in stamp[rows].tolist()],
+                                      reader._tolerance_s, reader._video_backend,
+                                      return_uint8=True).numpy()  # fmt: skip
+        if out is None:
+            out = np.lib.format.open_memmap(
+                path, "w+", np.uint8, (len(episode), *decoded.shape[1:])
+            )
+        out[rows] = decoded
+    out.flush()
 
 
 class _MetaView:
@@ -81,6 +118,7 @@ class _MetaView:
 
     def __init__(self, meta: Any, episodes: list[dict]) -> None:
         self.meta, self.episodes = meta, episodes
+        self.video_keys: list[str] = []  # the cached rows carry the frames: nothing to decode
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.meta, name)
@@ -119,14 +157,16 @@ class _FramelessRows:
 def _rows(reader: Any) -> _FramelessRows | None:
     """The frame-less rows of the reader's loaded table, or None where lerobot must read."""
     meta = reader._meta
-    keys = list(meta.image_keys)
+    keys = [k for k in (*meta.image_keys, *meta.video_keys) if k not in meta.depth_keys]
     windowed = set(reader.delta_indices or {}) & set(keys)
-    if not keys or meta.video_keys or windowed or reader._image_transforms is not None:
+    depth = set(meta.depth_keys) & set(meta.video_keys)
+    if not keys or depth or windowed or reader._image_transforms is not None:
         return None
     table = reader.hf_dataset
     cached = reader.__dict__.get(_CACHE)
     if cached is None or cached[0] is not table:  # a new table (load, resume): a new cache
-        cached = (table, _FramelessRows(table, build(Path(meta.root), table, keys)))
+        frames = build(Path(meta.root), table, keys, reader)
+        cached = (table, _FramelessRows(table, frames))
         reader.__dict__[_CACHE] = cached
     return cached[1]
 

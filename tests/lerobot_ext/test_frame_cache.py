@@ -49,15 +49,24 @@ def _assert_same(plain: list[dict], cached: list[dict]) -> None:
                 assert value == b[key], (i, key)
 
 
-def _grow(root, episodes: int) -> None:
+def _moving(image: np.ndarray, t: int) -> np.ndarray:
+    """``image`` with a bright bar at column ``t``: every frame of an episode differs, so a
+    frame taken from the wrong time shows."""
+    out = image.copy()
+    out[:, (4 * t) % out.shape[1]] = 255
+    return out
+
+
+def _grow(root, episodes: int, moving: bool = False) -> None:
     """Append episodes the way a resumed recording does (LeRobotDataset.resume)."""
     ds = LeRobotDataset.resume(f"local/{root.name}", root=root)
     rng = np.random.default_rng(7)
     for e in range(episodes):
         image = toy_marker_image(e % 2, rng)
-        for _ in range(12):
+        for t in range(12):
             state = rng.normal(0, 5, 16).astype(np.float32)
-            ds.add_frame({"observation.state": state, "action": state + 1.0, CAMERA: image,
+            frame = _moving(image, t) if moving else image
+            ds.add_frame({"observation.state": state, "action": state + 1.0, CAMERA: frame,
                           "task": VISION_TASK})  # fmt: skip
         ds.save_episode()
     ds.finalize()
@@ -71,15 +80,36 @@ def vision(tmp_path_factory):
     return root
 
 
-def test_cached_samples_equal_decoded_ones_also_after_a_resumed_recording(vision):
+@pytest.fixture(scope="module")
+def vision_video(tmp_path_factory):
+    """The camera stored as a video (LeRobot's default), its frames moving (``_moving``)."""
+    register_all()
+    root = tmp_path_factory.mktemp("cache") / "vision_video"
+    ds = LeRobotDataset.create(
+        repo_id="local/vision_video", fps=30, root=root, robot_type="dexhand_sim", features={
+            "observation.state": {"dtype": "float32", "shape": (16,), "names": None},
+            "action": {"dtype": "float32", "shape": (16,), "names": None},
+            CAMERA: {"dtype": "video", "shape": (96, 128, 3),
+                     "names": ["height", "width", "channels"]},
+        }, use_videos=True,
+    )  # fmt: skip
+    ds.finalize()
+    _grow(root, 3, moving=True)
+    return root
+
+
+@pytest.mark.parametrize("dataset", ["vision", "vision_video"])
+def test_cached_samples_equal_decoded_ones_also_after_a_resumed_recording(dataset, request):
+    vision = request.getfixturevalue(dataset)
     ds = _open(vision)
+    assert bool(ds.meta.video_keys) == (dataset == "vision_video")
     plain = [ds[i] for i in range(len(ds))]
     with frame_cache.enabled():
         cached = [ds[i] for i in range(len(ds))]
     _assert_same(plain, cached)
     before = {p.parent.name for p in (vision / "cache").rglob("*.npy")}
     assert len(before) == 1 and frame_cache.cache_mb(vision) > 0
-    _grow(vision, 2)
+    _grow(vision, 2, moving=dataset == "vision_video")
     ds = _open(vision)  # the grown dataset: a new fingerprint, a new cache
     plain = [ds[i] for i in range(len(ds))]
     with frame_cache.enabled():

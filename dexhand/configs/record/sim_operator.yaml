@@ -12,6 +12,6 @@ dataset.episode_time_s: 5
 dataset.reset_time_s: 0
 dataset.num_episodes: 50
 dataset.push_to_hub: false
-dataset.video: false
+dataset.video: true
 dataset.no_stamp: true
 play_sounds: false

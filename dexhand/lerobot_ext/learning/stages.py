@@ -5,8 +5,8 @@
   task's scene (a new object per episode, scene seed = ``seed`` + episode index) and a rendered
   camera, driven by the scripted expert (``dexhand_expert``) or the gesture teleoperator fed by
   the synthetic operator who looks at the scene (``dexhand_gesture``, ``teleop.source=operator``).
-  Images are stored as frames, not video: decoding a video frame per training sample would bound
-  training on a CPU.
+  The camera is stored as LeRobot videos; training reads each frame from the frame cache
+  (:mod:`~dexhand.lerobot_ext.frame_cache`), decoded once.
 * :func:`train_policy`: ``lerobot-train`` through ``dexhand train`` (the project's presets).
 * :func:`evaluate_policy`: ``lerobot-eval`` in the ``dexhand`` env on held-out seeds, the camera
   rendered when the policy was trained on one.
