@@ -20,13 +20,18 @@ under ``<root>.shards`` and ``root`` is untouched.
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
+import os
 import shutil
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from dexhand.errors import OptionError
 from dexhand.lerobot_ext.commands import pipeline_common as common
@@ -66,6 +71,8 @@ def _record_shard(
 
     with open(log, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
         sys.stderr = out  # logging handlers created from here on write to the log too
+        os.dup2(out.fileno(), 1)  # and what C libraries print (libav's muxer notes)
+        os.dup2(out.fileno(), 2)
         try:
             extra = [*(kwargs.pop("extra", None) or []), f"--robot.first_episode={start}"]
             with sim_time(fps):
@@ -158,6 +165,44 @@ def point_episode_rows_at_their_files(root: Path) -> int:
     return changed
 
 
+# The lerobot internal the merge wraps (checked by tests/lerobot_ext/test_sharded_record.py).
+PATCHED = "lerobot.datasets.aggregate:to_parquet_one_row_group_per_episode"
+
+
+@contextmanager
+def _array_columns_written_by_datasets(source: Path) -> Iterator[None]:
+    """Inside, lerobot's merge writes a data file whose table has a multi-dimensional array
+    column (the gesture teleoperator's (21, 3) human keypoints) through ``datasets`` with the
+    dataset's features, as its recorder does. Why: lerobot 0.6.1 reads such a file with pandas
+    (an extension dtype of ``datasets``) and writes it back with ``pa.Table.from_pandas``,
+    which raises ArrowTypeError "Did not pass numpy.dtype object" for that dtype: a dataset
+    with the keypoints and videos could not be merged."""
+    import lerobot.datasets.aggregate as aggregate
+    from lerobot.datasets.feature_utils import get_hf_features_from_features
+    from lerobot.datasets.io_utils import write_table_one_row_group_per_episode
+
+    import datasets
+
+    info = json.loads((source / "meta" / "info.json").read_text())
+    spec = {k: {**v, "shape": tuple(v["shape"])} for k, v in info["features"].items()}
+    features = get_hf_features_from_features(spec)  # shape (1,): a scalar, as lerobot loads it
+    original = aggregate.to_parquet_one_row_group_per_episode
+
+    def write(df: Any, path: Path) -> None:
+        if all(isinstance(dtype, np.dtype) for dtype in df.dtypes):
+            return original(df, path)
+        columns = {c: df[c].tolist() if isinstance(df[c].dtype, np.dtype) else
+                   [np.stack(v).tolist() for v in df[c]] for c in df.columns}  # fmt: skip
+        table = datasets.Dataset.from_dict(columns, features=features).with_format("arrow")[:]
+        write_table_one_row_group_per_episode(table, path)
+
+    aggregate.to_parquet_one_row_group_per_episode = write
+    try:
+        yield
+    finally:
+        aggregate.to_parquet_one_row_group_per_episode = original
+
+
 def merge(sources: list[Path], root: Path, repo_id: str | None = None) -> Path:
     """Merge datasets ``sources`` (in this order) into ``root`` with lerobot-edit-dataset's
     merge; written beside ``root`` first, so ``root`` (which may be one of the sources) is
@@ -168,17 +213,18 @@ def merge(sources: list[Path], root: Path, repo_id: str | None = None) -> Path:
     if staged.exists():
         shutil.rmtree(staged)
     ids = [f"local/{Path(s).name}" for s in sources]
-    common.run_lerobot(
-        "edit-dataset",
-        [
-            f"--new_repo_id={repo_id}",
-            f"--new_root={staged}",
-            "--operation.type=merge",
-            "--operation.concatenate_data=false",
-            f"--operation.repo_ids={common.cli_value(ids)}",
-            f"--operation.roots={common.cli_value([str(s) for s in sources])}",
-        ],
-    )
+    with _array_columns_written_by_datasets(Path(sources[0])):
+        common.run_lerobot(
+            "edit-dataset",
+            [
+                f"--new_repo_id={repo_id}",
+                f"--new_root={staged}",
+                "--operation.type=merge",
+                "--operation.concatenate_data=false",
+                f"--operation.repo_ids={common.cli_value(ids)}",
+                f"--operation.roots={common.cli_value([str(s) for s in sources])}",
+            ],
+        )
     point_episode_rows_at_their_files(staged)
     if root.exists():
         old = root.with_name(root.name + ".before-merge")

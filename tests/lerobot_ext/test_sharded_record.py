@@ -61,3 +61,58 @@ def test_a_recording_with_a_person_at_a_camera_is_not_sharded(tmp_path):
     with pytest.raises(OptionError, match="webcam:0"):
         record_in_shards(2, tmp_path / "d", "pinch_index", source="webcam:0", episodes=2)
     assert not (tmp_path / "d").exists() and not shards_dir(tmp_path / "d").exists()
+
+
+def _tiny(root, offset: float):
+    """Two episodes with a video camera and a (21, 3) float feature (the gesture teleop's
+    human keypoints): the layout lerobot 0.6.1's merge could not write back."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset.create(
+        repo_id=f"local/{root.name}", fps=30, root=root, robot_type="dexhand_sim", features={
+            "action": {"dtype": "float32", "shape": (16,), "names": None},
+            "teleop.human_keypoints": {"dtype": "float32", "shape": (21, 3),
+                                       "names": ["keypoint", "xyz"]},
+            "observation.images.palm": {"dtype": "video", "shape": (32, 48, 3),
+                                        "names": ["height", "width", "channels"]},
+        }, use_videos=True,
+    )  # fmt: skip
+    rng = np.random.default_rng(int(offset))
+    for _ in range(2):
+        for _ in range(6):
+            ds.add_frame({"action": rng.normal(size=16).astype(np.float32),
+                          "teleop.human_keypoints": (offset + rng.normal(size=(21, 3))).astype(
+                              np.float32),
+                          "observation.images.palm": rng.integers(0, 255, (32, 48, 3), np.uint8),
+                          "task": "Grasp the object."})  # fmt: skip
+        ds.save_episode()
+    ds.finalize()
+    return ds
+
+
+def test_datasets_with_videos_and_array_features_merge(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from dexhand.lerobot_ext.sharded_record import merge
+
+    _tiny(tmp_path / "a", 0.0), _tiny(tmp_path / "b", 10.0)
+    merge([tmp_path / "a", tmp_path / "b"], tmp_path / "ab")
+    merged = LeRobotDataset("local/ab", root=tmp_path / "ab", video_backend="pyav")
+    parts = [LeRobotDataset(f"local/{n}", root=tmp_path / n, video_backend="pyav") for n in "ab"]
+    assert merged.meta.total_episodes == 4
+    for key in ("action", "teleop.human_keypoints"):
+        want = np.concatenate([np.stack(p.hf_dataset.with_format("numpy")[key]) for p in parts])
+        assert np.array_equal(np.stack(merged.hf_dataset.with_format("numpy")[key]), want), key
+    assert np.array_equal(merged[len(merged) - 1]["observation.images.palm"],
+                          parts[1][len(parts[1]) - 1]["observation.images.palm"])  # fmt: skip
+
+
+def test_the_wrapped_lerobot_function_is_still_there():
+    import importlib
+    import inspect
+
+    from dexhand.lerobot_ext.sharded_record import PATCHED
+
+    module, name = PATCHED.split(":")
+    assert list(inspect.signature(getattr(importlib.import_module(module), name)).parameters) == [
+        "df", "path"]  # fmt: skip
