@@ -4,7 +4,7 @@
 demonstrations on ``dexhand_sim`` with a camera, trains ``dexbc``, ACT and Diffusion Policy with
 ``lerobot-train``, evaluates each with ``lerobot-eval`` on held-out seeds beside the scripted
 expert and the blind baseline, and writes ``DIR/learning.json``, ``DIR/learning.md`` and plots
-(:mod:`dexhand.lerobot_ext.learning`). The ``cpu`` preset takes about 90 minutes on 2 cores; a
+(:mod:`dexhand.lerobot_ext.learning`). The ``cpu`` preset takes about 35 minutes on 2 cores; a
 rerun with the same ``--out`` continues where the last one stopped.
 """
 
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = add_command(sub, "benchmark", __doc__.splitlines()[0])
     kinds = parser.add_subparsers(dest="kind", required=True, metavar="KIND")
     learning = kinds.add_parser("learning", help="the learning benchmark (learning.json/md)")
-    learning.add_argument("--preset", default="cpu", help="cpu (2 cores, ~90 min), gpu, smoke")
+    learning.add_argument("--preset", default="cpu", help="cpu (2 cores, ~35 min), gpu, smoke")
     learning.add_argument("--out", type=Path, default=Path("outputs/bench_learning"))
     learning.add_argument("--device", default=None, help="torch device (preset's: cpu / cuda)")
     learning.add_argument("--demos", type=int, default=None, help="expert demos per task")
