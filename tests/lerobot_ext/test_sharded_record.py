@@ -60,6 +60,8 @@ def test_a_recording_with_a_person_at_a_camera_is_not_sharded(tmp_path):
 
     with pytest.raises(OptionError, match="webcam:0"):
         record_in_shards(2, tmp_path / "d", "pinch_index", source="webcam:0", episodes=2)
+    with pytest.raises(OptionError, match="did you mean grasp_hold"):  # before any shard starts
+        record_in_shards(2, tmp_path / "d", "grasp_hodl", preset="sim_expert", episodes=2)
     assert not (tmp_path / "d").exists() and not shards_dir(tmp_path / "d").exists()
 
 

@@ -97,6 +97,7 @@ def record_in_shards(workers: int, dataset: str | Path, task: str, **options: An
     if episodes is None:
         episodes = int(common.load_preset("record", options.get("preset", "sim"))[
             "dataset.num_episodes"])  # fmt: skip
+    record_args(dataset, task, episodes=episodes, **options)  # bad input fails here, not in a shard
     return record_sharded(record, dataset, task, episodes, workers, **options)
 
 
