@@ -72,14 +72,16 @@ def build(root: Path, table: Any, keys: list[str], videos: Any = None) -> dict[s
         if not path.is_file():
             folder.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")  # loader workers build side by side
-            is_video = videos is not None and key in videos._meta.video_keys
-            (_write_video if is_video else _write_images)(tmp, table, key, videos)
+            if videos is not None and key in videos._meta.video_keys:
+                _write_video(tmp, table, key, videos)
+            else:
+                _write_images(tmp, table, key)
             tmp.replace(path)
         frames[key] = np.load(path, mmap_mode="r")
     return frames
 
 
-def _write_images(path: Path, table: Any, key: str, reader: Any = None) -> None:
+def _write_images(path: Path, table: Any, key: str) -> None:
     """Every row's image of ``key`` (PNG in the parquet), decoded, into ``path``."""
     raw = table.select_columns([key]).with_format(None)
     first = np.asarray(raw[0][key].convert("RGB"))
