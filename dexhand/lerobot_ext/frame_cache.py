@@ -115,15 +115,32 @@ def _write_video(path: Path, table: Any, key: str, reader: Any) -> None:
     out.flush()
 
 
+class _TaskName:
+    """One row of the tasks table as ``get_item`` reads it: its ``name``."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+
 class _MetaView:
-    """Dataset metadata whose ``episodes`` are plain rows; everything else is the metadata's."""
+    """Dataset metadata whose ``episodes`` and ``tasks`` are plain lists; everything else is
+    the metadata's (a pandas or datasets row per sample costs more than the rest of it)."""
 
     def __init__(self, meta: Any, episodes: list[dict]) -> None:
         self.meta, self.episodes = meta, episodes
         self.video_keys: list[str] = []  # the cached rows carry the frames: nothing to decode
+        # get_item reads ``tasks.iloc[task_index].name``: the same, from a list
+        self.tasks = _TaskNames([_TaskName(name) for name in meta.tasks.index])
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.meta, name)
+
+
+class _TaskNames:
+    """The tasks table reduced to ``iloc[i]``."""
+
+    def __init__(self, rows: list[_TaskName]) -> None:
+        self.iloc = rows
 
 
 class _FramelessRows:
@@ -150,7 +167,7 @@ class _FramelessRows:
         return self._meta_view
 
     def __getitem__(self, idx: int) -> dict:
-        row = {key: column[idx].clone() for key, column in self.columns.items()}
+        row = {key: column[idx] for key, column in self.columns.items()}  # views: collate copies
         for key, cache in self.frames.items():
             row[key] = torch.from_numpy(np.array(cache[idx]))  # a copy: the map is read-only
         return row
@@ -158,19 +175,21 @@ class _FramelessRows:
 
 def _rows(reader: Any) -> _FramelessRows | None:
     """The frame-less rows of the reader's loaded table, or None where lerobot must read."""
+    cached = reader.__dict__.get(_CACHE)
+    table, transforms = reader.hf_dataset, reader._image_transforms
+    if cached is not None and cached[0] is table and cached[1] is transforms:
+        return cached[2]  # the decision for this table and these transforms
     meta = reader._meta
     keys = [k for k in (*meta.image_keys, *meta.video_keys) if k not in meta.depth_keys]
     windowed = set(reader.delta_indices or {}) & set(keys)
     depth = set(meta.depth_keys) & set(meta.video_keys)
-    if not keys or depth or windowed or reader._image_transforms is not None:
-        return None
-    table = reader.hf_dataset
-    cached = reader.__dict__.get(_CACHE)
-    if cached is None or cached[0] is not table:  # a new table (load, resume): a new cache
-        frames = build(Path(meta.root), table, keys, reader)
-        cached = (table, _FramelessRows(table, frames))
-        reader.__dict__[_CACHE] = cached
-    return cached[1]
+    # a new table (load, resume) or new transforms: a new decision (and cache)
+    if not keys or depth or windowed or transforms is not None:
+        rows = None
+    else:
+        rows = _FramelessRows(table, build(Path(meta.root), table, keys, reader))
+    reader.__dict__[_CACHE] = (table, transforms, rows)
+    return rows
 
 
 @contextmanager
