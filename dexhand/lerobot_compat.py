@@ -279,28 +279,31 @@ def install_durable_recording() -> None:
     _durable_sessions()
 
 
-# lerobot-record internals wrapped so that a teleoperator can add per-frame dataset features
-# (install_teleop_recording), each with why. lerobot-record builds the dataset's features from
-# the robot alone and folds scalar floats into observation.state (SPEC.md section 5); a
-# teleoperator with ``recorded_features`` / ``recorded_frame()`` (the gesture teleoperator's
-# human keypoints) gets its own features, and one with ``bind_robot`` (a scripted expert) the
-# robot it drives.
+# lerobot-record internals wrapped so that a teleoperator or a robot can add per-frame dataset
+# features (install_teleop_recording), each with why. lerobot-record builds the dataset's
+# features from the robot's observation alone and folds scalar floats into observation.state
+# (SPEC.md section 5); a device with ``recorded_features`` / ``recorded_frame()`` (the gesture
+# teleoperator's human keypoints, dexhand_sim's episode outcome) gets its own features, and a
+# teleoperator with ``bind_robot`` (a scripted expert) the robot it drives.
 TELEOP_RECORDING_PATCHES: dict[str, str] = {
+    "lerobot.scripts.lerobot_record:make_robot_from_config": (
+        "remember the session's robot for its recorded_features"
+    ),
     "lerobot.scripts.lerobot_record:make_teleoperator_from_config": (
         "remember the session's teleoperator for its recorded_features"
     ),
     "lerobot.scripts.lerobot_record:combine_feature_dicts": (
-        "the one place record() composes the dataset's features: add the teleoperator's"
+        "the one place record() composes the dataset's features: add the devices'"
     ),
     "lerobot.scripts.lerobot_record:record_loop": (
-        "each frame gains recorded_frame(); a scripted teleoperator is bound to the robot"
+        "each frame gains the devices' recorded_frame(); a scripted teleoperator is bound"
     ),
     "lerobot.datasets.dataset_writer:compute_episode_stats": (
         "NaN rows (hand lost) left out of a recorded feature's stats: stats.json stays JSON"
     ),
 }
 _TELEOP = "__dexhand_teleop_recording__"
-_session: dict[str, Any] = {}  # the teleoperator of the lerobot-record session being set up
+_session: dict[str, Any] = {}  # the robot and teleoperator of the lerobot-record session
 
 
 def _nan_free_stats(original: Callable[..., Any]) -> Callable[..., Any]:
@@ -325,13 +328,13 @@ def _teleop_record_loop(original: Callable[..., Any]) -> Callable[..., Any]:
         robot = kwargs.get("robot", args[0] if args else None)
         if callable(getattr(teleop, "bind_robot", None)):
             teleop.bind_robot(robot)
-        extra = getattr(teleop, "recorded_frame", None)
-        if dataset is None or not callable(extra):
+        extras = [f for d in (robot, teleop) if callable(f := getattr(d, "recorded_frame", None))]
+        if dataset is None or not extras:
             return original(*args, **kwargs)
         add_frame = dataset.add_frame
 
         def add_with_teleop(frame: dict) -> None:
-            add_frame({**frame, **extra()})
+            add_frame({**frame, **{k: v for extra in extras for k, v in extra().items()}})
 
         dataset.add_frame = add_with_teleop  # this episode's frames only
         try:
@@ -348,26 +351,32 @@ def install_teleop_recording() -> None:
     Idempotent; run by the registrations after :func:`install_durable_recording`.
     """
 
-    def make_teleop(original: Callable[..., Any]) -> Callable[..., Any]:
-        def wrapper(config: Any) -> Any:
-            _session["teleop"] = teleop = original(config)
-            return teleop
+    def remember(role: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        def make(original: Callable[..., Any]) -> Callable[..., Any]:
+            def wrapper(config: Any) -> Any:
+                _session[role] = device = original(config)
+                return device
 
-        return functools.wraps(original)(wrapper)
+            return functools.wraps(original)(wrapper)
+
+        return make
 
     def combine(original: Callable[..., Any]) -> Callable[..., Any]:
         def wrapper(*dicts: dict) -> dict:
             features = original(*dicts)
-            extra = dict(getattr(_session.pop("teleop", None), "recorded_features", None) or {})
-            clash = sorted(set(extra) & set(features))
-            if clash:
-                raise ValueError(f"teleoperator features {clash} clash with the robot's")
-            return {**features, **extra}
+            for role in ("robot", "teleop"):
+                extra = getattr(_session.pop(role, None), "recorded_features", None) or {}
+                clash = sorted(set(extra) & set(features))
+                if clash:
+                    raise ValueError(f"{role} features {clash} clash with the dataset's")
+                features = {**features, **extra}
+            return features
 
         return functools.wraps(original)(wrapper)
 
     script = "lerobot.scripts.lerobot_record"
-    _patch(f"{script}:make_teleoperator_from_config", make_teleop, _TELEOP)
+    _patch(f"{script}:make_robot_from_config", remember("robot"), _TELEOP)
+    _patch(f"{script}:make_teleoperator_from_config", remember("teleop"), _TELEOP)
     _patch(f"{script}:combine_feature_dicts", combine, _TELEOP)
     _patch(f"{script}:record_loop", _teleop_record_loop, _TELEOP)
     _patch("lerobot.datasets.dataset_writer:compute_episode_stats", _nan_free_stats, _TELEOP)

@@ -38,6 +38,7 @@ from dexhand.robots.sim.objects import (  # noqa: E402
     turn_fraction,
     turn_gravity,
 )
+from dexhand.robots.sim.outcome import task_met  # noqa: E402
 from dexhand.robots.sim.scene import CUBE, CUBE_X, CUBE_Z, add_cube  # noqa: E402
 from dexhand.robots.sim.sim_robot import (  # noqa: E402
     CAMERAS,
@@ -272,15 +273,17 @@ class DexHandEnv(gym.Env):
             reward = float(1.0 - np.tanh(dist / 0.05)) - 0.5 * wrong
             return reward, dist <= threshold and not wrong
         drift = self.cube_drift()
-        turned = self._turn_fraction() >= 1.0
         kept = 0.5 * float(1.0 - np.tanh(drift / 0.05))
+        if self.objects is None:  # hold_cube: the cube of the env's own scene
+            turned = self._turn_fraction() >= 1.0
+            contact = self._cube_contacts() / len(self.hand.chains)
+            return 0.5 * contact + kept, turned and drift <= threshold
+        touching = self.objects.touching()
+        met = task_met(self.scene_object, self._steps, drift, touching, threshold)
         if self.task_spec.scene == "pinch":
-            touching = self.objects.touching()
             pinched = {self.scene_object.finger, THUMB}
-            reward = kept + 0.25 * len(touching & pinched) - 0.25 * len(touching - pinched)
-            return reward, turned and drift <= threshold and touching == pinched
-        contact = self._cube_contacts() / len(self.hand.chains)
-        return 0.5 * contact + kept, turned and drift <= threshold
+            return kept + 0.25 * len(touching & pinched) - 0.25 * len(touching - pinched), met
+        return 0.5 * len(touching) / len(self.hand.chains) + kept, met
 
     # -- gym API
 

@@ -57,10 +57,13 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("demo", "demo", "the embedded end-to-end demo"),
     ("design", "design", "optimise the hand design from human motion; compare designs"),
     ("retarget-dataset", "retarget_dataset", "re-target a dataset's keypoints to a hand config"),
+    ("keep-successful", "keep_successful", "a copy of a dataset with its successful episodes"),
     ("benchmark", "benchmark", "the learning benchmark: record, train, evaluate, report"),
 )
 # Commands that run lerobot's scripts or open lerobot datasets (the video backend matters).
-LEROBOT_COMMANDS = frozenset({"teleop", "record", "replay", "train", "eval", "demo", "benchmark"})
+LEROBOT_COMMANDS = frozenset(
+    {"teleop", "record", "replay", "train", "eval", "demo", "benchmark", "keep-successful"}
+)
 
 USER_ERRORS: tuple[type[BaseException], ...] = (
     DexHandUserError,

@@ -215,6 +215,7 @@ def test_the_teleop_comparison_trains_on_as_many_demos_of_each_teleoperator(tmp_
 
     monkeypatch.setattr(stages, "record_demos", record)
     monkeypatch.setattr(stages, "demonstration_success", lambda *a: 1.0)
+    monkeypatch.setattr(stages, "successful_demos", lambda *a: {"episodes": 1, "removed": [1]})
     monkeypatch.setattr(stages, "train_policy", train)
     monkeypatch.setattr(stages, "evaluate_policy", evaluate)
     monkeypatch.setattr(
@@ -227,5 +228,8 @@ def test_the_teleop_comparison_trains_on_as_many_demos_of_each_teleoperator(tmp_
     assert comparison["demos"] == 2
     assert comparison["expert"]["success_rate"] == pytest.approx(0.2)  # the 2-demo curve point
     assert comparison["gesture"]["success_rate"] == pytest.approx(0.25)
+    # the successful gesture episodes only, on the whole gesture set's step budget
+    assert comparison["gesture_filtered_demos"] == 1
+    assert comparison["gesture_filtered"]["train_steps"] == comparison["gesture"]["train_steps"]
     assert result["tasks"]["grasp_hold"]["dexbc"]["success_rate"] == pytest.approx(0.4)
     assert [p["demos"] for p in result["demos_curve"]["points"]] == [2, 4]

@@ -61,8 +61,11 @@ def plan(preset: LearningPreset) -> list[tuple[str, str]]:
             steps.append(("policy", f"{preset.curve_task}: {label}"))
     if preset.gesture_demos and preset.teleop != "gesture":
         n = preset.gesture_demos
-        label = f"{preset.curve_policy} on gesture demos ({preset.train_steps(curve_run, n)} steps)"
-        steps.append(("policy", f"{preset.curve_task}: {label}"))
+        for which in ("gesture", "gesture_filtered"):
+            label = (
+                f"{preset.curve_policy} on {which} demos ({preset.train_steps(curve_run, n)} steps)"
+            )
+            steps.append(("policy", f"{preset.curve_task}: {label}"))
     return steps
 
 
@@ -102,6 +105,20 @@ class Run:
             f"      {info['episodes']} episodes, {100 * info['demo_success_rate']:.0f} % "
             f"succeed when replayed in the env ({time.perf_counter() - t0:.0f} s)"
         )
+        return info
+
+    def keep_successful(self, task: str, teleop: str) -> dict[str, Any]:
+        """``<teleop>_filtered``: the recording's successful episodes (dexhand keep-successful,
+        by lerobot-edit-dataset), and their count."""
+
+        def compute() -> dict[str, Any]:
+            with _logged(self.out, f"filter_{task}_{teleop}"):
+                return stages.successful_demos(
+                    self.dataset(task, teleop), self.dataset(task, f"{teleop}_filtered")
+                )
+
+        info = self.results.get(f"record/{task}/{teleop}_filtered", compute)
+        self.say(f"      {info['episodes']} successful {teleop} episodes kept")
         return info
 
     def references(self, task: str) -> dict[str, Any]:
@@ -190,6 +207,10 @@ def run_benchmark(preset: LearningPreset, out: Path, say: Say = print) -> dict[s
                 "expert": curve[preset.gesture_demos],
                 "gesture": run.policy(curve_run, task, teleop="gesture"),
             }
+            # only the episodes that succeeded, trained on the whole set's step budget
+            kept = run.keep_successful(task, "gesture")
+            comparison["gesture_filtered"] = run.policy(curve_run, task, "gesture_filtered")
+            comparison["gesture_filtered_demos"] = kept["episodes"]
     for policy_run in preset.policies:
         if policy_run is not curve_run:
             for task in preset.policy_tasks(policy_run):

@@ -92,7 +92,8 @@ class LearningPreset:
     def recorded_demos(self, teleop: str) -> int:
         """Demonstrations recorded per task with ``teleop`` (the comparison's gesture set is
         ``gesture_demos`` long unless the gesture teleop records the main ones)."""
-        comparison_set = teleop == "gesture" and self.teleop != "gesture"
+        # "gesture_filtered" (its successful episodes) trains on the budget of the whole set
+        comparison_set = teleop in ("gesture", "gesture_filtered") and self.teleop != "gesture"
         return self.gesture_demos if comparison_set else self.demos
 
     def train_steps(self, run: PolicyRun, demos: int) -> int:

@@ -60,6 +60,12 @@ def markdown(result: dict[str, Any]) -> str:
             "| gesture teleop + synthetic operator (dexhand_gesture) | "
             f"{comparison['gesture'].get('train_steps', '-')} | {_pct(comparison['gesture'])} |",
         ]
+        filtered = comparison.get("gesture_filtered")
+        if filtered:  # dexhand keep-successful: the gesture episodes whose next.success is set
+            lines.append(
+                f"| the same, its {comparison['gesture_filtered_demos']} successful episodes only "
+                f"| {filtered.get('train_steps', '-')} | {_pct(filtered)} |"
+            )
     curve = result["demos_curve"]
     lines += ["", f"{curve['policy']} on {curve['task']} against the number of demonstrations:", ""]
     steps = result.get("demos_curve_train_steps", {})

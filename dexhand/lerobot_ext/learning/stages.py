@@ -74,6 +74,15 @@ def record_demos(
     return {"episodes": episode_count(root), "record_s": time.perf_counter() - start}
 
 
+def successful_demos(root: Path, out: Path) -> dict[str, Any]:
+    """``out``: the recording's successful episodes (``dexhand keep-successful``, replaced if
+    there); ``{"episodes": kept, "removed": [source indices]}``."""
+    from dexhand.lerobot_ext.commands.keep_successful import keep_successful
+
+    kept = keep_successful(root, out, overwrite=True)
+    return {"episodes": len(kept["kept"]), "removed": kept["removed"]}
+
+
 def demonstrated_actions(root: Path) -> list[np.ndarray]:
     """Each episode's recorded actions (T_i, n_joints), degrees, in episode order."""
     root = Path(root).resolve()

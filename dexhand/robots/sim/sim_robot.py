@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -37,7 +37,8 @@ from dexhand.errors import require_at_least  # noqa: E402
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
-from dexhand.robots.sim import objects, record_hook  # noqa: E402
+from dexhand.robots.sim import objects, outcome, record_hook  # noqa: E402
+from dexhand.robots.sim.camera import SimCamera  # noqa: E402
 from dexhand.robots.sim.scene import (  # noqa: E402, F401 (re-exported for the env and configs)
     CAMERAS,
     DEFAULT_CAMERA,
@@ -200,39 +201,6 @@ class DexHandSimConfig(RobotConfig):
             raise ValueError(f"task {self.task!r} starts palm up; gravity must be 'palm_up'")
 
 
-class SimCamera:
-    """A rendered scene camera, shaped like a LeRobot camera (``read``, width, height, fps).
-
-    It renders the simulation's current state, so it is connected exactly when the robot is.
-    """
-
-    def __init__(
-        self,
-        sim_getter: Callable[[], HandSim | None],
-        name: str,
-        width: int,
-        height: int,
-        fps: float,
-    ):
-        self._sim = sim_getter
-        self.name, self.width, self.height, self.fps = name, width, height, fps
-
-    @property
-    def is_connected(self) -> bool:
-        return self._sim() is not None
-
-    def read(self) -> np.ndarray:
-        """An RGB frame (height, width, 3) uint8 of the scene as it is now."""
-        sim = self._sim()
-        if sim is None:
-            raise RuntimeError(f"camera {self.name!r}: the simulated hand is not connected")
-        return sim.render(self.width, self.height, self.name)
-
-    def async_read(self, timeout_ms: float = 0.0) -> np.ndarray:
-        """Same as :meth:`read`: rendering is synchronous and never stale."""
-        return self.read()
-
-
 class DexHandSim(Robot):
     """The simulated hand; observation and action are ``<joint>.pos`` in degrees."""
 
@@ -251,6 +219,8 @@ class DexHandSim(Robot):
         self.scene_object: objects.SceneObject | None = None  # the current episode's object
         self.episode_index = -1  # episodes started since connect
         self.episode_step = 0  # ticks since the current episode started
+        # the task's success rule over the episode, recorded as next.success (sim/outcome.py)
+        self.outcome = outcome.EpisodeOutcome(config.task) if config.task is not None else None
         self._wall_start = 0.0
         self._sim_start = 0.0
         self.cameras: dict[str, SimCamera] = {}
@@ -275,6 +245,16 @@ class DexHandSim(Robot):
     @property
     def action_features(self) -> dict[str, type]:
         return self._motors_ft
+
+    @property
+    def recorded_features(self) -> dict[str, dict[str, Any]]:
+        """Dataset features lerobot-record adds for this robot (dexhand.lerobot_compat): the
+        frame's outcome in an object task."""
+        return dict(outcome.FEATURES) if self.outcome is not None else {}
+
+    def recorded_frame(self) -> dict[str, Any]:
+        """This frame's values of :attr:`recorded_features` (after its action's tick)."""
+        return self.outcome.frame() if self.outcome is not None else {}
 
     @property
     def is_connected(self) -> bool:
@@ -319,6 +299,7 @@ class DexHandSim(Robot):
             return self.scene_object
         self.episode_index += 1
         self.episode_step = 0
+        self.outcome.start()
         kind = "grasp" if self.config.task == "grasp_hold" else "pinch"
         self.scene_object = objects.sample_object(kind, self.config.scene_seed + self.episode_index)
         self.sim.reset()
@@ -372,6 +353,8 @@ class DexHandSim(Robot):
             self.episode_step += 1
             self.scene.apply_schedule(self.episode_step)
         self.sim.tick()
+        if self.scene is not None:
+            self.outcome.update(self.scene, self.scene_object, self.episode_step)
         if self.config.realtime:
             self._pace()
         return {f"{n}.pos": float(v) for n, v in zip(self.joint_names, sent, strict=True)}
