@@ -59,7 +59,12 @@ it; its sign and that of ``extension`` are not rules (they move with reach on cu
 Looked at and left out (no cross-validated gain): the log of ``other / d_f``; the thumb tip's
 distance to the finger's DIP or PIP against its tip; the direction of the distal phalanx
 against the thumb's; the second-nearest tip; the thumb's own flexion; the height of the
-fingertip above the palm.
+fingertip above the palm; the little finger's reach (ASL 7 holds it up, ASL 2 curls it: no
+gain on the ring pinches). Tracking each frame and its mirror image and averaging the two
+hands (test-time augmentation) with the weights refitted on them: on the photos 99.0 / 98.1 /
+96.2 % right on ASL 9 / 8 / 7 and 100 % no pinch on ASL 2, but on the shared video the
+mirror view draws the thumb tip toward the index in the middle pinch (margin 0.14 -> 0.03),
+whose labelled frames then close in 33 % instead of 95 %: not taken.
 
 The retargeter turns an activation ``a`` into a thumb-to-fingertip term whose target is the
 human vector shrunk by ``1 - a`` and whose weight grows with ``a``.
