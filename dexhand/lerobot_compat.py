@@ -301,7 +301,38 @@ TELEOP_RECORDING_PATCHES: dict[str, str] = {
     "lerobot.datasets.dataset_writer:compute_episode_stats": (
         "NaN rows (hand lost) left out of a recorded feature's stats: stats.json stays JSON"
     ),
+    "lerobot.utils.keyboard_input:create_key_listener": (
+        "the recording's keys also take OUTCOME_KEY: the operator marks the episode successful"
+    ),
 }
+# The operator's key for "this episode succeeded" (the real hand has no success rule): from the
+# press on, the episode's frames carry next.success (a robot's recorded_frame reads
+# operator_marked_success()); every episode starts unmarked.
+OUTCOME_KEY = "s"
+_outcome = {"marked": False}
+
+
+def operator_marked_success() -> bool:
+    """Whether the operator pressed OUTCOME_KEY in the episode being recorded."""
+    return _outcome["marked"]
+
+
+def _outcome_key(original: Callable[..., Any]) -> Callable[..., Any]:
+    def wrapper(dispatch: Callable[[str], None], *args: Any, **kwargs: Any) -> Any:
+        def on_key(name: str) -> None:
+            if name.lower() != OUTCOME_KEY:
+                return dispatch(name)
+            if not _outcome["marked"]:
+                print(f"episode marked successful ({OUTCOME_KEY!r}): next.success is set from here")
+            _outcome["marked"] = True
+
+        help_text = kwargs.get("controls_help", "")
+        kwargs["controls_help"] = f"{help_text}, {OUTCOME_KEY}=success" if help_text else help_text
+        return original(on_key, *args, **kwargs)
+
+    return functools.wraps(original)(wrapper)
+
+
 _TELEOP = "__dexhand_teleop_recording__"
 _session: dict[str, Any] = {}  # the robot and teleoperator of the lerobot-record session
 
@@ -328,6 +359,8 @@ def _teleop_record_loop(original: Callable[..., Any]) -> Callable[..., Any]:
         robot = kwargs.get("robot", args[0] if args else None)
         if callable(getattr(teleop, "bind_robot", None)):
             teleop.bind_robot(robot)
+        if dataset is not None:  # an episode starts (a reset phase records nothing)
+            _outcome["marked"] = False
         extras = [f for d in (robot, teleop) if callable(f := getattr(d, "recorded_frame", None))]
         if dataset is None or not extras:
             return original(*args, **kwargs)
@@ -380,6 +413,7 @@ def install_teleop_recording() -> None:
     _patch(f"{script}:combine_feature_dicts", combine, _TELEOP)
     _patch(f"{script}:record_loop", _teleop_record_loop, _TELEOP)
     _patch("lerobot.datasets.dataset_writer:compute_episode_stats", _nan_free_stats, _TELEOP)
+    _patch("lerobot.utils.keyboard_input:create_key_listener", _outcome_key, _TELEOP)
 
 
 # lerobot-train internals wrapped so that Ctrl-C keeps the training done so far

@@ -80,3 +80,38 @@ def test_a_dataset_without_outcomes_or_without_a_success_is_refused_by_name(tmp_
     with pytest.raises(DexHandUserError, match="none of its 1 episodes succeeded"):
         keep_successful(failed, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_the_operators_key_marks_the_real_hands_episode_successful_until_the_next_episode():
+    """On the real hand the operator's ``s`` (inside lerobot-record's key listener, beside n / r /
+    q) sets next.success on the episode's frames from then on; each episode starts unmarked."""
+    from dexhand import lerobot_compat as compat
+    from dexhand.robots.real.dexhand_robot import DexHand
+
+    started = {}
+
+    def listener(dispatch, *, controls_help=""):  # lerobot's create_key_listener, faked
+        started.update(dispatch=dispatch, help=controls_help)
+        return "listener"
+
+    forwarded: list[str] = []
+    assert compat._outcome_key(listener)(forwarded.append, controls_help="n=next") == "listener"
+    assert started["help"] == "n=next, s=success"
+    hand = DexHand.__new__(DexHand)  # no bus: only its recorded features are read
+    assert SUCCESS in hand.recorded_features
+
+    def record_loop(**kwargs):  # one episode of lerobot-record, faked: the key mid-episode
+        frames = [hand.recorded_frame()[SUCCESS][0]]
+        started["dispatch"]("n")
+        frames.append(hand.recorded_frame()[SUCCESS][0])
+        started["dispatch"]("S")
+        frames += [hand.recorded_frame()[SUCCESS][0] for _ in range(2)]
+        return frames
+
+    class Dataset:
+        def add_frame(self, frame: dict) -> None: ...
+
+    loop = compat._teleop_record_loop(record_loop)
+    assert loop(robot=hand, dataset=Dataset(), teleop=None) == [False, False, True, True]
+    assert forwarded == ["n"]  # lerobot's own keys still reach it; the outcome key does not
+    assert not loop(robot=hand, dataset=Dataset(), teleop=None)[0]  # the next starts unmarked

@@ -45,6 +45,7 @@ from dexhand.robots.real.calibration import (
     validate_calibration,
 )
 from dexhand.robots.real.calibration_procedure import record_calibration
+from dexhand.robots.real.operator_outcome import OperatorOutcome
 from dexhand.robots.real.servo_settings import extra_register, to_unit, write_limits
 from dexhand.robots.safety import action_targets, step_window, validate_options
 
@@ -110,7 +111,7 @@ class DexHandConfig(RobotConfig):
             )
 
 
-class DexHand(Robot):
+class DexHand(OperatorOutcome, Robot):
     """The hand on lerobot's Feetech or Dynamixel bus (see the module docstring)."""
 
     config_class = DexHandConfig
