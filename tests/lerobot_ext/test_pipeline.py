@@ -173,3 +173,23 @@ def test_lerobot_args_let_the_user_override_defaults():
     args = lerobot_args({"steps": 10, "policy.device": "cpu", "x": None}, ["--steps=3"])
     assert args == ["--policy.device=cpu", "--x=null", "--steps=3"]
     assert lerobot_args({"flag": True, "l": [1, 2]}) == ["--flag=true", "--l=[1,2]"]
+
+
+def test_a_logged_stage_keeps_what_c_libraries_print_in_its_log(tmp_path, capfd):
+    """libav's muxer notes (written on fd 2, not through Python) go to the stage's log, and the
+    console is back after the stage."""
+    import os
+
+    from dexhand.lerobot_ext.commands.pipeline_common import logged
+
+    log = tmp_path / "logs" / "stage.log"
+    with logged(log):
+        os.write(2, b"[mp4 @ 0x1] Starting second pass\n")
+        os.write(1, b"a C-level line on stdout\n")
+        print("a Python line")
+    os.write(2, b"after the stage\n")
+    text = log.read_text()
+    assert "Starting second pass" in text and "C-level line" in text and "Python line" in text
+    out, err = capfd.readouterr()
+    assert "Starting second pass" not in err and "C-level" not in out
+    assert "after the stage" in err

@@ -254,16 +254,28 @@ def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
 
 @contextmanager
 def logged(path: Path) -> Iterator[None]:
-    """Send lerobot's console output (logs, progress bars) of one stage to ``path``."""
+    """Send lerobot's console output (logs, progress bars) of one stage to ``path``, and what
+    C libraries print on the process's stdout and stderr (libav's muxer notes per video)."""
     import logging
 
     path.parent.mkdir(parents=True, exist_ok=True)
     root_logger = logging.getLogger()
     handlers, level = list(root_logger.handlers), root_logger.level
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    saved = os.dup(1), os.dup(2)
     try:
         with open(path, "a") as log, contextlib.redirect_stdout(log):
             with contextlib.redirect_stderr(log):
+                os.dup2(log.fileno(), 1)
+                os.dup2(log.fileno(), 2)
                 yield
     finally:  # lerobot's init_logging() replaced the handlers with ones on the log file
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
         root_logger.handlers[:] = handlers
         root_logger.setLevel(level)
