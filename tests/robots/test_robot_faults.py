@@ -100,7 +100,8 @@ def assert_observation_is_true(emu, robot, obs: dict) -> None:
 
 
 def test_fault_matrix_covers_every_fault_the_emulator_injects():
-    assert set(REPLY_FAULTS) | {"missing", "disconnect"} == set(FAULT_KINDS)
+    # "reopen" (a port that resets and comes back): tests/robots/test_reconnect.py
+    assert set(REPLY_FAULTS) | {"missing", "disconnect", "reopen"} == set(FAULT_KINDS)
 
 
 @pytest.mark.parametrize("rate", list(MATRIX_RATES))

@@ -62,7 +62,7 @@ class BusOptions:
     # after each late window that ends with replies still missing in the same transaction.
     resync_ms: float | None = None
     guard_ms: float = 1.0  # quiet time required after the replies while the line is suspect
-    on_servo_error: str = "raise"  # "raise" | "warn"
+    on_servo_error: str = "raise"  # "raise" | "warn" | "keep" (flags in stats only: relax.py)
 
     def __post_init__(self) -> None:
         if not self.timeout_margin_ms > 0:
@@ -71,9 +71,9 @@ class BusOptions:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
         if self.resync_ms is not None and not self.resync_ms > 0:
             raise ValueError(f"resync_ms must be > 0, got {self.resync_ms}")
-        if self.on_servo_error not in ("raise", "warn"):
+        if self.on_servo_error not in ("raise", "warn", "keep"):
             raise ValueError(
-                f"on_servo_error must be 'raise' or 'warn', got {self.on_servo_error!r}"
+                f"on_servo_error must be 'raise', 'warn' or 'keep', got {self.on_servo_error!r}"
             )
 
     @property
@@ -284,7 +284,8 @@ class CheckedBusMixin:
         message = f"{what}: {self._motor_label(motor_id)} reports {', '.join(flags)}"
         if self.options.on_servo_error == "raise":
             raise ServoStatusError(message, motor_id, flags)
-        logger.warning(message)
+        if self.options.on_servo_error == "warn":
+            logger.warning(message)
 
     # -- raw block transactions (used by the robot) ---------------------------------------------
     def _single(

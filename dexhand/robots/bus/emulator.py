@@ -10,15 +10,10 @@ except the one a "late" fault asks for (that reply then leaves ``delay_ms`` afte
 and the replies behind it on the bus wait for it).
 
 This module is the pty server; the servo model is in :mod:`dexhand.robots.bus.emulator_servo`,
-the packet codecs in :mod:`dexhand.robots.bus.emulator_packets` and the faults in
-:mod:`dexhand.robots.bus.emulator_faults`.
-
-Usage::
-
-    with ServoEmulator("feetech-sts") as emu:
-        bus = FeetechMotorsBus(emu.port, motors)
-        ...
-        emu.present_ticks(3)        # what a correct read of servo 3 returns right now
+the packet codecs in :mod:`dexhand.robots.bus.emulator_packets`, the faults in
+:mod:`dexhand.robots.bus.emulator_faults`, the port and its resets in
+:mod:`dexhand.robots.bus.emulator_port`. Usage: ``with ServoEmulator("feetech-sts") as emu:``
+a bus on ``emu.port``; ``emu.present_ticks(3)`` is what a correct read of servo 3 returns now.
 """
 
 from __future__ import annotations
@@ -29,8 +24,8 @@ import random
 import select
 import threading
 import time
-import tty
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -48,6 +43,7 @@ from dexhand.robots.bus.emulator_packets import (
     status_packet,
     take_packet,
 )
+from dexhand.robots.bus.emulator_port import open_pty, point_link, remove_link
 from dexhand.robots.bus.emulator_servo import EmulatedServo, RegisterLayout
 from dexhand.robots.bus.protocol import (
     BROADCAST,
@@ -77,6 +73,7 @@ class EmuStats:
     bad_packets: int = 0
     faults: dict[str, int] = field(default_factory=dict)
     held_s: float = 0.0  # how long late replies held the line (nothing else is sent meanwhile)
+    port_losses: int = 0  # adapter resets (lose_port)
 
 
 class ServoEmulator:
@@ -92,6 +89,7 @@ class ServoEmulator:
         seed: int = 0,
         tau_s: float = 0.03,
         stop_margin_deg: float = 3.0,
+        link: str | Path | None = None,
     ):
         if protocol not in PROTOCOLS:
             raise ValueError(f"unknown protocol {protocol!r}; choose from {', '.join(PROTOCOLS)}")
@@ -114,7 +112,10 @@ class ServoEmulator:
         self._stop = threading.Event()
         self._master: int | None = None
         self._slave: int | None = None
-        self.port: str = ""
+        self.link = Path(link) if link is not None else None  # a by-id link: emulator_port.py
+        self.port: str = ""  # what a client opens: the link if there is one, else the pty
+        self.pty: str = ""
+        self._gone = threading.Event()  # stopped for good: a port lost does not come back
         self.connected = False
         self._t_request = 0.0  # when the request being answered arrived
 
@@ -136,18 +137,22 @@ class ServoEmulator:
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> ServoEmulator:
-        master, slave = os.openpty()
-        tty.setraw(master)  # no echo, no line discipline: bytes pass through untouched
-        tty.setraw(slave)
-        self._master, self._slave = master, slave
-        self.port = os.ttyname(slave)
+        self._gone.clear()
+        self._open()
+        return self
+
+    def _open(self) -> None:
+        self._master, self._slave, self.pty = open_pty()
+        self.port = str(self.link) if self.link is not None else self.pty
+        if self.link is not None:
+            point_link(self.link, self.pty)
         self.connected = True
         self._stop.clear()
         self._thread = threading.Thread(target=self._serve, name="servo-emulator", daemon=True)
         self._thread.start()
-        return self
 
     def stop(self) -> None:
+        self._gone.set()
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
@@ -165,21 +170,36 @@ class ServoEmulator:
         self.connected = False
 
     def disconnect(self) -> None:
-        """Pull the USB cable: the port stops working for the client."""
+        """Pull the USB cable: the port stops working for the client (the link goes too)."""
         with self._lock:
             self._stop.set()
             self._close_fds()
+            remove_link(self.link)
+
+    def lose_port(self, outage_s: float) -> None:
+        """The adapter resets: the port goes now and, after ``outage_s`` (inf: never), comes
+        back as a new pty, the link moved to it; the servos keep their goals meanwhile."""
+        with self._lock:
+            self.stats.port_losses += 1
+            self.disconnect()
+        if math.isfinite(outage_s):
+            threading.Thread(target=self._come_back, args=(outage_s,), daemon=True).start()
+
+    def _come_back(self, outage_s: float) -> None:
+        if self._gone.wait(outage_s):
+            return
+        old = self._thread
+        if old is not None and old is not threading.current_thread():
+            old.join(timeout=2.0)
+        with self._lock:
+            if not self._gone.is_set() and not self.connected:
+                self._open()
 
     def __enter__(self) -> ServoEmulator:
         return self.start()
 
     def __exit__(self, *exc) -> None:
         self.stop()
-
-    def serve_forever(self) -> None:
-        """Block until stopped (for ``dexhand emulate``)."""
-        while not self._stop.wait(0.2):
-            pass
 
     # -- truth for tests ---------------------------------------------------------------------
     def present_ticks(self, sid: int) -> int:
@@ -360,6 +380,9 @@ class ServoEmulator:
                 return
             if f.kind == "disconnect":
                 self.disconnect()
+                return
+            if f.kind == "reopen":
+                self.lose_port(f.outage_s)
                 return
             if f.kind == "corrupt":
                 pkt = pkt[:-1] + bytes([pkt[-1] ^ 0x5A])

@@ -8,7 +8,16 @@ from dataclasses import dataclass
 
 from dexhand.robots.bus.protocol import DYNAMIXEL_HW_ERROR_BITS, FEETECH_ERROR_BITS
 
-FAULT_KINDS = ("drop", "corrupt", "truncate", "late", "error_bits", "missing", "disconnect")
+FAULT_KINDS = (
+    "drop",
+    "corrupt",
+    "truncate",
+    "late",
+    "error_bits",
+    "missing",
+    "disconnect",
+    "reopen",  # the adapter resets: the port goes and comes back after outage_s (a new pty)
+)
 
 
 @dataclass
@@ -20,6 +29,7 @@ class FaultSpec:
     delay_ms: float = 80.0  # for "late": the reply leaves this long after its request
     motor: int | None = None  # restrict to one servo ID (required for "missing")
     bits: tuple[str, ...] = ("overload",)  # for "error_bits"
+    outage_s: float = 1.0  # for "reopen": how long the port is gone
 
     def __post_init__(self) -> None:
         if self.kind not in FAULT_KINDS:
@@ -95,7 +105,7 @@ def draw_reply_faults(
         if f.kind == "missing" and f.motor == sid:
             return None
         if (
-            f.kind in ("drop", "corrupt", "truncate", "late", "disconnect")
+            f.kind in ("drop", "corrupt", "truncate", "late", "disconnect", "reopen")
             and f.motor in (None, sid)
             and rng.random() < f.rate
         ):

@@ -17,23 +17,23 @@ from __future__ import annotations
 
 import logging
 import sys
-from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from lerobot.cameras import CameraConfig, make_cameras_from_configs
+from lerobot.cameras import make_cameras_from_configs
 from lerobot.motors import Motor, MotorCalibration, MotorNormMode
-from lerobot.robots import Robot, RobotConfig
+from lerobot.robots import Robot
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 from lerobot.utils.utils import enter_pressed
 
+from dexhand.robots import record_hook
 from dexhand.robots.bus.checked_bus import BusOptions
 from dexhand.robots.bus.dynamixel import CheckedDynamixelBus
 from dexhand.robots.bus.factory import make_bus
 from dexhand.robots.bus.feetech import CheckedFeetechBus
-from dexhand.robots.bus.protocol import PROTOCOLS, ticks_per_degree
+from dexhand.robots.bus.protocol import ticks_per_degree
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.real.calibration import (
     CalibrationError,
@@ -45,69 +45,13 @@ from dexhand.robots.real.calibration import (
     validate_calibration,
 )
 from dexhand.robots.real.calibration_procedure import record_calibration
+from dexhand.robots.real.config_dexhand import DexHandConfig
+from dexhand.robots.real.reconnect import PortKeeper, recheck_servos
+from dexhand.robots.real.relax import Relaxer
 from dexhand.robots.real.servo_settings import extra_register, to_unit, write_limits
-from dexhand.robots.safety import action_targets, step_window, validate_options
+from dexhand.robots.safety import action_targets, step_window
 
 logger = logging.getLogger(__name__)
-
-DISCONNECT_BEHAVIORS = ("torque_off", "hold")
-
-
-@RobotConfig.register_subclass("dexhand")
-@dataclass
-class DexHandConfig(RobotConfig):
-    """``--robot.type=dexhand``: the real hand on a serial bus."""
-
-    # Serial port of the USB-to-TTL adapter (``lerobot-find-port``), or a ``dexhand emulate`` pty.
-    port: str
-    # "feetech-sts" (protocol 0, sync read), "feetech-scs" (protocol 1) or "dynamixel" (2.0).
-    protocol: str = "feetech-sts"
-    # Servo model name as lerobot knows it; default: the hand config's model for the protocol.
-    model: str | None = None
-    # Hand description YAML (default: the packaged configs/hand/dexhand.yaml).
-    hand_config: Path | None = None
-    baudrate: int = 1_000_000
-    # A calibration file to use instead of calibration_dir/<id>.json (non-interactive use).
-    calibration_file: Path | None = None
-    # How far a calibrated range may fall short of a joint limit (degrees).
-    calibration_tolerance_deg: float = 5.0
-    # Bus robustness (see dexhand.robots.bus.checked_bus): a reply is waited for during the
-    # transaction's wire time plus this margin (USB latency; 2-5 ms is enough with a low-latency
-    # adapter); each servo gets 1 + retries attempts per transaction.
-    timeout_margin_ms: float = 20.0
-    retries: int = 5
-    on_servo_error: str = "raise"
-    # Safety (dexhand.robots.safety): degrees per send_action (None: no step limit), counted
-    # from the previous goal by default ("present_position" costs one bus read per command).
-    max_relative_target: float | None = 10.0
-    step_reference: str = "previous_goal"
-    torque_limit_pct: float = 60.0  # of the servo's maximum torque (PWM for Dynamixel)
-    current_limit: int | None = None  # raw Protection_Current / Current_Limit, if set
-    disconnect_behavior: str = "torque_off"  # or "hold"
-    # Extra observation features.
-    use_velocity: bool = False  # <joint>.vel, deg/s
-    use_load: bool = False  # <joint>.load, % of maximum torque (Dynamixel: of current limit)
-    use_temperature: bool = False  # <joint>.temp, deg C
-    cameras: dict[str, CameraConfig] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.protocol not in PROTOCOLS:
-            raise ValueError(f"robot.protocol {self.protocol!r} is not one of {PROTOCOLS}")
-        if self.disconnect_behavior not in DISCONNECT_BEHAVIORS:
-            raise ValueError(
-                f"robot.disconnect_behavior {self.disconnect_behavior!r} is not one of "
-                f"{DISCONNECT_BEHAVIORS}"
-            )
-        validate_options(self.max_relative_target, self.step_reference, "robot")
-        if not 0 < self.torque_limit_pct <= 100:
-            raise ValueError(
-                f"robot.torque_limit_pct must be in (0, 100], got {self.torque_limit_pct}"
-            )
-        if self.on_servo_error not in ("raise", "warn"):
-            raise ValueError(
-                f"robot.on_servo_error must be 'raise' or 'warn', got {self.on_servo_error!r}"
-            )
 
 
 class DexHand(Robot):
@@ -130,7 +74,7 @@ class DexHand(Robot):
         options = BusOptions(
             timeout_margin_ms=config.timeout_margin_ms,
             retries=config.retries,
-            on_servo_error=config.on_servo_error,
+            on_servo_error="keep" if config.relax else config.on_servo_error,  # relax.py
         )
         self.bus: CheckedFeetechBus | CheckedDynamixelBus = make_bus(
             config.protocol, config.port, motors, options
@@ -149,6 +93,10 @@ class DexHand(Robot):
             self._load_calibration()
         self.bus.calibration = self.calibration
         self.cameras = make_cameras_from_configs(config.cameras)
+        self.relaxer = Relaxer(self)
+        self.keeper = PortKeeper(
+            self.bus, config.reconnect_s, config.reconnect_backoff_s, lambda: recheck_servos(self)
+        )
 
     # -- features -------------------------------------------------------------------------------
     @cached_property
@@ -169,6 +117,7 @@ class DexHand(Robot):
         feats: dict[str, Any] = {f"{j}.pos": float for j in self.hand.joint_names}
         for suffix in self._extras:
             feats.update({f"{j}.{suffix}": float for j in self.hand.joint_names})
+        feats.update(self.relaxer.features(self.hand.joint_names))
         for key, cam in self.config.cameras.items():
             feats[key] = (cam.height, cam.width, 3)
         return feats
@@ -290,7 +239,14 @@ class DexHand(Robot):
             raise
         for cam in self.cameras.values():
             cam.connect()
+        self.keeper.connected()
+        record_hook.install()  # lerobot-record's loops reach bind_record_loop
         logger.info("%s connected on %s (%s)", self, self.config.port, self.protocol)
+
+    def bind_record_loop(self, events: dict | None, recording: bool) -> None:
+        """lerobot-record starts a loop (:mod:`dexhand.robots.record_hook`): a lost port during
+        an episode has it re-recorded (:mod:`dexhand.robots.real.reconnect`)."""
+        self.keeper.bind_record_loop(events, recording)
 
     def configure(self) -> None:
         """Servo settings, torque/current limits, then hold the present pose with torque on."""
@@ -323,7 +279,7 @@ class DexHand(Robot):
 
     # -- reading --------------------------------------------------------------------------------
     def _read_registers(self, names: list[str]) -> dict[str, dict[int, int]]:
-        return self.bus.read_registers(names)
+        return self.keeper.call(lambda: self.bus.read_registers(names))
 
     def _read_raw(self) -> dict[str, int]:
         ticks = self._read_registers(["Present_Position"])["Present_Position"]
@@ -341,7 +297,8 @@ class DexHand(Robot):
         self._require_calibration()
         names = ["Present_Position"]
         regs = {s: extra_register(self.family, s) for s in self._extras}
-        values = self._read_registers(names + list(regs.values()))
+        reading = names + list(regs.values())
+        values = self._read_registers(reading + self.relaxer.watch(reading))
         obs: dict[str, Any] = {}
         pos = values["Present_Position"]
         for j in self.joints:
@@ -352,6 +309,7 @@ class DexHand(Robot):
                 obs[f"{j.name}.{suffix}"] = to_unit(
                     self.family, suffix, j, raw, self._current_limit_raw
                 )
+        obs.update(self.relaxer.check(values))
         for key, cam in self.cameras.items():
             obs[key] = cam.read_latest()
         return obs
@@ -383,4 +341,4 @@ class DexHand(Robot):
         return action_targets(action, self._joint_names, previous, who=str(self))
 
     def _write_goal_ticks(self, ticks: dict[int, int]) -> None:
-        self.bus.write_goal_ticks(ticks)
+        self.keeper.call(lambda: self.bus.write_goal_ticks(ticks))

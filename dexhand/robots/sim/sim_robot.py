@@ -13,7 +13,7 @@ by ``1 / control_hz`` seconds, as fast as possible or paced to the wall clock (`
 ``--robot.task=grasp_hold`` (or ``pinch_object``) builds that task's scene (the env's objects,
 :mod:`dexhand.robots.sim.objects`) and runs its episode schedule tick by tick. Each episode
 (index ``first_episode`` at ``connect``, then one more at every :meth:`DexHandSim.start_episode`,
-which lerobot-record calls through :mod:`dexhand.robots.sim.record_hook`) gets a new object,
+which lerobot-record calls through :mod:`dexhand.robots.record_hook`) gets a new object,
 seed ``scene_seed + episode index``, the env's for ``reset(seed=that)``. :class:`HandSim` and
 the safety contract are shared with :mod:`dexhand.envs`: recording and evaluation see the
 same dynamics.
@@ -34,10 +34,11 @@ from lerobot.robots import Robot, RobotConfig  # noqa: E402
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
 from dexhand.errors import require_at_least  # noqa: E402
+from dexhand.robots import record_hook  # noqa: E402
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config  # noqa: E402
 from dexhand.robots.mujoco_headless import mujoco  # noqa: E402
 from dexhand.robots.safety import action_targets, safe_command, validate_options  # noqa: E402
-from dexhand.robots.sim import objects, record_hook  # noqa: E402
+from dexhand.robots.sim import objects  # noqa: E402
 from dexhand.robots.sim.scene import (  # noqa: E402, F401 (re-exported for the env and configs)
     CAMERAS,
     DEFAULT_CAMERA,

@@ -1,4 +1,7 @@
-"""Where ``lerobot-record`` starts an episode, for ``dexhand_sim``'s per-episode scene.
+"""Where ``lerobot-record`` starts an episode and each loop, for the robots it drives.
+
+``dexhand_sim`` draws its per-episode scene there; the real hand learns there which episode a lost
+port cuts, to have it re-recorded (:mod:`dexhand.robots.real.reconnect`).
 
 lerobot-record 0.6.1 tells a robot nothing between episodes: it connects once, then per
 episode calls ``record_loop(robot=..., dataset=..., ...)`` for ``episode_time_s`` (wall
@@ -9,7 +12,9 @@ The one reliable mark of an episode start is therefore a ``record_loop`` call th
 dataset: :func:`install` wraps the module's ``record_loop`` (``record`` looks it up as a
 global at each call) so that such a call first runs ``robot.start_episode()``. Counting ticks
 or watching the clock would drift with the wall-clock loop; the reset phase keeps the old
-scene (the hand may be driven back), and a re-record draws a new object.
+scene (the hand may be driven back), and a re-record draws a new object. A robot with
+``bind_record_loop(events, recording)`` is given each loop's ``events`` (lerobot's own
+``exit_early`` / ``rerecord_episode`` flags) and whether it records frames.
 """
 
 from __future__ import annotations
@@ -37,6 +42,9 @@ def install() -> bool:
         start = getattr(robot, "start_episode", None)
         if kwargs.get("dataset") is not None and callable(start):
             start()
+        bind = getattr(robot, "bind_record_loop", None)
+        if callable(bind):
+            bind(kwargs.get("events"), kwargs.get("dataset") is not None)
         return original(*args, **kwargs)
 
     record_loop._dexhand_episode_hook = True
