@@ -352,7 +352,7 @@ class ServoEmulator:
 
     # -- replies with faults -----------------------------------------------------------------
     def _error_byte(self, sid: int, extra: int) -> int:
-        bits = 0
+        bits = self.servos[sid].own_error_bits()
         for f in draw_error_bit_faults(self.faults, self._rng, sid):
             self._count("error_bits")
             if self.protocol == "dynamixel":

@@ -1,7 +1,10 @@
 """One emulated servo: a register file laid out like the real model, and its motion model.
 
 The addresses, sizes and sign encodings come from lerobot's control tables; the motion is a
-first-order lag toward the goal, within the mechanical end stops of the servo's mounting.
+first-order lag toward the goal, within the mechanical end stops of the servo's mounting. The
+load is the position error's, capped by the torque limit; with ``heat_c_per_s`` set the servo
+heats under load and cools toward ambient (a finger pressed on an object in a long grasp),
+flagging overheat at its temperature limit.
 """
 
 from __future__ import annotations
@@ -12,7 +15,14 @@ import time
 from lerobot.motors.dynamixel import tables as dxl_tables
 from lerobot.motors.feetech import tables as ft_tables
 
-from dexhand.robots.bus.protocol import DXL_ERR_ACCESS, ticks_per_degree
+from dexhand.robots.bus.protocol import (
+    DXL_ERR_ACCESS,
+    DYNAMIXEL_HW_ERROR_BITS,
+    FEETECH_ERROR_BITS,
+    ticks_per_degree,
+)
+
+AMBIENT_C = 32.0
 
 
 class RegisterLayout:
@@ -102,6 +112,10 @@ class EmulatedServo:
         self.actual = zero_actual
         self.velocity = 0.0  # ticks/s
         self.t_last = time.monotonic()
+        self.heat_c_per_s = 0.0  # heating at 100 % load (0: the temperature follows the load)
+        self.cool_tau_s = 0.5  # time constant of cooling toward ambient
+        self.temp_c = AMBIENT_C
+        self.load = 0  # 0.1 % of maximum torque, signed
         self._factory_defaults()
 
     # -- registers ---------------------------------------------------------------------------
@@ -129,6 +143,7 @@ class EmulatedServo:
                 ("Max_Voltage_Limit", 70),
                 ("Min_Voltage_Limit", 35),
                 ("PWM_Limit", 885),
+                ("Goal_PWM", 885),  # the PWM_Limit at boot
                 ("Current_Limit", 1750),
                 ("Velocity_Limit", 445),
                 ("Status_Return_Level", 2),
@@ -204,6 +219,12 @@ class EmulatedServo:
             self.velocity = (self.actual - before) / dt
         elif dt > 0:
             self.velocity = 0.0
+        if dt > 0 and self.heat_c_per_s:
+            rise = (
+                self.heat_c_per_s * abs(self.load) / 1000
+                - (self.temp_c - AMBIENT_C) / self.cool_tau_s
+            )
+            self.temp_c += dt * rise
         return goal
 
     def refresh(self, goal: float | None = None) -> None:
@@ -213,7 +234,8 @@ class EmulatedServo:
         if goal is None:
             goal = self.goal_actual()
         error = (goal - self.actual) if torque else 0.0
-        load = max(-1000, min(1000, int(round(error * 4.0))))  # 0.1 % of max torque
+        cap = self.get("Torque_Limit") if self.lay.has("Torque_Limit") else 1000
+        self.load = load = max(-cap, min(cap, int(round(error * 4.0))))  # 0.1 % of max torque
         self.set("Present_Position", self.present_from_actual(self.actual))
         if self.lay.protocol == "dynamixel":
             self.set("Present_Velocity", int(round(self.velocity * 60.0 / res / 0.229)))
@@ -223,7 +245,18 @@ class EmulatedServo:
             self.set("Present_Velocity", int(round(self.velocity)))  # steps/s
             self.set("Present_Load", load)
             self.set("Moving", int(abs(self.velocity) > 5))
-        self.set("Present_Temperature", 32 + abs(load) // 100)
+        heated = round(self.temp_c) if self.heat_c_per_s else AMBIENT_C + abs(load) // 100
+        self.set("Present_Temperature", int(heated))
+
+    def own_error_bits(self) -> int:
+        """The status error bits the servo raises itself: overheat at its temperature limit."""
+        name = "Temperature_Limit" if self.lay.protocol == "dynamixel" else "Max_Temperature_Limit"
+        if self.get("Present_Temperature") < self.get(name):
+            return 0
+        if self.lay.protocol == "dynamixel":
+            self.set("Hardware_Error_Status", DYNAMIXEL_HW_ERROR_BITS["overheat"])
+            return 0x80  # the alert bit: the reason is in Hardware_Error_Status
+        return FEETECH_ERROR_BITS["overheat"]
 
     def write_bytes(self, addr: int, data: bytes) -> int:
         """Apply a register write; returns a Dynamixel error number (0 = accepted).
