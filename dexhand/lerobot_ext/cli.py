@@ -47,6 +47,11 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("model", "model", "export the hand as URDF or MJCF"),
     ("analyze", "analyze", "the paper's kinematic analysis (workspace, SLI, continuity)"),
     ("emulate", "emulate", "serve an emulated 16-servo bus on a pseudo-terminal"),
+    (
+        "burn-in",
+        "burn_in",
+        "hours on the hand or its emulator, measured, before a recording day",
+    ),
     ("track", "track", "MediaPipe hand keypoints from a video file"),
     ("retarget", "retarget", "retarget human keypoints to robot joint angles"),
     ("teleop", "teleop", "live gesture teleoperation of the sim or real hand"),
@@ -60,7 +65,9 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("benchmark", "benchmark", "the learning benchmark: record, train, evaluate, report"),
 )
 # Commands that run lerobot's scripts or open lerobot datasets (the video backend matters).
-LEROBOT_COMMANDS = frozenset({"teleop", "record", "replay", "train", "eval", "demo", "benchmark"})
+LEROBOT_COMMANDS = frozenset(
+    {"teleop", "record", "replay", "train", "eval", "demo", "benchmark", "burn-in"}
+)
 
 USER_ERRORS: tuple[type[BaseException], ...] = (
     DexHandUserError,
