@@ -2,6 +2,7 @@
 simulated ones run at small sizes (the README cannot drift from the code).
 
 Not run here: the webcam (no camera), the real hand and ``dexhand emulate`` (a daemon), the
+burn-in (minutes; tests/lerobot_ext/test_burn_in.py runs it for seconds), the
 native ``lerobot-*`` lines (the same scripts the wrappers run; tests/lerobot_ext/test_record.py
 and test_pipeline.py run them natively).
 """
@@ -69,7 +70,7 @@ def test_the_simulated_quick_start_runs_in_order(tmp_path, hand_video):
     assert (tmp_path / "datasets" / "pinch" / "meta" / "info.json").is_file()
 
 
-@pytest.mark.parametrize("line", [c for c in quick_start_commands() if "emulate" in c])
+@pytest.mark.parametrize("line", [c for c in quick_start_commands() if "dexhand emulate" in c])
 def test_the_emulator_line_prints_its_port_first(line, tmp_path):
     argv = shlex.split(line)
     argv[argv.index("--calibration-dir") + 1] = str(tmp_path / "cal")

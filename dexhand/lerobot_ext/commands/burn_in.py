@@ -216,6 +216,7 @@ def record(args, config: Any, tally: Any, robots: list) -> int:
     extra = [f"--robot.{k}={common.cli_value(getattr(config, k))}" for k in (
         "protocol", "id", "calibration_file", "reconnect_s", "relax", "use_load",
         "use_temperature")]  # fmt: skip
+    extra.append("--teleop.realtime=false")  # lerobot-record paces the loop; a paced source too
 
     def wrap(robot: Any) -> Any:
         robots.append(robot)
