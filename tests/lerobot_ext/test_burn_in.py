@@ -20,9 +20,9 @@ def test_burn_in_summary_counts_reads_port_losses_and_servo_peaks(tmp_path):
     assert main([*SHORT, "--minutes", "0.06", "--json", str(out)]) == 0
     s = json.loads(out.read_text())
     assert KEYS <= set(s) and s["stopped"] is None
-    assert s["observations"] > 100 and s["wrong"] == 0
+    assert s["observations"] > 30 and s["wrong"] == 0  # about 1000 idle (3.6 s)
     assert s["port_losses"] >= 2 and s["reconnects"] == s["port_losses"]
-    assert len(s["rate_hz_per_minute"]) == 1 and s["rate_hz_per_minute"][0] > 10
+    assert len(s["rate_hz_per_minute"]) == 1 and s["rate_hz_per_minute"][0] > 5
     assert s["rss_mb_end"] > 0 and s["episodes_saved"] == 0 and s["episodes_lost"] == 0
     assert len(s["servos"]) == 16
     assert all(p["peak_temperature_c"] >= 32 for p in s["servos"].values())

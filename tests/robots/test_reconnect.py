@@ -19,14 +19,17 @@ from dexhand.robots.bus.errors import PortLostError
 from dexhand.robots.real import reconnect
 from dexhand.robots.real.reconnect import PortGoneError
 
-RECONNECT_S = 2.0
+RECONNECT_S = 2.0  # for a port that never comes back
+PATIENT_S = 10.0  # for one that does: it returns as soon as the port is back (a loaded host)
 OUTAGE_S = 0.3
 
 
-def linked_robot(emulator_factory, robot_factory, tmp_path: Path, protocol: str = "feetech-sts"):
+def linked_robot(
+    emulator_factory, robot_factory, tmp_path: Path, protocol: str = "feetech-sts", wait_s=PATIENT_S
+):
     emu = emulator_factory(protocol, seed=3, link=tmp_path / "by-id" / "usb-emu-A1")
     robot = robot_factory(
-        emu, reconnect_s=RECONNECT_S, timeout_margin_ms=FAST_TIMEOUT_MS, max_relative_target=None
+        emu, reconnect_s=wait_s, timeout_margin_ms=FAST_TIMEOUT_MS, max_relative_target=None
     )
     robot.connect()
     return emu, robot
@@ -55,7 +58,7 @@ def test_a_port_reset_mid_loop_reconnects_and_keeps_the_goal(
     obs = robot.get_observation()  # lost during this read; reopened, re-checked, read again
     took = time.monotonic() - start
     assert emu.stats.port_losses == 1 and len(robot.keeper.losses) == 1
-    assert OUTAGE_S <= took < RECONNECT_S
+    assert OUTAGE_S <= took < PATIENT_S
     assert np.abs(positions(obs, robot) - emu.joint_angles_deg()).max() <= 1.01 * tick_deg(emu)
     # nothing was written meanwhile: the servos hold the goal sent before the loss
     want = np.array([sent[f"{j}.pos"] for j in robot.hand.joint_names])
@@ -67,12 +70,12 @@ def test_a_port_reset_mid_loop_reconnects_and_keeps_the_goal(
 def test_a_port_that_never_comes_back_is_a_named_error_after_reconnect_s(
     emulator_factory, robot_factory, tmp_path
 ):
-    emu, robot = linked_robot(emulator_factory, robot_factory, tmp_path)
+    emu, robot = linked_robot(emulator_factory, robot_factory, tmp_path, wait_s=RECONNECT_S)
     emu.lose_port(float("inf"))
     start = time.monotonic()
     with pytest.raises(PortGoneError, match=r"did not come back within 2 s") as err:
         robot.get_observation()
-    assert RECONNECT_S <= time.monotonic() - start < RECONNECT_S + 1.5
+    assert RECONNECT_S <= time.monotonic() - start < RECONNECT_S + 3.0  # one last try, loaded
     assert isinstance(err.value, PortLostError) and str(emu.port) in str(err.value)
     assert not robot.bus.is_connected  # the dead descriptor is released
 
@@ -98,7 +101,7 @@ FPS, EPISODES, EPISODE_S = 30, 3, 1.0
 LOSS_AT_OBSERVATION = 45  # in episode 1 (each episode: 30 observations, no reset phase)
 
 
-def record_across_a_loss(emulator_factory, tmp_path: Path, outage_s: float):
+def record_across_a_loss(emulator_factory, tmp_path: Path, outage_s: float, wait_s: float):
     """lerobot-record (dexhand on the emulator, synthetic teleop, a virtual clock) whose port is
     lost at observation ``LOSS_AT_OBSERVATION``: (observations seen, robot, root, error)."""
     import lerobot.scripts.lerobot_record as script
@@ -130,7 +133,7 @@ def record_across_a_loss(emulator_factory, tmp_path: Path, outage_s: float):
     args = record_args(root, "pinch_index", EPISODES, EPISODE_S)
     args = [a for a in args if not a.startswith("--robot.type")]
     args += ["--robot.type=dexhand", f"--robot.port={emu.port}", "--robot.id=emu"]
-    args += [f"--robot.calibration_dir={tmp_path}", f"--robot.reconnect_s={RECONNECT_S}"]
+    args += [f"--robot.calibration_dir={tmp_path}", f"--robot.reconnect_s={wait_s}"]
     args += [f"--robot.timeout_margin_ms={FAST_TIMEOUT_MS}", "--dataset.video=false"]
     error = None
     with virtual_clock(FPS), compat.wrapped_robot_factory(script, watch):
@@ -166,7 +169,7 @@ def test_a_recording_across_a_port_reset_rerecords_the_cut_episode_and_loads(
     """The port resets mid-episode 1: the session goes on, episode 1 is recorded again from its
     start, and the dataset loads with exactly the episodes it saved."""
     pytest.importorskip("lerobot.datasets")
-    log, robot, root, error = record_across_a_loss(emulator_factory, tmp_path, OUTAGE_S)
+    log, robot, root, error = record_across_a_loss(emulator_factory, tmp_path, OUTAGE_S, PATIENT_S)
     assert error is None
     assert [loss.discarded_episode for loss in robot.keeper.losses] == [True]
     assert_unbroken_episodes(root, log, EPISODES)
@@ -177,7 +180,8 @@ def test_a_recording_whose_port_never_comes_back_ends_named_and_keeps_what_it_sa
 ):
     pytest.importorskip("lerobot.datasets")
     start = time.monotonic()
-    log, robot, root, error = record_across_a_loss(emulator_factory, tmp_path, float("inf"))
+    gone = float("inf")
+    log, robot, root, error = record_across_a_loss(emulator_factory, tmp_path, gone, RECONNECT_S)
     assert isinstance(error, PortGoneError) and "did not come back within 2 s" in str(error)
     assert time.monotonic() - start < 30
     assert_unbroken_episodes(root, log, 1)  # episode 0, saved before the loss

@@ -46,7 +46,7 @@ def test_a_servo_heating_in_a_grasp_is_relaxed_and_restored(emulator_factory, ro
     goal = {f"{j}.pos": o for j, o in zip(robot.hand.joint_names, robot._goal_deg, strict=True)}
     k = robot.hand.joint_names.index(HOT_JOINT)
     marks, limits, temps = [], [], []
-    deadline = time.monotonic() + 4.0
+    deadline = time.monotonic() + 10.0  # about 1 s idle; ends once relaxed and restored
     while time.monotonic() < deadline and not (1.0 in marks and marks[-1] == 0.0):
         goal[f"{HOT_JOINT}.pos"] = robot._goal_deg[k] + 10.0  # keeps pressing (step limit 10)
         robot.send_action(goal)

@@ -309,7 +309,7 @@ class DexHand(Robot):
                 obs[f"{j.name}.{suffix}"] = to_unit(
                     self.family, suffix, j, raw, self._current_limit_raw
                 )
-        obs.update(self.relaxer.check(values))
+        obs.update(self.keeper.call(lambda: self.relaxer.check(values)))
         for key, cam in self.cameras.items():
             obs[key] = cam.read_latest()
         return obs

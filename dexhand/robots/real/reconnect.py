@@ -33,6 +33,7 @@ from dexhand.robots.bus.transport import PORT_ERRORS
 logger = logging.getLogger(__name__)
 T = TypeVar("T")
 MAX_WAIT_S = 1.0  # the back-off stops growing here: a port back is found within a second
+MAX_RECOVERIES = 3  # per call: a port lost again at once is retried, a flapping one ends it
 
 
 class PortGoneError(PortLostError):
@@ -93,13 +94,14 @@ class PortKeeper:
         self._events, self._recording = events, recording
 
     def call(self, fn: Callable[[], T]) -> T:
-        """``fn()``; after a lost port, the reconnection, then ``fn()`` once more."""
-        try:
-            return fn()
-        except PortLostError as err:
-            if self.reconnect_s <= 0 or isinstance(err, PortGoneError):
-                raise
-            self.recover(err)
+        """``fn()``; after a lost port, the reconnection, then ``fn()`` again."""
+        for _ in range(MAX_RECOVERIES):
+            try:
+                return fn()
+            except PortLostError as err:
+                if self.reconnect_s <= 0 or isinstance(err, PortGoneError):
+                    raise
+                self.recover(err)
         return fn()
 
     def recover(self, err: PortLostError) -> None:
@@ -112,7 +114,9 @@ class PortKeeper:
         while True:
             self._close()
             path = find_port(self.path, self.serial_number)
-            if path is not None:
+            if path is None:
+                last = FileNotFoundError(f"no device at '{self.path}' nor with its serial number")
+            else:
                 try:
                     self._reopen(path)
                     break
