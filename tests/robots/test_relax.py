@@ -95,3 +95,11 @@ def test_other_flags_still_raise_with_relax_on(emulator_factory, robot_factory):
     emu.faults = [FaultSpec("error_bits", rate=1.0, motor=HOT_ID, bits=("voltage",))]
     with pytest.raises(ServoStatusError, match=r"motor 9 \(ring_mcp_flex\) reports voltage"):
         robot.get_observation()
+
+
+def test_the_relax_limit_is_checked_only_when_relax_is_on():
+    from dexhand.robots.real.config_dexhand import DexHandConfig
+
+    DexHandConfig(port="/dev/null", torque_limit_pct=15.0)  # relax off: 20 % unused
+    with pytest.raises(ValueError, match="relax_torque_pct"):
+        DexHandConfig(port="/dev/null", torque_limit_pct=15.0, relax=True)

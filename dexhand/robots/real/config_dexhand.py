@@ -82,7 +82,7 @@ class DexHandConfig(RobotConfig):
             )
         if self.reconnect_s < 0 or self.reconnect_backoff_s <= 0:
             raise ValueError("robot.reconnect_s must be >= 0 and reconnect_backoff_s > 0")
-        if not 0 <= self.relax_torque_pct < self.torque_limit_pct:
+        if self.relax and not 0 <= self.relax_torque_pct < self.torque_limit_pct:
             raise ValueError("robot.relax_torque_pct must be in [0, torque_limit_pct)")
         if self.on_servo_error not in ("raise", "warn"):
             raise ValueError(
