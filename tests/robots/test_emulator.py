@@ -139,3 +139,19 @@ def test_late_replies_of_one_sync_read_hold_the_line_once(emulator_factory):
     bus.sync_read("Present_Position", ["index_pip", "index_dip"], normalize=False)
     elapsed = time.monotonic() - start
     assert 0.025 < emu.stats.held_s - held <= elapsed < 0.055
+
+
+def test_emulate_serves_behind_a_link_and_removes_it_when_stopped(tmp_path: Path):
+    """``dexhand emulate --link L --fault reopen``: the port printed is the link (what a client
+    opens, as a /dev/serial/by-id path), it names the pty, and it goes when the emulator does."""
+    link = tmp_path / "by-id" / "usb-emu"
+    cmd = [sys.executable, "-m", "dexhand.lerobot_ext.cli", "emulate", "--link", str(link)]
+    cmd += ["--fault", "reopen", "--fault-rate", "0.001", "--outage-s", "0.5"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert proc.stdout.readline().strip() == str(link)
+        assert link.is_symlink() and os.readlink(link).startswith("/dev/pts/")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert not link.exists() and not link.is_symlink()

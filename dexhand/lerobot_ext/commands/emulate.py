@@ -48,6 +48,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--bits", default=None, help="error bits for error_bits, comma-separated (overload)"
     )
+    parser.add_argument("--outage-s", type=float, default=1.0, help="how long 'reopen' lasts")
+    parser.add_argument(
+        "--link",
+        type=Path,
+        default=None,
+        help="serve behind this by-id style link (printed as the port; 'reopen' moves it)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--calibration-dir", type=Path, default=None)
     parser.add_argument("--id", default=None, help="robot id: writes CALIBRATION_DIR/ID.json")
@@ -72,7 +79,7 @@ def build_faults(args: argparse.Namespace) -> list[FaultSpec]:
         )
     bits = tuple(b.strip() for b in (args.bits or "overload").split(",") if b.strip())
     return [
-        FaultSpec(kind, rate=args.fault_rate, delay_ms=args.delay_ms, motor=args.motor, bits=bits)
+        FaultSpec(kind, args.fault_rate, args.delay_ms, args.motor, bits, args.outage_s)
         for kind in args.fault
     ]
 
@@ -116,7 +123,12 @@ def run(args: argparse.Namespace) -> int:
     from dexhand.robots.bus.emulator import ServoEmulator
 
     check_model(args.protocol, args.model)
-    emu = ServoEmulator(args.protocol, model=args.model, hand=hand, faults=faults, seed=args.seed)
+    emu = ServoEmulator(
+        args.protocol, model=args.model, hand=hand, faults=faults, seed=args.seed, link=args.link
+    )
+    stop = threading.Event()  # before the port is printed: a client may stop it at once
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     emu.start()
     if args.calibration_dir is not None:  # before the port line: a client may connect at once
         path = args.calibration_dir / f"{args.id}.json"
@@ -127,9 +139,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"calibration written to {path}", file=sys.stderr)
     summary = ", ".join(f.kind for f in faults) or "none"
     print(f"emulating {args.protocol} ({emu.model}, 16 servos), faults: {summary}", file=sys.stderr)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     try:
         while not stop.wait(0.2):
             pass

@@ -157,6 +157,7 @@ class ServoEmulator:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self._close_fds()
+        remove_link(self.link)
 
     def _close_fds(self) -> None:
         for attr in ("_master", "_slave"):
