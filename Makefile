@@ -23,7 +23,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m benchmarks.run --out outputs/bench
 
-# The learning benchmark (issue 9): about 35 min on 2 idle CPU cores; PRESET=gpu on a GPU machine.
+# The learning benchmark (issue 9): about 30 min on 2 idle CPU cores; PRESET=gpu on a GPU machine.
 PRESET ?= cpu
 bench-learning: $(STAMP)
 	$(VENV)/bin/dexhand benchmark learning --preset $(PRESET) --out outputs/bench_learning_$(PRESET)

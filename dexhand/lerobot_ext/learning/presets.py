@@ -1,6 +1,6 @@
 """What a learning-benchmark run does: tasks, demonstrations, policies and their budgets.
 
-Two presets: ``cpu`` takes about 35 minutes on 2 idle cores (object tasks only; ACT and
+Two presets: ``cpu`` takes about 30 minutes on 2 idle cores (object tasks only; ACT and
 Diffusion Policy trained briefly, on the grasp task only), ``gpu`` is the full study
 (``--policy.device=cuda``: more demonstrations, longer training, every policy on every task).
 """
