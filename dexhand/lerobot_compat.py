@@ -69,14 +69,28 @@ def wrapped_robot_factory(script: ModuleType, wrap: Callable[[Any], Any]) -> Ite
     """Inside, the robot a lerobot script module builds passes through ``wrap`` first.
 
     Why: lerobot-replay/-record offer no hook to observe the robot they drive; the replay
-    report needs every action sent and every observation read.
+    report needs every action sent and every observation read. The factory is wrapped once for
+    good and ``wrap`` joins its list for the block: restoring the factory on the way out would
+    also undo the patches installed on top of it meanwhile (the plugin's, at lerobot's first
+    import of it).
     """
     make = script.make_robot_from_config
-    script.make_robot_from_config = lambda cfg: wrap(make(cfg))
+    if not hasattr(make, "robot_wraps"):
+        original = make
+
+        def make_robot_from_config(cfg: Any) -> Any:
+            robot = original(cfg)
+            for each in make_robot_from_config.robot_wraps:
+                robot = each(robot)
+            return robot
+
+        make_robot_from_config.robot_wraps = []
+        script.make_robot_from_config = make = make_robot_from_config
+    make.robot_wraps.append(wrap)
     try:
         yield
     finally:
-        script.make_robot_from_config = make
+        make.robot_wraps.remove(wrap)
 
 
 @contextmanager

@@ -7,6 +7,7 @@ the outage a new pty appears behind the same link (the robot is given the link, 
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import pytest
 from bus_fixtures import FAST_TIMEOUT_MS, positions, tick_deg, true_goal_deg
 
 from dexhand.robots.bus.emulator_faults import FaultSpec
-from dexhand.robots.bus.errors import PortLostError
+from dexhand.robots.bus.errors import NoReplyError, PortLostError
 from dexhand.robots.real import reconnect
 from dexhand.robots.real.reconnect import PortGoneError
 
@@ -78,6 +79,44 @@ def test_a_port_that_never_comes_back_is_a_named_error_after_reconnect_s(
     assert RECONNECT_S <= time.monotonic() - start < RECONNECT_S + 3.0  # one last try, loaded
     assert isinstance(err.value, PortLostError) and str(emu.port) in str(err.value)
     assert not robot.bus.is_connected  # the dead descriptor is released
+
+
+def mute_for(emu, motor: int, seconds: float) -> None:
+    """Servo ``motor`` stops answering now and comes back after ``seconds`` (a brown-out)."""
+    emu.faults = [FaultSpec("missing", motor=motor)]
+    threading.Timer(seconds, lambda: setattr(emu, "faults", [])).start()
+
+
+def test_a_servo_silent_past_its_retries_is_waited_for_like_a_lost_port(
+    emulator_factory, robot_factory, tmp_path
+):
+    """A read that fails all its attempts (a servo mute for 0.5 s) does not end the session:
+    the port is reopened, the servos pinged and re-checked, the last goal written again (the
+    mute servo missed it) and the read made again."""
+    emu, robot = linked_robot(emulator_factory, robot_factory, tmp_path)
+    robot.send_action({f"{j}.pos": 15.0 for j in robot.hand.joint_names})
+    time.sleep(0.05)  # the goal write (no reply) has reached every servo
+    mute_for(emu, motor=4, seconds=0.5)
+    sent = robot.send_action({f"{j}.pos": 16.0 for j in robot.hand.joint_names})  # 4 misses it
+    start = time.monotonic()
+    obs = robot.get_observation()
+    assert time.monotonic() - start >= 0.4  # it waited for the servo
+    assert len(robot.keeper.losses) == 1 and emu.stats.port_losses == 0
+    assert set(obs) >= {f"{j}.pos" for j in robot.hand.joint_names}
+    want = np.array([sent[f"{j}.pos"] for j in robot.hand.joint_names])
+    assert np.abs(true_goal_deg(emu) - want).max() <= 1.01 * tick_deg(emu)
+
+
+def test_a_servo_that_stays_silent_is_named_after_reconnect_s(
+    emulator_factory, robot_factory, tmp_path
+):
+    emu, robot = linked_robot(emulator_factory, robot_factory, tmp_path, wait_s=RECONNECT_S)
+    emu.faults = [FaultSpec("missing", motor=4)]
+    start = time.monotonic()
+    with pytest.raises(NoReplyError, match=r"(?s)still not answering after 2 s.*motor 4") as err:
+        robot.get_observation()
+    assert RECONNECT_S <= time.monotonic() - start < RECONNECT_S + 3.0
+    assert not isinstance(err.value, PortLostError)
 
 
 def test_the_adapter_is_found_by_its_serial_number_when_its_path_changes(monkeypatch):

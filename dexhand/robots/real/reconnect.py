@@ -9,6 +9,12 @@ serial number (it may come back as another ``/dev/ttyUSB*``). Once open it re-ch
 goal again and makes the call that failed once more. A port still gone after ``reconnect_s``
 raises :class:`PortGoneError` (a ``PortLostError``) naming the port and the time waited.
 
+A bus that goes silent is handled the same way: a read that failed all its attempts
+(:class:`NoReplyError`, :class:`BadReplyError`: a servo browned out, a burst of noise, a host
+too loaded to read the line in time) is not worth ending a day's session for. The port is
+reopened and the servos pinged and re-checked as after a loss; a servo still mute after
+``reconnect_s`` raises the read's own error type, naming the servo.
+
 The episode in progress (lerobot-record): discarded as a whole and recorded again, through
 lerobot's own re-record path (``rerecord_episode``), never kept with a gap: frames stop while
 the port is away, and an episode whose hand jumps over seconds would teach a policy the jump.
@@ -27,7 +33,13 @@ from typing import Any, TypeVar
 
 from serial.tools import list_ports
 
-from dexhand.robots.bus.errors import PortLostError, ServoStatusError
+from dexhand.robots.bus.errors import (
+    BadReplyError,
+    BusError,
+    NoReplyError,
+    PortLostError,
+    ServoStatusError,
+)
 from dexhand.robots.bus.transport import PORT_ERRORS
 
 logger = logging.getLogger(__name__)
@@ -98,16 +110,18 @@ class PortKeeper:
         for _ in range(MAX_RECOVERIES):
             try:
                 return fn()
-            except PortLostError as err:
+            except (PortLostError, NoReplyError, BadReplyError) as err:
                 if self.reconnect_s <= 0 or isinstance(err, PortGoneError):
                     raise
                 self.recover(err)
         return fn()
 
-    def recover(self, err: PortLostError) -> None:
-        """Reopen the port within ``reconnect_s`` or raise :class:`PortGoneError`."""
+    def recover(self, err: BusError) -> None:
+        """Reopen the port within ``reconnect_s``, else raise :class:`PortGoneError` (a lost
+        port) or the read's own error (a bus that stayed silent)."""
         start = time.monotonic()
-        self._say(f"port '{self.path}' lost ({err}); holding the last goal, retrying for "
+        what = "lost" if isinstance(err, PortLostError) else "silent"
+        self._say(f"port '{self.path}' {what} ({err}); holding the last goal, retrying for "
                   f"{self.reconnect_s:g} s")  # fmt: skip
         last: BaseException = err
         wait = self.backoff_s
@@ -125,6 +139,11 @@ class PortKeeper:
             left = start + self.reconnect_s - time.monotonic()
             if left <= 0:
                 self._close()
+                if not isinstance(err, PortLostError):
+                    raise type(err)(
+                        f"servos on '{self.path}' still not answering after "
+                        f"{self.reconnect_s:g} s (last try: {last}); saved episodes are kept"
+                    ) from err
                 raise PortGoneError(
                     f"serial port '{self.path}' did not come back within {self.reconnect_s:g} s "
                     f"(last try: {last}); saved episodes are kept"
@@ -168,8 +187,9 @@ class PortKeeper:
 
 def recheck_servos(robot: Any) -> None:
     """The servos after a reconnection: they hold the robot's calibration (else another hand or
-    reset servos: a :class:`CalibrationError` ends the session), and a servo found with torque
-    off restarted (it lost power): it holds its present pose, not a jump back to the last goal.
+    reset servos: a :class:`CalibrationError` ends the session); the last goal is written
+    again, except to a servo found with torque off: it restarted (lost power) and holds its
+    present pose, not a jump back to the last goal.
     """
     from dexhand.robots.real.calibration import CalibrationError
 
@@ -185,14 +205,15 @@ def recheck_servos(robot: Any) -> None:
         for k, j in enumerate(robot.joints)
         if not regs["Torque_Enable"][j.id] and j.id not in relaxed_off
     ]
+    goals = {j.id: j.to_ticks(float(robot._goal_deg[k])) for k, j in enumerate(robot.joints)}
+    for k in restarted:  # its present pose, not a jump back to the last goal
+        j = robot.joints[k]
+        goals[j.id] = regs["Present_Position"][j.id]
+        robot._goal_deg[k] = j.to_deg(goals[j.id])
+    robot.bus.write_goal_ticks(goals)  # again: a servo that went deaf may have missed the last
+    for k in restarted:
+        robot.bus.enable_torque(robot.joints[k].name)
     if restarted:
-        present = {
-            robot.joints[k].id: regs["Present_Position"][robot.joints[k].id] for k in restarted
-        }
-        robot.bus.write_goal_ticks(present)
-        for k in restarted:
-            robot._goal_deg[k] = robot.joints[k].to_deg(present[robot.joints[k].id])
-            robot.bus.enable_torque(robot.joints[k].name)
         names = ", ".join(robot.joints[k].name for k in restarted)
         PortKeeper._say(f"servos {names} restarted (lost power?): they hold their present pose")
     robot.relaxer.reapply()
