@@ -1,4 +1,4 @@
-"""Fit the pinch shape score (teleop/pinch.py) on real tracked hands; print its cross-validation.
+"""Fit the pinch shape model (teleop/pinch_model.py) on real tracked hands; print its CV.
 
     .venv/bin/python scripts/fit_pinch_model.py [--write]
 
@@ -9,36 +9,38 @@ that finger's pinch (ASL 9, 8, 7). The synthetic handshapes (seeds 0-39, as draw
 tracker reports them) add rows with a total weight of ``SYNTHETIC_WEIGHT`` of the real ones,
 so that the pinches the photos lack (the other fingers tucked, tips a few mm apart) count.
 
-Model: an L2-regularised logistic regression (Newton steps, numpy) on the standardised
-features, written back in each feature's own units. Cross-validation: ``FOLDS`` folds of
+Model: ``pinch_model.INPUTS`` standardised, one tanh layer of ``HIDDEN`` units, one logit;
+weighted cross-entropy with an L2 penalty (``WEIGHT_DECAY``), full-batch Adam, seeded (torch
+on one CPU thread: the same weights on every run). Cross-validation: ``FOLDS`` folds of
 different photos (every frame of a photo in one fold); per digit, the share of photos whose
-last frame has the right fingers at activation >= 0.5 and no other (the classifier, before
-the retargeter). ``--write`` puts the weights into ``configs/retarget/default.yaml``.
+last frame has the right finger at activation >= 0.5 and no other (the classifier, before
+the retargeter). ``--write`` writes the model fitted on all the rows to
+``configs/retarget/pinch_shape_model.json``.
 """
 
 from __future__ import annotations
 
 import argparse
-import re
+import dataclasses
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from dexhand.teleop import asl_photos
+from dexhand.teleop import asl_photos, pinch_model
 from dexhand.teleop.pinch import (
     PINCH_FINGERS,
-    SHAPE_FEATURES,
     PinchThresholds,
+    contact_gates,
     hand_size,
-    pinch_gates,
     shape_features,
 )
+from dexhand.teleop.pinch_model import DEFAULT_MODEL, INPUTS, PRESETS, ShapeModel
 
-CONFIG = Path(__file__).resolve().parents[1] / "dexhand" / "configs" / "retarget" / "default.yaml"
 FRAMES = 4  # the last frames of each photo's hold
 FOLDS = 5
-L2 = 0.1
+HIDDEN = 16
+WEIGHT_DECAY = 0.1
+EPOCHS = 400
 SYNTHETIC_WEIGHT = 3.0
 SYNTHETIC_SEEDS = range(40)  # the tests use seeds 100-111
 
@@ -46,10 +48,10 @@ SYNTHETIC_SEEDS = range(40)  # the tests use seeds 100-111
 def _rows(kp: np.ndarray, label: str | None, size: float, th: PinchThresholds):
     """(features, y) of the fingers of one frame that pass the distance and nearest gates."""
     for f in PINCH_FINGERS:
-        g = pinch_gates(kp, f, th, size)
+        g = contact_gates(kp, f, th, size)
         if g["distance"] > 0.0 and g["nearest"] > 0.0:
             feats = shape_features(kp, f, size)
-            yield [feats[n] for n in SHAPE_FEATURES], float(label == f)
+            yield [feats[n] for n in INPUTS], float(label == f)
 
 
 def real_rows(th: PinchThresholds):
@@ -81,28 +83,35 @@ def synthetic_rows(th: PinchThresholds):
     return np.array(X), np.array(y)
 
 
-def fit(X: np.ndarray, y: np.ndarray, w_row: np.ndarray, l2: float = L2) -> np.ndarray:
-    """Logistic regression weights (features..., bias) in the features' own units."""
-    mu, sd = X.mean(0), X.std(0)
-    Z = np.c_[(X - mu) / sd, np.ones(len(X))]
-    w = np.zeros(Z.shape[1])
-    reg = l2 * np.r_[np.ones(len(w) - 1), 0.0]
-    for _ in range(50):
-        p = 1.0 / (1.0 + np.exp(-Z @ w))
-        grad = Z.T @ (w_row * (p - y)) + reg * w
-        hess = Z.T @ (Z * (w_row * p * (1 - p))[:, None]) + np.diag(reg)
-        step = np.linalg.solve(hess, grad)
-        w -= step
-        if np.abs(step).max() < 1e-9:
-            break
-    raw = w[:-1] / sd
-    return np.r_[raw, w[-1] - raw @ mu]
+def fit(X: np.ndarray, y: np.ndarray, w_row: np.ndarray, seed: int = 0) -> ShapeModel:
+    """The shape model fitted to rows ``X`` (n, inputs), labels ``y``, row weights ``w_row``."""
+    import torch
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    mean, scale = X.mean(0), X.std(0)
+    scale = np.where(scale > 1e-9, scale, 1.0)  # an input constant in the data (none today)
+    Z = torch.tensor((X - mean) / scale, dtype=torch.float32)
+    target = torch.tensor(y, dtype=torch.float32)
+    weight = torch.tensor(w_row / w_row.mean(), dtype=torch.float32)
+    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], HIDDEN), torch.nn.Tanh(),
+                              torch.nn.Linear(HIDDEN, 1))  # fmt: skip
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2, weight_decay=WEIGHT_DECAY)
+    loss_fn = torch.nn.functional.binary_cross_entropy_with_logits
+    for _ in range(EPOCHS):
+        opt.zero_grad()
+        loss_fn(net(Z)[:, 0], target, weight=weight).backward()
+        opt.step()
+    first, last = net[0], net[2]
+    return ShapeModel(INPUTS, mean, scale, first.weight.detach().double().numpy(),
+                      first.bias.detach().double().numpy(),
+                      last.weight.detach().double().numpy()[0],
+                      float(last.bias.detach()))  # fmt: skip
 
 
-def thresholds(w: np.ndarray, base: PinchThresholds) -> PinchThresholds:
-    named = {f"w_{n}": round(float(v), 3) for n, v in zip(SHAPE_FEATURES, w[:-1], strict=True)}
-    fields = {k: getattr(base, k) for k in base.__dataclass_fields__}
-    return PinchThresholds(**(fields | named | {"shape_bias": round(float(w[-1]), 3)}))
+def with_model(model: ShapeModel, base: PinchThresholds) -> PinchThresholds:
+    """``base`` scoring with ``model`` (kept in memory, no file written)."""
+    return dataclasses.replace(base, shape_model=pinch_model.remember(model))
 
 
 def photo_right(th: PinchThresholds, kp: np.ndarray, digits: np.ndarray, size: float) -> list:
@@ -119,7 +128,7 @@ def photo_right(th: PinchThresholds, kp: np.ndarray, digits: np.ndarray, size: f
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--write", action="store_true", help="write the weights into the config")
+    ap.add_argument("--write", action="store_true", help="write the fitted model file")
     args = ap.parse_args()
     base = PinchThresholds()
     Xr, yr, photo, kp, digits, size = real_rows(base)
@@ -131,27 +140,22 @@ def main() -> int:
     for k in range(FOLDS):
         train = folds[photo] != k
         X, y = np.r_[Xr[train], Xs], np.r_[yr[train], ys]
-        w = fit(X, y, np.r_[np.ones(train.sum()), ws])
+        model = fit(X, y, np.r_[np.ones(train.sum()), ws])
         test = folds == k
-        right[test] = photo_right(thresholds(w, base), kp[test], digits[test], size)
-    w = fit(np.r_[Xr, Xs], np.r_[yr, ys], np.r_[np.ones(len(yr)), ws])
-    th = thresholds(w, base)
-    full = np.array(photo_right(th, kp, digits, size))
+        right[test] = photo_right(with_model(model, base), kp[test], digits[test], size)
+    model = fit(np.r_[Xr, Xs], np.r_[yr, ys], np.r_[np.ones(len(yr)), ws])
+    full = np.array(photo_right(with_model(model, base), kp, digits, size))
     print(f"{'digit':>6s} {'label':>7s} {'photos':>7s} {'cv right':>9s} {'fit right':>10s}")
     for d in sorted(asl_photos.DIGITS, reverse=True):
         m = digits == d
         print(f"{d:6d} {asl_photos.EXPECTED[d]:>7s} {m.sum():7d} {right[m].mean():9.3f} "
               f"{full[m].mean():10.3f}")  # fmt: skip
-    block = {k: getattr(th, k) for k in ("shape_bias", *(f"w_{n}" for n in SHAPE_FEATURES))}
-    print("\n".join(f"    {k}: {v}" for k, v in block.items()))
     if args.write:
-        text = CONFIG.read_text()
-        for k, v in block.items():
-            text, n = re.subn(rf"(\n    {k}: )[-0-9.e]+", rf"\g<1>{v}", text)
-            if n != 1:
-                raise SystemExit(f"{CONFIG}: no single '{k}:' line to write")
-        CONFIG.write_text(text)
-        print(f"wrote {CONFIG}", file=sys.stderr)
+        path = PRESETS / DEFAULT_MODEL
+        note = (f"scripts/fit_pinch_model.py: {len(yr)} rows from {len(digits)} ASL photos, "
+                f"{len(ys)} synthetic; hidden {HIDDEN}, weight decay {WEIGHT_DECAY}")  # fmt: skip
+        model.save(path, note)
+        print(f"wrote {path}", file=sys.stderr)
     return 0
 
 

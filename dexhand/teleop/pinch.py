@@ -10,11 +10,12 @@ pinky included, which the robot lacks), the activation is the product of three g
 1. **distance**: ``d_f`` is 1 below ``close`` and 0 above ``open`` (the approach: this is what
    makes the activation grow as the thumb comes in).
 2. **nearest**: ``d_f / other`` is 1 below ``nearest_full``, 0 above ``nearest_zero``: the
-   thumb is on this finger's tip rather than another's.
-3. **shape**: a logistic score of how the hand is shaped around the contact,
-   ``s = bias + w_margin * margin + w_reach * reach + w_behind * behind + w_extension *
-   extension``, ramped from 0 at ``shape_zero`` to 1 at ``shape_full`` (logit units; the
-   weights are per unit of each feature):
+   thumb is on this finger's tip rather than another's. ``nearest_zero`` is 1.15, past 1:
+   in real ring pinches the little fingertip, curled along, is often as near the thumb as the
+   ring's (the shape score tells them apart; 1.0 cost 1 of 107 ASL 7 photos).
+3. **shape**: how the hand is shaped around the contact, a logit from a small network
+   (:mod:`dexhand.teleop.pinch_model`: one tanh layer of 16 units) ramped from 0 at
+   ``shape_zero`` to 1 at ``shape_full``. Its inputs, for finger ``f``:
 
    - ``margin = other - d_f``: how clearly the other tips stand off. In a pinch they are a
      step further; a thumb resting on curled fingers is near several tips at once.
@@ -28,43 +29,51 @@ pinky included, which the robot lacks), the activation is the product of three g
    - ``behind``: how far the fingertip lies back toward the wrist from the thumb tip along the
      hand's axis (wrist to middle knuckle).
    - ``extension``: the fingertip's distance to the wrist over the finger's length.
+   - the palm-frame positions (x out of the palm, y toward the thumb, z toward the fingers;
+     :mod:`dexhand.teleop.palm_frame`) of the finger's PIP, DIP and tip, the thumb's IP
+     joint and the little fingertip, relative to the thumb tip, over the hand size;
+   - which finger is asked about (``is_middle``, ``is_ring``).
 
 Where the numbers come from: real people's hands, tracked. The ASL digit photos of
 ``../shared/data/asl_dev`` (about 105 per handshape; :mod:`dexhand.teleop.asl_photos`), each
 held for a few frames and tracked by MediaPipe, give the pinches (ASL 9, 8, 7: index, middle,
 ring) against the thumb resting on curled fingers (ASL 1, 2, 3), the thumb on the little
-finger (6) and open hands (4, 5); the weights are a logistic regression on them, with the
-synthetic handshapes as extra data (``scripts/fit_pinch_model.py``, which prints its
-cross-validation by photo). The features on the last four tracked frames of each photo, for
-the fingers that pass the distance and nearest gates (5-95 %):
+finger (6) and open hands (4, 5); the network is fitted on them, with the synthetic
+handshapes as extra data (``scripts/fit_pinch_model.py``, which prints its cross-validation
+by photo: 100 / 98.1 / 98.1 % right on ASL 9 / 8 / 7, 99.1-100 % no pinch on 1, 2, 3, 6).
+The inputs that carry the decision (mean |share| of the logit, :func:`explain`, on the
+photos' last frames that pass the distance and nearest gates) are ``margin`` (0.51 on the
+pinches, 0.45 on ASL 1, 0.70 on ASL 2), ``tip_x`` (0.46 / 0.30 / 0.24: in a pinch the
+fingertip sits in front of the thumb tip, out of the palm; a resting thumb lies over the
+fingertip), ``reach`` (0.25 / 0.61 / 0.26) and ``pinky_tip_z`` (0.24 / 0.27 / 0.27); the
+real ranges there (5-95 %):
 
-| feature | real pinches | thumb on curled middle (ASL 1) | on curled ring (ASL 2) |
+| input | real pinches | thumb on curled middle (ASL 1) | on curled ring (ASL 2) |
 |---|---|---|---|
-| margin | 0.11 to 0.39 | 0.01 to 0.17 | 0.01 to 0.10 |
-| reach | 0.68 to 0.87 | 0.39 to 0.66 | 0.56 to 0.76 |
-| rival_reach | 0.93 to 0.99 | 0.46 to 0.94 | 0.55 to 0.81 |
-| behind | -0.09 to 0.08 | -0.03 to 0.19 | -0.01 to 0.22 |
-| extension | 0.60 to 0.82 | 0.42 to 0.67 | 0.44 to 0.68 |
+| margin | 0.11 to 0.38 | 0.00 to 0.17 | 0.00 to 0.10 |
+| reach | 0.68 to 0.87 | 0.40 to 0.66 | 0.56 to 0.76 |
+| rival_reach | 0.93 to 0.99 | 0.46 to 0.94 | 0.56 to 0.83 |
+| behind | -0.09 to 0.08 | -0.03 to 0.19 | -0.02 to 0.22 |
+| tip_x | -0.03 to 0.14 | -0.12 to 0.01 | -0.09 to 0.03 |
+| pinky_tip_z | 0.06 to 0.23 | -0.30 to -0.05 | -0.27 to -0.04 |
 
-Margin and reach carry the decision; ``rival_reach`` adds the middle pinches whose margin is
-small next to the straight index (cross-validated ASL 8: 94.4 -> 97.2 %), and the synthetic
-pinches with the other fingers tucked (``pinch_<finger>_curled``, where the rival is curled)
-keep 99 % with it, so it does not demand that the other fingers stand up. ``behind``, the
-gate that cut a quarter of real ring pinches when it was a hard ramp (on real tracked pinches
-the fingertip often lies back from the thumb tip: 26 % of the photos' pinches at 0.025 or
-more, where that ramp began to close), enters only with the small weight the real photos give
-it; its sign and that of ``extension`` are not rules (they move with reach on curled fingers).
-:func:`explain` returns the gates and each feature's share of the shape logit, for any frame.
+``behind``, the gate that cut a quarter of real ring pinches when it was a hard ramp (on real
+tracked pinches the fingertip often lies back from the thumb tip: 26 % of the photos' pinches
+at 0.025 or more, where that ramp began to close), moves the logit little (|share| about
+0.03). ``pinky_tip_z`` is where the photos' pinches differ from the resting thumbs (ASL 9-7
+hold the little finger up, ASL 1-2 curl it); the synthetic pinches with the other fingers
+tucked (``pinch_<finger>_curled``) keep a pinch from needing it: their shape gate is above
+0.5 on every drawn hand, above 0.9 on 90 % (the middle one is the weakest).
 
-Looked at and left out (no cross-validated gain): the log of ``other / d_f``; the thumb tip's
-distance to the finger's DIP or PIP against its tip; the direction of the distal phalanx
-against the thumb's; the second-nearest tip; the thumb's own flexion; the height of the
-fingertip above the palm; the little finger's reach (ASL 7 holds it up, ASL 2 curls it: no
-gain on the ring pinches). Tracking each frame and its mirror image and averaging the two
-hands (test-time augmentation) with the weights refitted on them: on the photos 99.0 / 98.1 /
-96.2 % right on ASL 9 / 8 / 7 and 100 % no pinch on ASL 2, but on the shared video the
-mirror view draws the thumb tip toward the index in the middle pinch (margin 0.14 -> 0.03),
-whose labelled frames then close in 33 % instead of 95 %: not taken.
+Looked at and left out: a logistic regression on the first five inputs alone (the score
+before this network: 100 / 97.2 / 95.3 % on ASL 9 / 8 / 7 through the retargeter); the same
+network without the little fingertip (ASL 7 96.2 %, ASL 2 91.5 %); the synthetic curled
+pinches weighted 3x (ASL 7 95.3 %); per-finger biases on the linear score (no gain); a
+softer or later shape ramp (0 to 2: ASL 7 89.6 %); the log of ``other / d_f``; the thumb
+tip's distance to the finger's DIP or PIP; the little finger's reach. Tracking each frame and
+its mirror image and averaging the two hands: on the shared video the mirror view draws the
+thumb tip toward the index in the middle pinch, whose labelled frames then close in 33 %
+instead of 95 %: not taken.
 
 The retargeter turns an activation ``a`` into a thumb-to-fingertip term whose target is the
 human vector shrunk by ``1 - a`` and whose weight grows with ``a``.
@@ -87,6 +96,8 @@ from dexhand.teleop.keypoints import (
     WRIST,
     thumb_tip_distances,
 )
+from dexhand.teleop.palm_frame import to_palm
+from dexhand.teleop.pinch_model import DEFAULT_MODEL, ShapeModel, load_shape_model
 
 PINCH_FINGERS = ("index", "middle", "ring")  # the pinky only competes (the robot lacks it)
 # the shape score's inputs
@@ -95,20 +106,14 @@ SHAPE_FEATURES = ("margin", "reach", "rival_reach", "behind", "extension")
 
 @dataclass(frozen=True)
 class PinchThresholds:
-    """Ramp ends of the distance and nearest gates, and the shape score (module docstring).
-
-    The shape defaults are ``scripts/fit_pinch_model.py``'s fit on the real ASL photos."""
+    """Ramp ends of the distance and nearest gates, the shape model and its ramp (module
+    docstring). ``shape_model``: :func:`~dexhand.teleop.pinch_model.load_shape_model`'s name."""
 
     close: float = 0.20
     open: float = 0.27
     nearest_full: float = 0.8
-    nearest_zero: float = 1.0
-    shape_bias: float = -33.367
-    w_margin: float = 76.83
-    w_reach: float = 26.325
-    w_rival_reach: float = 17.199
-    w_behind: float = -8.018
-    w_extension: float = -10.811
+    nearest_zero: float = 1.15
+    shape_model: str = DEFAULT_MODEL
     shape_zero: float = -1.0
     shape_full: float = 1.0
 
@@ -119,20 +124,22 @@ class PinchThresholds:
             "shape_zero < shape_full": self.shape_zero < self.shape_full,
         }
         bad = [k for k, ok in pairs.items() if not ok]
-        finite = all(math.isfinite(getattr(self, f.name)) for f in fields(self))
+        numbers = [getattr(self, f.name) for f in fields(self) if f.name != "shape_model"]
+        finite = all(math.isfinite(v) for v in numbers)
         if bad or not finite or min(self.close, self.nearest_full) <= 0:
             raise ValueError(
                 f"{source}: need finite thresholds, close and nearest_full > 0, "
                 f"and {', '.join(pairs)}" + (f" (not: {', '.join(bad)})" if bad else "")
             )
+        load_shape_model(self.shape_model)  # a missing or bad file is named now, not mid-loop
+
+    def model(self) -> ShapeModel:
+        return load_shape_model(self.shape_model)
 
     def shape_logit(self, features: dict[str, float]) -> float:
         """The shape score (logit) of one finger's :func:`shape_features`."""
-        return (self.shape_bias + self.w_margin * features["margin"]
-                + self.w_reach * features["reach"]
-                + self.w_rival_reach * features["rival_reach"]
-                + self.w_behind * features["behind"]
-                + self.w_extension * features["extension"])  # fmt: skip
+        model = self.model()
+        return model.logit([features[n] for n in model.inputs])
 
     def shape_gate(self, logit: float) -> float:
         return 1.0 - _ramp_down(logit, self.shape_zero, self.shape_full)
@@ -194,11 +201,24 @@ def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[st
     return {f: d * scale for f, d in thumb_tip_distances(pts).items()}
 
 
+def _geometry(pts: list, finger: str, size: float) -> dict[str, float]:
+    """Palm-frame positions of the finger's PIP, DIP, tip, the thumb's IP and the little
+    fingertip, relative to the thumb tip, over the hand size (``pinch_model.GEOMETRY_POINTS``)."""
+    _, pip, dip, tip = DIGIT_KEYPOINTS[finger]
+    points = {"pip": pip, "dip": dip, "tip": tip, "thumb_ip": DIGIT_KEYPOINTS["thumb"][2],
+              "pinky_tip": TIPS["pinky"]}  # fmt: skip
+    palm = to_palm(np.asarray(pts, float), "right", 1.0 / max(size, 1e-12))
+    xyz = (palm[list(points.values())] - palm[THUMB_TIP]).tolist()
+    return {f"{name}_{a}": v for name, row in zip(points, xyz, strict=True)
+            for a, v in zip("xyz", row, strict=True)}  # fmt: skip
+
+
 def shape_features(
     kp: np.ndarray | list, finger: str, size: float | None = None,
     dist: dict[str, float] | None = None,
 ) -> dict[str, float]:  # fmt: skip
-    """The shape score's inputs for one finger (:data:`SHAPE_FEATURES`)."""
+    """The shape model's inputs for one finger (``pinch_model.INPUTS``; the hand-shape ones
+    are :data:`SHAPE_FEATURES`)."""
     pts = _points(kp)
     size = hand_size(pts) if size is None else size
     dist = thumb_distances(pts, size) if dist is None else dist
@@ -209,13 +229,16 @@ def shape_features(
         "rival_reach": reach(pts, rival),
         "behind": behind(pts, finger, size),
         "extension": extension(pts, finger),
+        **_geometry(pts, finger, size),
+        "is_middle": float(finger == "middle"),
+        "is_ring": float(finger == "ring"),
     }
 
 
-def pinch_gates(
+def contact_gates(
     kp: np.ndarray | list, finger: str, thresholds: PinchThresholds, size: float | None = None
 ) -> dict[str, float]:
-    """The three gate values of one finger (all computed; for explaining a frame)."""
+    """The distance and nearest gate of one finger: is the thumb tip on this fingertip?"""
     th = thresholds
     pts = _points(kp)
     size = hand_size(pts) if size is None else size
@@ -225,21 +248,32 @@ def pinch_gates(
     return {
         "distance": _ramp_down(d, th.close, th.open),
         "nearest": _ramp_down(d / max(other, 1e-9), th.nearest_full, th.nearest_zero),
-        "shape": th.shape_gate(th.shape_logit(shape_features(pts, finger, size, dist))),
     }
+
+
+def pinch_gates(
+    kp: np.ndarray | list, finger: str, thresholds: PinchThresholds, size: float | None = None
+) -> dict[str, float]:
+    """The three gate values of one finger (all computed; for explaining a frame)."""
+    pts = _points(kp)
+    size = hand_size(pts) if size is None else size
+    shape = thresholds.shape_logit(shape_features(pts, finger, size))
+    return contact_gates(pts, finger, thresholds, size) | {"shape": thresholds.shape_gate(shape)}
 
 
 def explain(
     kp: np.ndarray | list, finger: str, thresholds: PinchThresholds, size: float | None = None
 ) -> dict[str, float]:
-    """Each feature's value and its share of the shape logit (``<feature>_logit``), the logit
-    and the gates: why a frame pinches ``finger`` or not."""
+    """Each input's value and how much it moved the shape logit (``<input>_share``: the logit
+    minus the logit with that input at its training mean), the logit and the gates: why a
+    frame pinches ``finger`` or not."""
     th = thresholds
     feats = shape_features(kp, finger, size)
+    model = th.model()
+    x = [feats[n] for n in model.inputs]
     out: dict[str, float] = dict(feats)
-    for name in SHAPE_FEATURES:
-        out[f"{name}_logit"] = getattr(th, f"w_{name}") * feats[name]
-    out["shape_logit"] = th.shape_logit(feats)
+    out.update({f"{n}_share": v for n, v in model.shares(x).items()})
+    out["shape_logit"] = model.logit(x)
     return out | pinch_gates(kp, finger, th, size)
 
 

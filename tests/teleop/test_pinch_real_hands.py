@@ -15,7 +15,7 @@ from dexhand.teleop.retarget.retargeter import Retargeter
 # Per digit, the share of the subset's 16 photos whose robot pinch must be right (14 of 16 is
 # 0.875). Measured on this subset: 100 / 100 / 94 % on ASL 9 / 8 / 7, 94 % on 2, 100 % on
 # the others; with the behind ramp of before (0.025-0.05) on top: 81 / 94 / 81 %.
-# On the whole development split: 100 / 97 / 95 %, negatives 98-100 % (docs/real-hand.md).
+# On the whole development split: 100 / 98 / 98 %, negatives 96-100 % (docs/real-hand.md).
 FLOORS = {9: 0.875, 8: 0.875, 7: 0.875, 6: 0.875, 5: 1.0, 4: 1.0, 3: 0.875, 2: 0.875, 1: 0.875}
 
 
@@ -35,15 +35,20 @@ def test_each_real_handshape_gets_the_right_robot_pinch(tracked_asl_subset, hand
 
 def test_real_ring_pinches_lie_behind_the_thumb_and_still_pinch(tracked_asl_subset):
     """The case the old behind gate lost: real ring pinches whose fingertip lies back from the
-    thumb tip along the hand's axis still get a full shape gate, carried by margin and reach."""
+    thumb tip along the hand's axis still get a full shape gate, and ``behind`` is never the
+    input that moves a ring pinch's shape logit most (subset: |share| <= 0.12, the largest
+    shares margin, reach and the fingertip's height in front of the thumb tip, up to 1.2)."""
     _, digits, kp = tracked_asl_subset
     th = load_retarget_config().pinch_thresholds
+    inputs = th.model().inputs
     size = float(np.median([hand_size(k) for k in kp.reshape(-1, 21, 3)]))
     rings = [explain(k, "ring", th, size) for k in kp[digits == 7, -1]]
     behind = [w for w in rings if w["behind"] >= 0.025]
     assert behind, "no ring pinch of the subset lies behind (pick another subset)"
     assert np.mean([w["shape"] > 0.9 for w in behind]) >= 0.75
-    assert all(w["margin_logit"] + w["reach_logit"] > abs(w["behind_logit"]) for w in rings)
+    for w in rings:
+        top = max(inputs, key=lambda n: abs(w[f"{n}_share"]))
+        assert top != "behind", w
 
 
 # Ten real hands of the development split, then a ring pinch (ASL 7), in the order the split's

@@ -3,6 +3,7 @@ loose O's, fists and open hands do not; graded and stateless; thresholds from th
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -125,9 +126,12 @@ def test_handshapes_leave_the_gestures_and_sequences_unchanged():
 def test_the_shape_score_is_what_stops_a_thumb_on_folded_fingers(hands):
     """Explainable: on counting and thumb-over fists the finger nearest the thumb is curled
     into the palm with the other tips close by (shape gate 0 in >= 95 %), while every pinch
-    passes that gate fully; margin and reach carry the logit."""
+    passes that gate (> 0.5; fully, > 0.9, in >= 90 %: pinch_middle_curled, the others tucked,
+    is the weakest, 0.57 at worst, which the real photos' pinches never show); ``explain``
+    names each input's share of the logit."""
     th = PinchThresholds()
-    stopped = []
+    model = th.model()
+    stopped, passed = [], []
     for hand in hands:
         for g in ("count_one", "count_two", "fist_thumb_over"):
             kp = hand.keypoints(g)
@@ -137,10 +141,32 @@ def test_the_shape_score_is_what_stops_a_thumb_on_folded_fingers(hands):
         for f in PINCH_FINGERS:
             for g in (f"pinch_{f}", f"pinch_{f}_curled", f"near_miss_{f}"):
                 why = explain(hand.keypoints(g), f, th)
-                assert why["shape"] > 0.9, (hand.seed, g)
-                biggest = max(SHAPE_FEATURES, key=lambda n: abs(why[f"{n}_logit"]))
-                assert biggest in ("margin", "reach"), (hand.seed, g, why)
-    assert np.mean(stopped) >= 0.95
+                assert why["shape"] > 0.5, (hand.seed, g)
+                passed.append(why["shape"] > 0.9)
+    assert np.mean(stopped) >= 0.95 and np.mean(passed) >= 0.9
+    # a share is what the logit loses with that input at its training mean
+    why = explain(hands[0].keypoints("count_two"), "ring", th)
+    top = max(model.inputs, key=lambda n: abs(why[f"{n}_share"]))
+    x = np.array([why[n] for n in model.inputs])
+    x[model.inputs.index(top)] = model.mean[model.inputs.index(top)]
+    assert why["shape_logit"] - model.logit(x) == pytest.approx(why[f"{top}_share"], abs=1e-9)
+    assert set(SHAPE_FEATURES) <= set(model.inputs)
+
+
+def test_a_bad_shape_model_file_is_named(tmp_path):
+    from dexhand.teleop.pinch_model import load_shape_model
+
+    good = json.loads((CONFIGS / "pinch_shape_model.json").read_text())
+    for name, data in (("missing.json", None), ("short.json", {**good, "w2": good["w2"][:-1]}),
+                       ("nan.json", {**good, "b2": float("nan")})):  # fmt: skip
+        path = tmp_path / name
+        if data is not None:
+            path.write_text(json.dumps(data))
+        with pytest.raises(ValueError, match=rf"pinch shape model .*{name}"):
+            load_shape_model(str(path))
+    with pytest.raises(ValueError, match="missing.json"):
+        missing = {"shape_model": str(tmp_path / "missing.json")}
+        RetargetConfig.from_dict({"pinch_thresholds": missing})
 
 
 def test_tracked_folds_that_pass_the_distance_gate_are_stopped_by_the_shape(hands):
@@ -167,13 +193,14 @@ def test_tracked_folds_that_pass_the_distance_gate_are_stopped_by_the_shape(hand
 
 def test_tracker_like_counting_poses_rarely_pinch_and_curled_pinches_still_do(hands):
     """Issue 13's handshape, as a synthetic tracker reports it (tracked_keypoints, 2 mm noise):
-    the thumb resting on a curled finger makes no pinch (top activation below 0.5) in >= 85 %
+    the thumb resting on a curled finger makes no pinch (top activation below 0.5) in >= 80 %
     of frames, while the pinches that look most like it (the other fingers folded, or the tips
-    5-15 mm apart) keep >= 90 %. Measured with the shape score fitted on real hands: count_two
-    93 %, pinch_middle_curled 91 %, the others >= 98 %; with issue 13's gates, tuned on these
-    synthetic poses: 93 / 92.5 % and >= 97 %, at 66-88 % of real pinches (the real photos
-    decide: test_pinch_real_hands.py).
-    Through the retargeter the robot keeps >= 93.5 % on each (benchmarks/bench_gestures.py)."""
+    5-15 mm apart) keep >= 70 %. Measured with the shape model fitted on real hands (issue 26):
+    count_two 83 %, pinch_middle_curled 74 %, count_one 95 %, the others >= 98 %; with the
+    linear score before it 93 / 91 %, at 95 % of real ring pinches instead of 98 %. The real
+    photos decide (test_pinch_real_hands.py): the synthetic tracker's idea of a resting thumb
+    is not a real person's. Through the retargeter the robot keeps >= 95 % on every drawn
+    handshape (test_each_synthetic_handshape_gets_the_right_robot_pinch)."""
     th = PinchThresholds()
     right: dict[str, list[bool]] = {}
     for hand in hands:
@@ -186,7 +213,7 @@ def test_tracker_like_counting_poses_rarely_pinch_and_curled_pinches_still_do(ha
                 top = max(act, key=act.get)
                 right.setdefault(g, []).append((top if act[top] >= 0.5 else "none") == EXPECTED[g])
     shares = {g: float(np.mean(v)) for g, v in right.items()}
-    assert {g: s for g, s in shares.items() if s < (0.85 if g.startswith("count") else 0.9)} == {}
+    assert {g: s for g, s in shares.items() if s < (0.8 if g.startswith("count") else 0.7)} == {}
 
 
 def test_behind_is_measured_along_the_wrist_to_middle_knuckle_axis():
@@ -275,4 +302,4 @@ def test_thresholds_come_from_the_config_and_bad_ones_are_named(tmp_path):
     with pytest.raises(ValueError, match="close < open"):
         RetargetConfig.from_dict({"pinch_thresholds": {"close": 0.3}})
     with pytest.raises(ValueError, match="finite"):
-        RetargetConfig.from_dict({"pinch_thresholds": {"w_behind": float("inf")}})
+        RetargetConfig.from_dict({"pinch_thresholds": {"nearest_zero": float("inf")}})

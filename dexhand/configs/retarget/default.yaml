@@ -17,21 +17,17 @@ retargeter:
     close: 0.20          # distance: thumb tip to the fingertip, full pinch below
     open: 0.27           # ... no pinch above
     nearest_full: 0.8    # nearest: that distance over the thumb's distance to the next tip
-    nearest_zero: 1.0
-    # shape: logit = shape_bias + sum w_<feature> * feature, fitted on real tracked hands
+    nearest_zero: 1.15
+    # shape: a small network's logit on the finger's geometry, fitted on real tracked hands
     # (scripts/fit_pinch_model.py --write); 0 below shape_zero, full above shape_full
-    shape_bias: -33.367
-    w_margin: 76.83        # the next tip's distance minus this one's
-    w_reach: 26.325         # fingertip-to-MCP over the finger's length from the MCP
-    w_rival_reach: 17.199     # reach of the finger whose tip is next nearest the thumb
-    w_behind: -8.018        # fingertip back from the thumb tip along wrist -> middle MCP
-    w_extension: -10.811     # fingertip-to-wrist over the finger's length
+    shape_model: pinch_shape_model.json
     shape_zero: -1.0
     shape_full: 1.0
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
   seed_every: 5          # after a seed that did not help, solves to wait before another
-  restart_above: 20000.0 # mm^2: a pinch solve ending above this is tried again from the open hand
+  restart_above: 10000.0 # mm^2: a pinch solve ending above this is tried again from the open hand
+                         # (20000 before: a ring pinch right after a middle pinch held 18 mm short)
   seed_steps: 6          # grid points per joint of the seed tables
   max_evals: 30          # objective evaluations per group solve
   max_time_ms: 20.0      # per frame, all groups (a safety net: a 30 fps loop has 33 ms)

@@ -46,7 +46,7 @@ class RetargetConfig:
     seed_chains: tuple[str, ...] = CHAINS  # chains that may restart from a seed table
     seed_above: float = 200.0  # mm^2: warm-start objective above which a seed is tried
     seed_every: int = 5  # after a seed that did not help, solves to wait before another
-    restart_above: float = 20000.0  # mm^2: a pinch solve ending above this restarts open
+    restart_above: float = 10000.0  # mm^2: a pinch solve ending above this restarts open
     seed_steps: int = 6  # grid points per joint of the seed tables
     max_evals: int = 30  # per group solve
     max_time_ms: float = 20.0  # per frame, all groups together (a safety net)
@@ -75,7 +75,9 @@ class RetargetConfig:
             tknown = {f.name for f in fields(PinchThresholds)}
             if not isinstance(th, dict) or set(th) - tknown:
                 raise ValueError(f"{source}: pinch_thresholds takes {sorted(tknown)}, got {th!r}")
-            data["pinch_thresholds"] = PinchThresholds(**{k: float(v) for k, v in th.items()})
+            data["pinch_thresholds"] = PinchThresholds(
+                **{k: str(v) if k == "shape_model" else float(v) for k, v in th.items()}
+            )
         try:
             cfg = cls(**data)
         except TypeError as err:
