@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+import dexhand.people  # noqa: F401  (registers the scene operator's hand-pose source)
 from dexhand.robots.sim.objects import turn_fraction
 from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
 from dexhand.tasks import EPISODE_STEPS, THUMB, get_task
