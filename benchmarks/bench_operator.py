@@ -7,10 +7,10 @@ turn, for ``pinch_object`` also the fingers touching it, held ``HOLD_STEPS`` tic
 draws the object of ``scene_seed + episode``, the operator the person of ``(seed, episode)``.
 
 Usage: ``python benchmarks/bench_operator.py [--episodes N] [--tasks grasp_hold pinch_object]
-[--out FILE.json]``. Measured (loaded 2-core CPU, 20 episodes, scene seeds 0-19, operator seed
-0): grasp_hold operator 0.80 (16/20), expert 0.95 (19/20); pinch_object operator 0.05 (1/20;
-2/10 in another run: the live teleoperator's 20 ms per-frame retargeting limit cuts solves on a
-loaded host, so it can send other actions than rehearsed), expert 1.00 (20/20); the env's own
+[--out FILE.json]``. Measured (2-core CPU, 20 episodes, scene seeds 0-19, operator seed 0):
+grasp_hold operator 0.50 (10/20) since the operator's hand keeps a person's range of motion
+(hand_model.FINGER_ROM_DEG; 0.80 when its fingers curled past it, PIP to 115 deg, DIP to 95),
+expert 0.95 (19/20); pinch_object operator 0.00 (0/20), expert 1.00 (20/20); the env's own
 flag on the replayed actions agrees on every episode.
 """
 

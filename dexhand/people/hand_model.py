@@ -30,6 +30,19 @@ _THUMB_LO = np.radians([-45.0, -25.0, -15.0, -15.0])
 _THUMB_HI = np.radians([85.0, 95.0, 80.0, 90.0])
 _THUMB_NATURAL = np.radians([20.0, 30.0, 20.0, 15.0])
 
+# A person's active range of motion (degrees; flexion positive, hyperextension negative): the
+# bounds a posed hand must keep to be a plausible person. Fingers (mcp_flex, mcp_abd, pip,
+# dip): MCP 45 hyperextension to 90 flexion, PIP 0-100, DIP 0-80, after the reference values of
+# the Electronic Textbook of Hand Surgery (Eaton, "Normal Range of Motion Reference Values",
+# e-hand.com); MCP abduction 20 either way, the usual goniometric norm (that table gives none).
+# Thumb (cmc_abd, cmc_flex, mcp, ip): MCP 10 hyperextension to 55, IP 15 hyperextension to 80
+# (the same table). The model's two CMC angles are not the table's palmar and radial
+# abduction (the thumb's opposition combines them), so they keep the model's bounds.
+FINGER_ROM_DEG = ((-45.0, 90.0), (-20.0, 20.0), (0.0, 100.0), (0.0, 80.0))
+THUMB_ROM_DEG = ((-45.0, 85.0), (-25.0, 95.0), (-10.0, 55.0), (-15.0, 80.0))
+FINGER_ROM = np.radians(FINGER_ROM_DEG).T  # (2, 4): lower, upper
+THUMB_ROM = np.radians(THUMB_ROM_DEG).T
+
 
 def _rx(a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
@@ -99,6 +112,20 @@ class HandAngles:
             {f: (1 - s) * self.fingers[f] + s * other.fingers[f] for f in self.fingers},
             (1 - s) * self.thumb + s * other.thumb,
         )
+
+
+def outside_rom(angles: HandAngles, tol_deg: float = 0.01) -> list[str]:
+    """The joints of ``angles`` outside a person's range (``<digit>.<joint>``); [] if none."""
+    names = {"finger": ("mcp_flex", "mcp_abd", "pip", "dip"),
+             "thumb": ("cmc_abd", "cmc_flex", "mcp", "ip")}  # fmt: skip
+    tol = np.radians(tol_deg)
+    out = []
+    for digit, a in (*angles.fingers.items(), ("thumb", angles.thumb)):
+        lo, hi = THUMB_ROM if digit == "thumb" else FINGER_ROM
+        joints = names["thumb" if digit == "thumb" else "finger"]
+        out += [f"{digit}.{j}" for j, v, a_, b in zip(joints, a, lo, hi, strict=True)
+                if not a_ - tol <= v <= b + tol]  # fmt: skip
+    return out
 
 
 def finger_points(shape: HandShape, finger: str, a: np.ndarray) -> np.ndarray:

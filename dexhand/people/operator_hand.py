@@ -29,9 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from dexhand.people.hand_model import FINGER_ROM, THUMB_ROM
 from dexhand.people.synthetic_hand import (
-    _THUMB_HI,
-    _THUMB_LO,
     HandAngles,
     HandShape,
     finger_points,
@@ -54,9 +53,11 @@ def deadline_free(retarget: RetargetConfig, **changes: object) -> RetargetConfig
 
 
 ROBOT_DIGITS = ("index", "middle", "ring", "thumb")  # the digits the retargeter reads
-# Human joint bounds (rad): fingers (mcp_flex, mcp_abd, pip, dip), the thumb its own.
-FINGER_LO = np.radians([-25.0, -30.0, -5.0, -5.0])
-FINGER_HI = np.radians([100.0, 30.0, 115.0, 95.0])
+# Human joint bounds (rad): a person's range of motion (hand_model.FINGER_ROM, THUMB_ROM),
+# MCP hyperextension kept to 25 deg (a hand at a webcam does not bend back that far).
+FINGER_LO = np.maximum(FINGER_ROM[0], np.radians([-25.0, -90.0, -90.0, -90.0]))
+FINGER_HI = FINGER_ROM[1]
+THUMB_LO, THUMB_HI = THUMB_ROM
 FINGER_RELAXED = np.radians([10.0, 0.0, 10.0, 5.0])
 THUMB_RELAXED = np.radians([0.0, 0.0, 5.0, 5.0])
 PINKY_FOLLOWS = 0.5  # the pinky curls this much of the ring finger (away from a ring pinch)
@@ -113,7 +114,7 @@ class OperatorHand:
             return np.r_[(tip - target[0]) * norm, self.w_dip * (dip - target[1]) * norm,
                          REG * (a - self._rest(digit))]  # fmt: skip
 
-        lo, hi = (_THUMB_LO, _THUMB_HI) if digit == "thumb" else (FINGER_LO, FINGER_HI)
+        lo, hi = (THUMB_LO, THUMB_HI) if digit == "thumb" else (FINGER_LO, FINGER_HI)
         sol = least_squares(residual, np.clip(x0, lo, hi), bounds=(lo, hi), xtol=1e-8)
         return sol.x
 
@@ -153,7 +154,7 @@ class OperatorHand:
             tip = thumb_points(self.shape, a)[3]
             return np.r_[(tip - target) / self.size, 0.01 * (a - angles.thumb)]
 
-        sol = least_squares(residual, angles.thumb, bounds=(_THUMB_LO, _THUMB_HI), xtol=1e-8)
+        sol = least_squares(residual, angles.thumb, bounds=(THUMB_LO, THUMB_HI), xtol=1e-8)
         return HandAngles(angles.fingers, sol.x)
 
     def pinch(self, angles: HandAngles, q_goal_deg: np.ndarray, frames: int = 8) -> HandAngles:
