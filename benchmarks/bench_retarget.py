@@ -133,10 +133,16 @@ def tip_error(kp: np.ndarray, run: dict, hand: str = "right") -> np.ndarray:
 
 
 def jitter(q: np.ndarray) -> dict:
+    """Mean step and acceleration, and branch jumps: frames where some joint moves more than
+    20 / 45 deg from the frame before (issue 23: a grasp must not jump between solutions)."""
     deg = np.degrees(q)
+    step = np.nan_to_num(np.abs(np.diff(deg, axis=0)).max(axis=1))
     return {
         "mean_abs_step_deg": round(float(np.mean(np.abs(np.diff(deg, axis=0)))), 4),
         "mean_abs_accel_deg": round(float(np.mean(np.abs(np.diff(deg, 2, axis=0)))), 4),
+        "jumps_over_20deg": int((step > 20).sum()),
+        "jumps_over_45deg": int((step > 45).sum()),
+        "largest_step_deg": round(float(step.max()), 1),
     }
 
 
