@@ -16,6 +16,7 @@ import functools
 import importlib
 import importlib.metadata
 import inspect
+import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -116,6 +117,12 @@ def rendered_episodes(n: int) -> Iterator[None]:
         script.eval_policy_all = original
 
 
+# SVT-AV1, lerobot's default video encoder, raises the thread that opens it to SCHED_FIFO 99
+# where it may (as root): the recording (or test) process then runs real-time, can starve the
+# machine and, measured here, ran the test suite at a third of its speed. The policy it had is
+# put back after each encode.
+_SCHEDULING_WHY = "the thread's scheduling policy put back after encoding (SVT-AV1 sets FIFO 99)"
+
 # lerobot internals the durable-recording patches replace or wrap (install_durable_recording),
 # each with why. lerobot 0.6.1 keeps the episode parquet and meta/episodes open until the session
 # finalises, so a killed session lost all its episodes (SPEC.md section 5).
@@ -136,6 +143,9 @@ DURABLE_PATCHES: dict[str, str] = {
         "write and close each episode's meta/episodes row as it is saved (lerobot buffers 10)"
     ),
     "lerobot.datasets.dataset_metadata:LeRobotDatasetMetadata._close_writer": "flush + close",
+    "lerobot.datasets.dataset_writer:encode_video_frames": _SCHEDULING_WHY,
+    "lerobot.datasets.dataset_tools:encode_video_frames": _SCHEDULING_WHY,
+    "lerobot.datasets.video_utils:_CameraEncoderThread.run": _SCHEDULING_WHY,
     "lerobot.datasets.lerobot_dataset:LeRobotDataset.resume": (
         "repair a dataset a killed session left inconsistent before appending to it"
     ),
@@ -275,6 +285,20 @@ def _durable_sessions() -> None:
     _patch("lerobot.scripts.lerobot_record:make_teleoperator_from_config", make_teleop)
 
 
+def _keep_scheduling(original: Callable[..., Any]) -> Callable[..., Any]:
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if not hasattr(os, "sched_getscheduler"):  # not Linux
+            return original(*args, **kwargs)
+        before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        try:
+            return original(*args, **kwargs)
+        finally:
+            if (os.sched_getscheduler(0), os.sched_getparam(0)) != before:
+                os.sched_setscheduler(0, *before)
+
+    return functools.wraps(original)(wrapper)
+
+
 def install_durable_recording() -> None:
     """Every saved episode stays loadable whatever happens to the process afterwards.
 
@@ -291,6 +315,9 @@ def install_durable_recording() -> None:
     dataset_metadata.write_tasks = durable.atomic_write_tasks
     _durable_writer_methods()
     _durable_sessions()
+    for target in ("dataset_writer:encode_video_frames", "dataset_tools:encode_video_frames",
+                   "video_utils:_CameraEncoderThread.run"):  # fmt: skip
+        _patch(f"lerobot.datasets.{target}", _keep_scheduling)
 
 
 # lerobot-record internals wrapped so that a teleoperator or a robot can add per-frame dataset
