@@ -97,7 +97,12 @@ from dexhand.teleop.keypoints import (
     thumb_tip_distances,
 )
 from dexhand.teleop.palm_frame import to_palm
-from dexhand.teleop.pinch_model import DEFAULT_MODEL, ShapeModel, load_shape_model
+from dexhand.teleop.pinch_model import (
+    DEFAULT_MODEL,
+    GEOMETRY_POINTS,
+    ShapeModel,
+    load_shape_model,
+)
 
 PINCH_FINGERS = ("index", "middle", "ring")  # the pinky only competes (the robot lacks it)
 # the shape score's inputs
@@ -201,16 +206,20 @@ def thumb_distances(kp: np.ndarray | list, size: float | None = None) -> dict[st
     return {f: d * scale for f, d in thumb_tip_distances(pts).items()}
 
 
+# Per pinch finger, the keypoints of pinch_model.GEOMETRY_POINTS in their order: the finger's
+# PIP, DIP and tip, the thumb's IP, the little fingertip.
+_GEOMETRY_IDS = {
+    f: [*DIGIT_KEYPOINTS[f][1:], DIGIT_KEYPOINTS["thumb"][2], TIPS["pinky"]] for f in PINCH_FINGERS
+}
+_GEOMETRY_NAMES = [f"{p}_{a}" for p in GEOMETRY_POINTS for a in "xyz"]
+
+
 def _geometry(pts: list, finger: str, size: float) -> dict[str, float]:
-    """Palm-frame positions of the finger's PIP, DIP, tip, the thumb's IP and the little
-    fingertip, relative to the thumb tip, over the hand size (``pinch_model.GEOMETRY_POINTS``)."""
-    _, pip, dip, tip = DIGIT_KEYPOINTS[finger]
-    points = {"pip": pip, "dip": dip, "tip": tip, "thumb_ip": DIGIT_KEYPOINTS["thumb"][2],
-              "pinky_tip": TIPS["pinky"]}  # fmt: skip
+    """Palm-frame positions of ``_GEOMETRY_IDS[finger]`` relative to the thumb tip, over the
+    hand size, named as the shape model's inputs."""
     palm = to_palm(np.asarray(pts, float), "right", 1.0 / max(size, 1e-12))
-    xyz = (palm[list(points.values())] - palm[THUMB_TIP]).tolist()
-    return {f"{name}_{a}": v for name, row in zip(points, xyz, strict=True)
-            for a, v in zip("xyz", row, strict=True)}  # fmt: skip
+    xyz = (palm[_GEOMETRY_IDS[finger]] - palm[THUMB_TIP]).ravel().tolist()
+    return dict(zip(_GEOMETRY_NAMES, xyz, strict=True))
 
 
 def shape_features(
