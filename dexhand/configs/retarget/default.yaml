@@ -23,6 +23,12 @@ retargeter:
     shape_model: pinch_shape_model.json
     shape_zero: -1.0
     shape_full: 1.0
+  pinch_anchors:         # a pinch moves both digits' targets from a person's pinch to the robot's
+    # robot_mm: the robot's pinch place of the finger (the pinch_object places, palm frame);
+    # human: where real people's pinch of it meets, hand sizes (ASL 9/8/7 dev photos, mean)
+    index: {robot_mm: [88.0, 44.0, 124.0], human: [0.318, 0.101, 0.588]}
+    middle: {robot_mm: [118.0, 66.0, 30.0], human: [0.298, -0.027, 0.574]}
+    ring: {robot_mm: [86.0, 70.0, 140.0], human: [0.292, -0.071, 0.517]}
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
   seed_every: 5          # after a seed that did not help, solves to wait before another

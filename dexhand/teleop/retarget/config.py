@@ -29,6 +29,14 @@ def default_config_path() -> Path:
     return Path(str(resources.files("dexhand.configs") / "retarget" / "default.yaml"))
 
 
+@dataclass(frozen=True)
+class PinchAnchor:
+    """Where the robot pinches with one finger, and where a person does (see pinch_anchors)."""
+
+    robot_mm: tuple[float, float, float]  # the robot's pinch place, palm frame, mm
+    human: tuple[float, float, float]  # a person's pinch midpoint, palm frame, hand sizes
+
+
 @dataclass
 class RetargetConfig:
     """Retargeter settings; lengths in mm of the robot hand, angles in radians."""
@@ -55,6 +63,11 @@ class RetargetConfig:
     ftol_rel: float = 1e-4  # ... or less than this fraction
     stop_decrease: float = 0.5  # mm^2: done when the Gauss-Newton model predicts less (0: off)
     skip_decrease: float = 1.0  # mm^2: keep the warm start when it predicts less than this
+    # Per pinch finger: the robot's pinch place (mm) and where a person's pinch of that finger
+    # usually meets (palm frame, hand sizes); a pinch moves both digits' targets to the place
+    # (terms.anchor_pinches). None: the targets stay where the person's keypoints put them.
+    pinch_anchors: dict[str, PinchAnchor] | None = None
+    pinch_anchor_gain: float = 0.5  # robot mm per (scaled) mm a person moves a held pinch
     size_frames: int = 30  # valid frames averaged (median) for the hand-size estimate
     human_size: float | None = None  # m; fixes the estimate (e.g. from ``calibrate``)
 
@@ -78,6 +91,8 @@ class RetargetConfig:
             data["pinch_thresholds"] = PinchThresholds(
                 **{k: str(v) if k == "shape_model" else float(v) for k, v in th.items()}
             )
+        if data.get("pinch_anchors") is not None:
+            data["pinch_anchors"] = _anchors(data["pinch_anchors"], source)
         try:
             cfg = cls(**data)
         except TypeError as err:
@@ -125,11 +140,32 @@ class RetargetConfig:
         for name in ("stop_decrease", "skip_decrease"):
             v = getattr(self, name)
             need(_finite(v) and v >= 0, f"{name} must be a number >= 0, got {v!r}")
+        g = self.pinch_anchor_gain
+        need(_finite(g) and 0 <= g <= 1, f"pinch_anchor_gain must be in [0, 1], got {g!r}")
         need(self.size_frames >= 1, "size_frames must be >= 1")
         need(self.seed_every >= 0 and self.seed_steps >= 2, "need seed_every >= 0, seed_steps >= 2")
         bad = [c for c in self.seed_chains if c not in CHAINS]
         need(not bad, f"seed_chains {bad} not among {list(CHAINS)}")
         self.pinch_thresholds.validate(f"{source}: pinch_thresholds")
+
+
+def _anchors(raw: Any, source: str) -> dict[str, PinchAnchor]:
+    """``pinch_anchors`` from YAML: finger -> {robot_mm: [x, y, z], human: [x, y, z]}."""
+    from dexhand.teleop.pinch import PINCH_FINGERS
+
+    out = {}
+    if not isinstance(raw, dict):
+        raise ValueError(f"{source}: pinch_anchors must map a finger to robot_mm and human")
+    for finger, v in raw.items():
+        ok = finger in PINCH_FINGERS and isinstance(v, dict) and set(v) == {"robot_mm", "human"}
+        vecs = [tuple(float(x) for x in v[k]) for k in ("robot_mm", "human")] if ok else []
+        if not ok or any(len(x) != 3 or not all(map(math.isfinite, x)) for x in vecs):
+            raise ValueError(
+                f"{source}: pinch_anchors.{finger} must be a pinch finger {PINCH_FINGERS} with "
+                f"robot_mm: [x, y, z] and human: [x, y, z] (finite numbers), got {v!r}"
+            )
+        out[finger] = PinchAnchor(*vecs)  # type: ignore[arg-type]
+    return out
 
 
 def _finite(v: Any) -> bool:

@@ -59,7 +59,7 @@ from dexhand.teleop.retarget.config import CHAINS, RetargetConfig, load_retarget
 from dexhand.teleop.retarget.finger import FingerProblem
 from dexhand.teleop.retarget.seeds import Seeder
 from dexhand.teleop.retarget.solver import GroupProblem
-from dexhand.teleop.retarget.terms import MM, TermBuilder
+from dexhand.teleop.retarget.terms import MM, TermBuilder, anchor_pinches, anchor_places
 
 logger = logging.getLogger(__name__)
 
@@ -158,6 +158,7 @@ class Retargeter:
         self.lower, self.upper = self.hand.lower, self.hand.upper
         self.robot_size_mm = robot_hand_size_mm(self.kin["middle"])
         self.builder = TermBuilder(self.cfg, self.names)  # the frame's TSV terms
+        self.anchors = anchor_places(self.cfg, self.robot_size_mm)  # pinch anchors, mm
         self.seeds = Seeder(self.cfg, self.kin)
         self._problems: dict[tuple[str, ...], GroupProblem] = {}
         self._group_data: dict[tuple[str, ...], tuple[GroupProblem, list[int], Any]] = {}
@@ -282,6 +283,9 @@ class Retargeter:
             act = pinch_activations(kp_mm, self.cfg.pinch_thresholds, scale * self.human_size())
         else:
             act = dict.fromkeys(PINCH_FINGERS, 0.0)
+        if self.anchors:
+            gain, floor = self.cfg.pinch_anchor_gain, self.cfg.pinch_min
+            kp_mm = anchor_pinches(kp_mm, act, self.anchors, gain, floor)
         deadline = start + self.cfg.max_time_ms / 1e3
         q_old = self.q.tolist()
         q_new = list(q_old)

@@ -208,3 +208,73 @@ def add_gauss_newton(
             for j, (kx, ky, kz) in cols[a:]:
                 row[j] += w2 * (jx * kx + jy * ky + jz * kz)
     return f
+
+
+def anchor_places(
+    cfg: RetargetConfig, robot_size_mm: float
+) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+    """Per anchored finger: (the robot's pinch place, a person's pinch midpoint) in robot mm
+    (the midpoint is kept in hand sizes, so times the robot's size)."""
+    return {
+        f: (tuple(a.robot_mm), tuple(robot_size_mm * h for h in a.human))
+        for f, a in (cfg.pinch_anchors or {}).items()
+    }
+
+
+# A pinch activation from which the anchor's move is whole: the gates other than the distance
+# (nearest, shape) read 0.6-0.9 on clear pinches of real and synthetic hands, and a robot
+# pinch that slid with them would leave a held object.
+ANCHOR_FULL = 0.5
+
+
+def anchor_moves(
+    kp_mm: list, act: dict[str, float], places: dict, gain: float, floor: float
+) -> dict[str, tuple[float, float, float]]:
+    """Per moved digit, its keypoints' move (mm) for these keypoints and pinch activations.
+
+    A pinch of anchored finger f with weight ``w = min(1, activation / ANCHOR_FULL)`` moves
+    f's keypoints by ``w * (place - mid + gain * (mid - usual))`` (``mid``: where the thumb and
+    f meet now, ``usual``: a person's usual meeting point): a usual pinch lands on the robot's
+    place, and moving one's pinch by d moves the robot's by ``gain * d``. The thumb takes the
+    weighted mean of the moves of the fingers it pinches."""
+    thumb = kp_mm[TIPS["thumb"]]
+    moves: dict[str, tuple[float, float, float]] = {}
+    weights: dict[str, float] = {}
+    for f, (place, usual) in places.items():
+        a = act.get(f, 0.0)
+        if a <= floor:
+            continue
+        w = min(1.0, a / ANCHOR_FULL)
+        tip = kp_mm[TIPS[f]]
+        mid = [0.5 * (tip[i] + thumb[i]) for i in range(3)]
+        moves[f] = tuple(w * (place[i] - mid[i] + gain * (mid[i] - usual[i])) for i in range(3))  # type: ignore[assignment]
+        weights[f] = w
+    if moves:
+        total = max(1.0, sum(weights.values()))
+        moves["thumb"] = tuple(  # type: ignore[assignment]
+            sum(moves[f][i] for f in weights) / total for i in range(3)
+        )
+    return moves
+
+
+def anchor_pinches(
+    kp_mm: list, act: dict[str, float], places: dict, gain: float, floor: float
+) -> list:
+    """The keypoints (mm, nested list) with each pinching digit moved toward its anchor.
+
+    Why: where a person's thumb meets a fingertip is not where this robot's can (a human ring
+    pinch meets over the ring side of the palm; the robot's thumb reaches the ring tip only with
+    the ring abducted toward it, about 70 degrees). So a pinch moves both digits' keypoints
+    (:func:`anchor_moves`): the distances between the two, and so the pinch gates and the pinch
+    terms, are unchanged; the targets of where they meet are the robot's."""
+    moves = anchor_moves(kp_mm, act, places, gain, floor)
+    if not moves:
+        return kp_mm
+    out = [list(p) for p in kp_mm]
+    for digit, (dx, dy, dz) in moves.items():
+        for k in DIGIT_KEYPOINTS[digit]:
+            p = out[k]
+            p[0] += dx
+            p[1] += dy
+            p[2] += dz
+    return out
