@@ -10,8 +10,9 @@ Usage: ``python benchmarks/bench_operator.py [--episodes N] [--tasks grasp_hold 
 [--out FILE.json]``. Measured (2-core CPU, 20 episodes, scene seeds 0-19, operator seed 0):
 grasp_hold operator 0.50 (10/20) since the operator's hand keeps a person's range of motion
 (hand_model.FINGER_ROM_DEG; 0.80 when its fingers curled past it, PIP to 115 deg, DIP to 95),
-expert 0.95 (19/20); pinch_object operator 0.00 (0/20), expert 1.00 (20/20); the env's own
-flag on the replayed actions agrees on every episode.
+expert 0.95 (19/20); pinch_object operator 0.25 (5/20: middle 3/4, ring 1/5, index 1/10)
+since the retargeter's pinch anchors and the operator's held-pinch adjustment (0.00 before),
+expert 1.00 (20/20); the env's own flag on the replayed actions agrees on every episode.
 """
 
 from __future__ import annotations

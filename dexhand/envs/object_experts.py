@@ -254,17 +254,22 @@ def nearest_pinch_finger(pos: np.ndarray) -> str:
 
 
 def pinch_object_poses(
-    hand: HandConfig, obj: SceneObject, finger: str | None = None, starts: int = PINCH_STARTS
+    hand: HandConfig,
+    obj: SceneObject,
+    finger: str | None = None,
+    starts: int = PINCH_STARTS,
+    near_deg: np.ndarray | None = None,
 ) -> Iterator[np.ndarray]:
     """Joint angles (degrees) that pinch the cube ``obj`` between the thumb and ``finger``
     (default: the finger its place calls for), other fingers open: one per start that
-    converges. Start k: squeeze PINCH_PRESSES[k % n], kept near the pinch task's pose (k = 0)
-    or near a random pose around it, so that the solutions differ."""
+    converges. Start k: squeeze PINCH_PRESSES[k % n], kept near the pinch task's pose (k = 0;
+    or near ``near_deg``, a pose of the hand's 16 joints, e.g. where a teleoperated pinch
+    lands) or near a random pose around it, so that the solutions differ."""
     finger = finger or nearest_pinch_finger(np.asarray(obj.pos))
     names = [c.name for c in hand.chains]
     fi, ti = names.index(finger), names.index("thumb")
     kf, kt = ChainKinematics(hand.chains[fi]), ChainKinematics(hand.chains[ti])
-    start = np.radians(pinch_pose(hand, finger))
+    start = np.radians(pinch_pose(hand, finger) if near_deg is None else near_deg)
     q0 = np.concatenate([start[4 * fi : 4 * fi + 4], start[4 * ti : 4 * ti + 4]])
     margin = np.radians(3.0)
     lo = np.concatenate([hand.lower[4 * fi : 4 * fi + 4], hand.lower[4 * ti : 4 * ti + 4]]) + margin

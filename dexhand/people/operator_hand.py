@@ -15,7 +15,12 @@ at a webcam who watches the robot and corrects their hand until the robot does w
    has it, ``frames`` solves per keyframe as the live loop makes them), the robot vectors of the
    result are compared with those of ``q*`` and the human targets moved by the difference
    (over ``alpha``); a few steps, the best kept. This also undoes what the pinch terms add when
-   the thumb comes near a fingertip.
+   the thumb comes near a fingertip, and the fit takes off what the retargeter's pinch anchors
+   add to a pinching digit's target (:func:`~dexhand.teleop.retarget.terms.anchor_moves`);
+3. **the held pinch adjusted**: a plan that ends in a pinch has its last pose's finger and
+   thumb moved (within a person's range of motion) until the retargeted robot's distal links
+   lie on the plan's, through the retargeter itself (:meth:`OperatorHand.refine_pinch`); the
+   person pinches ``SQUEEZE_MM`` closer than the plan, as one squeezes a held object.
 
 Angles are radians for the human hand (``HandAngles``) and degrees for the robot (as the plan).
 """
@@ -42,7 +47,7 @@ from dexhand.teleop.palm_frame import _axes
 from dexhand.teleop.pinch import hand_size
 from dexhand.teleop.retarget.config import RetargetConfig
 from dexhand.teleop.retarget.retargeter import Retargeter
-from dexhand.teleop.retarget.terms import MM
+from dexhand.teleop.retarget.terms import MM, anchor_moves
 
 
 def deadline_free(retarget: RetargetConfig, **changes: object) -> RetargetConfig:
@@ -63,6 +68,11 @@ THUMB_RELAXED = np.radians([0.0, 0.0, 5.0, 5.0])
 PINKY_FOLLOWS = 0.5  # the pinky curls this much of the ring finger (away from a ring pinch)
 PINCH_GAP_MM = 45.0  # a robot fingertip this near the thumb tip: the operator pinches
 PINCH_BISECTIONS = 12  # the robot gap moves about 7 mm per mm of human gap near the release
+ANCHOR_ROUNDS = 2  # fits of a pinching hand: the anchor's move follows the pinch it makes
+SQUEEZE_MM = 3.0  # how much closer than the plan a person pinches (robot mm)
+REFINE_FRAMES = 6  # solves per look at the robot while a pinch is adjusted
+REFINE_MM = 2.0  # residual unit of the adjustment: a 2 mm miss weighs as one
+REFINE_EVALS = 30  # looks (iterations of the adjustment)
 REG = 0.02  # pull toward the relaxed pose (residual per radian, vs. mm / hand size)
 
 
@@ -122,17 +132,48 @@ class OperatorHand:
     def _rest(digit: str) -> np.ndarray:
         return THUMB_RELAXED if digit == "thumb" else FINGER_RELAXED
 
-    def fit(self, targets: dict[str, np.ndarray], start: HandAngles) -> HandAngles:
-        """Human angles reaching per-digit target vectors (mm); the pinky follows the ring."""
+    def fit(
+        self, targets: dict[str, np.ndarray], start: HandAngles, moves: dict | None = None
+    ) -> HandAngles:
+        """Human angles reaching per-digit target vectors (mm); the pinky follows the ring.
+        ``moves``: per digit, what the retargeter's pinch anchors add to its palm target
+        (terms.anchor_moves), taken off before the fit."""
         fingers = dict(start.fingers)
         thumb = start.thumb
         for d in ROBOT_DIGITS:
+            t = targets[d]
+            if moves and d in moves:
+                t = np.array([t[0] - np.asarray(moves[d]), t[1]])
             if d == "thumb":
-                thumb = self._fit_digit(d, targets[d], start.thumb)
+                thumb = self._fit_digit(d, t, start.thumb)
             else:
-                fingers[d] = self._fit_digit(d, targets[d], start.fingers[d])
+                fingers[d] = self._fit_digit(d, t, start.fingers[d])
         fingers["pinky"] = PINKY_FOLLOWS * fingers["ring"] * np.array([1.0, 0.0, 1.0, 1.0])
         return HandAngles(fingers, thumb)
+
+    def fit_pinch(
+        self, targets: dict[str, np.ndarray], start: HandAngles, q_goal_deg: np.ndarray
+    ) -> HandAngles:
+        """:meth:`fit`, then :meth:`pinch` where the goal pinches. With pinch anchors the fit
+        first assumes a full pinch of the goal's finger, then the pinch the hand makes."""
+        r = self.retargeter
+        pinch = self.pinch_of(q_goal_deg) if r.anchors else None
+        if pinch is None:
+            return self.pinch(self.fit(targets, start), q_goal_deg)
+        gain, floor = self._settings.pinch_anchor_gain, self._settings.pinch_min
+        act = {pinch[0]: 1.0}
+        angles, moves = start, {}
+        for _ in range(ANCHOR_ROUNDS):
+            # the move depends on where the hand pinches: fitted again after each move
+            for _ in range(ANCHOR_ROUNDS):
+                fitted = self.fit(targets, start, moves)
+                kp_mm = (self.keypoints(fitted) @ self.axes * self.alpha * MM).tolist()
+                moves = anchor_moves(kp_mm, act, r.anchors, gain, floor)
+            angles = self.pinch(fitted, q_goal_deg)
+            act = r.activations(self.keypoints(angles) @ self.axes)
+            kp_mm = (self.keypoints(angles) @ self.axes * self.alpha * MM).tolist()
+            moves = anchor_moves(kp_mm, act, r.anchors, gain, floor)
+        return angles
 
     # -- pinches ----------------------------------------------------------------------------
     def pinch_of(self, q_deg: np.ndarray) -> tuple[str, float] | None:
@@ -166,6 +207,7 @@ class OperatorHand:
         if pinch is None:
             return angles
         finger, want = pinch
+        want = max(0.0, want - SQUEEZE_MM)  # a person squeezes a held object a little more
         # human metres: out to where the pinch gates let go (a person opens until it does)
         release = 1.2 * self._settings.pinch_thresholds.open * self.size
         lo, hi = 0.0, max(PINCH_GAP_MM / (self.alpha * MM) * 1.5, release)
@@ -233,18 +275,24 @@ class OperatorHand:
         poses: list[HandAngles] = []
         start = self.relaxed()
         for t, k in zip(targets, keys, strict=True):
-            start = self.pinch(self.fit(t, start), plan_deg[k])
+            start = self.fit_pinch(t, start, plan_deg[k])
             poses.append(start)
         judge = [*keys[:-1], min(n - 1, keys[-1] + settle)]
         best: PlanHand | None = None
-        for step in range(self.steps + 1):
+        best_poses = poses
+
+        def judged(poses: list[HandAngles]) -> PlanHand:
             frames = _interpolate(poses, keys, n)
             robot = simulate(frames)
             pairs = zip(judge, keys, strict=True)
             errors = [self.points_error(robot[j], plan_deg[k]) for j, k in pairs]
-            score = errors[-1] + float(np.mean(errors))
-            if best is None or score < best.score:
-                best = PlanHand(frames, robot, errors, score)
+            return PlanHand(frames, robot, errors, errors[-1] + float(np.mean(errors)))
+
+        for step in range(self.steps + 1):
+            got_hand = judged(poses)
+            robot = got_hand.robot_deg
+            if best is None or got_hand.score < best.score:
+                best, best_poses = got_hand, list(poses)
             if step == self.steps:
                 break
             for i, (j, goal) in enumerate(zip(judge, goals, strict=True)):
@@ -252,9 +300,42 @@ class OperatorHand:
                 for d in ROBOT_DIGITS:
                     shift = targets[i][d] + (goal[d] - got[d]) - goal[d]
                     targets[i][d] = goal[d] + np.clip(shift, -MAX_SHIFT_MM, MAX_SHIFT_MM)
-                poses[i] = self.pinch(self.fit(targets[i], poses[i]), plan_deg[keys[i]])
+                poses[i] = self.fit_pinch(targets[i], poses[i], plan_deg[keys[i]])
         assert best is not None
+        pinch = self.pinch_of(plan_deg[keys[-1]])
+        if pinch is not None:  # the held pinch, adjusted last while watching the robot
+            last = self.refine_pinch(best_poses[-1], plan_deg[keys[-1]], pinch[0])
+            trial = judged([*best_poses[:-1], last])
+            if trial.score < best.score:
+                best = trial
         return best
+
+    def refine_pinch(self, angles: HandAngles, q_goal_deg: np.ndarray, finger: str) -> HandAngles:
+        """The held pinch adjusted by watching the robot: the finger's and the thumb's angles
+        (within a person's range) moved until the retargeted robot's two distal links (DIP and
+        tip points) lie where the goal has them, as a person nudges their pinch onto the
+        object. A bounded least squares through the retargeter itself (settled from the goal,
+        a fresh solver state per look, so that the answer does not depend on earlier looks)."""
+        r = self.retargeter
+        want = r.robot_points(np.radians(q_goal_deg))
+        x0 = np.r_[angles.fingers[finger], angles.thumb]
+        lo, hi = np.r_[FINGER_LO, THUMB_LO], np.r_[FINGER_HI, THUMB_HI]
+
+        def pose(x: np.ndarray) -> HandAngles:
+            return HandAngles({**angles.fingers, finger: x[:4]}, x[4:])
+
+        def residual(x: np.ndarray) -> np.ndarray:
+            r.reset(np.radians(q_goal_deg))
+            kp = self.keypoints(pose(x))
+            for _ in range(REFINE_FRAMES):
+                q = r.retarget(kp, "right")
+            pts = r.robot_points(q)
+            err = [pts[d][3:5] - want[d][3:5] for d in (finger, "thumb")]
+            return np.r_[np.ravel(err) / REFINE_MM, REG * (x - x0)]
+
+        sol = least_squares(residual, np.clip(x0, lo, hi), bounds=(lo, hi), diff_step=0.02,
+                            max_nfev=REFINE_EVALS)  # fmt: skip
+        return pose(sol.x)
 
 
 MAX_SHIFT_MM = 40.0  # the correction of a target vector stays within this (robot mm)

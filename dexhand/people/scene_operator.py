@@ -20,7 +20,9 @@ drew a new object) it
    settings), and rehearses exactly what the teleoperator will send for them (its filter and
    retargeter on this episode's tracker noise) in a private copy of the scene; when the object
    would not hold, it tries the expert's other plans (and each aimed a little short), as a
-   person who watches the robot tries again. Once per episode (cached).
+   person who watches the robot tries again; for a pinch, first the expert's pinches of the
+   cube near the robot pose its own first try ended in (a person keeps their way of pinching
+   and moves it onto the cube). Once per episode (cached).
 
 Planning runs in ``bind_robot``, which lerobot-record calls after the new object is drawn and
 before the episode's clock starts, so a recorded episode loses no frame to it (when nothing
@@ -210,7 +212,10 @@ class SceneOperator:
             pinch = {obj.finger, THUMB}
         best, best_drift, tries = None, np.inf, 0
         ep.drifts = []
+        first: list[np.ndarray] = []  # what the first plan's hand made of the robot
         others = (p for p in self._candidates(q0, obj) if not np.array_equal(p, ep.plan_deg))
+        if pinch is not None:  # pinches near where this person's pinch put the robot, first
+            others = itertools.chain(self._near_own(q0, obj, first), others)
         plans = itertools.chain([ep.plan_deg], others)
         aimed = (q0 + aim * (p - q0) for p in plans for aim in AIMS)
         for candidate in itertools.islice(aimed, self.tries):
@@ -219,6 +224,7 @@ class SceneOperator:
             hand = solver.follow(candidate, keys, SETTLE_TICKS, lambda f: self.live_actions(ep, f))
             ep.hand = hand
             live = hand.robot_deg  # the live replica's answer to the kept hand
+            first.append(live[-1])
             drift = self._rehearsal.drift(q0, obj, live, pinch)
             ep.drifts.append(drift)
             if best is None or drift < best_drift:
@@ -227,6 +233,16 @@ class SceneOperator:
                 break
         assert best is not None
         return best[0], best[1], tries
+
+    def _near_own(self, q0: np.ndarray, obj: Any, first: list[np.ndarray]) -> Any:
+        """Pinches of the cube near the robot pose the person's first try ended in: a person
+        who sees the robot's fingers miss keeps their own way of pinching and moves it onto
+        the object (the expert's inverse kinematics, started there)."""
+        from dexhand.envs import object_experts as oe
+
+        finger = oe.nearest_pinch_finger(np.asarray(obj.pos))
+        for goal in oe.pinch_object_poses(self._expert.hand, obj, finger, near_deg=first[0]):
+            yield oe.pinch_trajectory(q0, goal, EPISODE_STEPS)
 
     # -- HandPoseSource ---------------------------------------------------------------------
     def connect(self) -> None:
