@@ -160,20 +160,24 @@ class OperatorHand:
         pinch = self.pinch_of(q_goal_deg) if r.anchors else None
         if pinch is None:
             return self.pinch(self.fit(targets, start), q_goal_deg)
-        gain, floor = self._settings.pinch_anchor_gain, self._settings.pinch_min
-        act = {pinch[0]: 1.0}
-        angles, moves = start, {}
-        for _ in range(ANCHOR_ROUNDS):
-            # the move depends on where the hand pinches: fitted again after each move
-            for _ in range(ANCHOR_ROUNDS):
+        act: dict[str, float] = {pinch[0]: 1.0}
+        moves: dict = {}
+        angles = start
+        for round_ in range(ANCHOR_ROUNDS):
+            if round_:  # the pinch the last round's hand makes
+                act = r.activations(self.keypoints(angles) @ self.axes)
+                moves = self._anchor_moves(angles, act)
+            for _ in range(ANCHOR_ROUNDS):  # the move depends on where the fitted hand pinches
                 fitted = self.fit(targets, start, moves)
-                kp_mm = (self.keypoints(fitted) @ self.axes * self.alpha * MM).tolist()
-                moves = anchor_moves(kp_mm, act, r.anchors, gain, floor)
+                moves = self._anchor_moves(fitted, act)
             angles = self.pinch(fitted, q_goal_deg)
-            act = r.activations(self.keypoints(angles) @ self.axes)
-            kp_mm = (self.keypoints(angles) @ self.axes * self.alpha * MM).tolist()
-            moves = anchor_moves(kp_mm, act, r.anchors, gain, floor)
         return angles
+
+    def _anchor_moves(self, angles: HandAngles, act: dict[str, float]) -> dict:
+        """What the retargeter's pinch anchors add to each digit's target for this pose."""
+        s = self._settings
+        kp_mm = (self.keypoints(angles) @ self.axes * self.alpha * MM).tolist()
+        return anchor_moves(kp_mm, act, self.retargeter.anchors, s.pinch_anchor_gain, s.pinch_min)
 
     # -- pinches ----------------------------------------------------------------------------
     def pinch_of(self, q_deg: np.ndarray) -> tuple[str, float] | None:
