@@ -181,10 +181,11 @@ def real_benchmark(kp: np.ndarray, cfg) -> dict:
         zip(run["rt"].names, np.round(err.mean(0), 2).tolist(), strict=True)
     )
     out["fingertip_error_mm_outside_pinches"] = round(float(err[mask].mean()), 3)
-    # the pinch anchors move pinching tips to the robot's pinch places on purpose: the error
-    # to the human's own vectors without them, for comparison with other retargeters
-    plain = run_sequence(kp, dataclasses.replace(cfg, pinch_anchors=None))
-    out["fingertip_error_mm_without_anchors"] = round(float(tip_error(kp, plain).mean()), 3)
+    # the pinch anchors move pinching tips to the robot's pinch places and the grasp-depth map
+    # moves deeply curled fingers to the robot's curl, both on purpose: the error to the
+    # human's own vectors without them, for comparison with other retargeters
+    plain = run_sequence(kp, dataclasses.replace(cfg, pinch_anchors=None, curl_follow_deg=None))
+    out["fingertip_error_mm_without_maps"] = round(float(tip_error(kp, plain).mean()), 3)
     out["jitter"] = jitter(run["q"])
     filters = (("one_euro", OneEuroFilter(**ONE_EURO)), ("lowpass", LowPassFilter(alpha=0.5)))
     for name, filt in filters:

@@ -113,13 +113,20 @@ class OperatorHand:
             return thumb_points(self.shape, a)
         return finger_points(self.shape, digit, a)
 
-    def _fit_digit(self, digit: str, target: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        """Human angles of one digit whose scaled palm-frame vectors reach ``target`` (mm)."""
+    def _fit_digit(
+        self, digit: str, target: np.ndarray, x0: np.ndarray, pinch: float = 0.0
+    ) -> np.ndarray:
+        """Human angles of one digit whose scaled palm-frame vectors reach ``target`` (mm),
+        through the retargeter's grasp-depth mapping (``pinch``: the digit's activation)."""
         scale = self.alpha * MM
         norm = 1.0 / (scale * self.size)  # residuals in hand sizes
+        curl = self.retargeter.curl
 
         def residual(a: np.ndarray) -> np.ndarray:
             pts = self._digit_points(digit, a) @ self.axes * scale
+            if curl is not None and digit != "thumb":  # the retargeter's grasp-depth mapping
+                moved = curl.finger(digit, pts.tolist(), pinch)
+                pts = pts if moved is None else np.asarray(moved)
             tip, dip = pts[3], pts[3] - pts[2]
             return np.r_[(tip - target[0]) * norm, self.w_dip * (dip - target[1]) * norm,
                          REG * (a - self._rest(digit))]  # fmt: skip
@@ -133,11 +140,15 @@ class OperatorHand:
         return THUMB_RELAXED if digit == "thumb" else FINGER_RELAXED
 
     def fit(
-        self, targets: dict[str, np.ndarray], start: HandAngles, moves: dict | None = None
+        self,
+        targets: dict[str, np.ndarray],
+        start: HandAngles,
+        moves: dict | None = None,
+        act: dict[str, float] | None = None,
     ) -> HandAngles:
         """Human angles reaching per-digit target vectors (mm); the pinky follows the ring.
         ``moves``: per digit, what the retargeter's pinch anchors add to its palm target
-        (terms.anchor_moves), taken off before the fit."""
+        (terms.anchor_moves), taken off before the fit; ``act``: the pinch activations."""
         fingers = dict(start.fingers)
         thumb = start.thumb
         for d in ROBOT_DIGITS:
@@ -147,7 +158,8 @@ class OperatorHand:
             if d == "thumb":
                 thumb = self._fit_digit(d, t, start.thumb)
             else:
-                fingers[d] = self._fit_digit(d, t, start.fingers[d])
+                pinch = (act or {}).get(d, 0.0)
+                fingers[d] = self._fit_digit(d, t, start.fingers[d], pinch)
         fingers["pinky"] = PINKY_FOLLOWS * fingers["ring"] * np.array([1.0, 0.0, 1.0, 1.0])
         return HandAngles(fingers, thumb)
 
@@ -168,7 +180,7 @@ class OperatorHand:
                 act = r.activations(self.keypoints(angles) @ self.axes)
                 moves = self._anchor_moves(angles, act)
             for _ in range(ANCHOR_ROUNDS):  # the move depends on where the fitted hand pinches
-                fitted = self.fit(targets, start, moves)
+                fitted = self.fit(targets, start, moves, act)
                 moves = self._anchor_moves(fitted, act)
             angles = self.pinch(fitted, q_goal_deg)
         return angles

@@ -148,7 +148,10 @@ def test_offline_retargeting_of_the_keypoints_closes_the_fingers_the_actions_clo
     closed_any = False
     for ep in (0, 1):
         offline, recorded = _offline_actions(kp[episode == ep]), action[episode == ep]
-        np.testing.assert_allclose(offline, recorded, rtol=0, atol=0.05)  # the same pipeline
+        # the same pipeline; the keypoints are stored as float32, and the solver's stopping
+        # tests turn that into up to 0.22 degrees on a deep curl, where the grasp-depth map's
+        # targets leave a flat valley (0.05 before the map)
+        np.testing.assert_allclose(offline, recorded, rtol=0, atol=0.3)
         for i in range(len(FINGERS)):
             flexion = [4 * i, 4 * i + 2, 4 * i + 3]  # mcp_flex, pip, dip
             if _curl(recorded, flexion) > 30.0:  # a finger the demonstration closes ...

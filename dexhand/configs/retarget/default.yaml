@@ -29,6 +29,11 @@ retargeter:
     index: {robot_mm: [88.0, 44.0, 124.0], human: [0.318, 0.101, 0.588]}
     middle: {robot_mm: [118.0, 66.0, 30.0], human: [0.298, -0.027, 0.574]}
     ring: {robot_mm: [86.0, 70.0, 140.0], human: [0.292, -0.071, 0.517]}
+  # A finger curled past the first angle (MCP + PIP + DIP, degrees) blends its targets toward
+  # the robot's points at the person's joint angles, wholly from the second (retarget/curl.py:
+  # this robot's fingers curl deeper over its palm than a scaled human finger can)
+  curl_follow_deg: [165.0, 215.0]
+  curl_abd_gain: 1.5
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this
   seed_every: 5          # after a seed that did not help, solves to wait before another

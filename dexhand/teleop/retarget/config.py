@@ -68,6 +68,11 @@ class RetargetConfig:
     # (terms.anchor_pinches). None: the targets stay where the person's keypoints put them.
     pinch_anchors: dict[str, PinchAnchor] | None = None
     pinch_anchor_gain: float = 0.5  # robot mm per (scaled) mm a person moves a held pinch
+    # Human finger curl (MCP + PIP + DIP, degrees) from which a finger's targets blend toward
+    # the robot's points at the person's joint angles, and from which they follow them wholly
+    # (retarget.curl). None: the targets stay where the person's keypoints put them.
+    curl_follow_deg: tuple[float, float] | None = None
+    curl_abd_gain: float = 1.5  # robot abduction per unit of a person's finger splay
     size_frames: int = 30  # valid frames averaged (median) for the hand-size estimate
     human_size: float | None = None  # m; fixes the estimate (e.g. from ``calibrate``)
 
@@ -93,6 +98,8 @@ class RetargetConfig:
             )
         if data.get("pinch_anchors") is not None:
             data["pinch_anchors"] = _anchors(data["pinch_anchors"], source)
+        if data.get("curl_follow_deg") is not None:
+            data["curl_follow_deg"] = tuple(data["curl_follow_deg"])
         try:
             cfg = cls(**data)
         except TypeError as err:
@@ -117,6 +124,8 @@ class RetargetConfig:
         out = asdict(self)
         out["phalanx"] = list(self.phalanx)
         out["seed_chains"] = list(self.seed_chains)
+        if self.curl_follow_deg is not None:
+            out["curl_follow_deg"] = list(self.curl_follow_deg)
         return out
 
     def validate(self, source: str = "retarget config") -> None:
@@ -142,6 +151,13 @@ class RetargetConfig:
             need(_finite(v) and v >= 0, f"{name} must be a number >= 0, got {v!r}")
         g = self.pinch_anchor_gain
         need(_finite(g) and 0 <= g <= 1, f"pinch_anchor_gain must be in [0, 1], got {g!r}")
+        c = self.curl_follow_deg
+        need(
+            c is None or (len(c) == 2 and all(map(_finite, c)) and 0 <= c[0] < c[1] <= 360),
+            f"curl_follow_deg must be null or [start, full] degrees, 0 <= start < full <= 360, "
+            f"got {c!r}",
+        )
+        need(_finite(self.curl_abd_gain) and self.curl_abd_gain >= 0, "curl_abd_gain must be >= 0")
         need(self.size_frames >= 1, "size_frames must be >= 1")
         need(self.seed_every >= 0 and self.seed_steps >= 2, "need seed_every >= 0, seed_steps >= 2")
         bad = [c for c in self.seed_chains if c not in CHAINS]

@@ -56,6 +56,7 @@ from dexhand.teleop.hand_pose import check_hand
 from dexhand.teleop.palm_frame import CURL_POINTS, palm_side, to_palm
 from dexhand.teleop.pinch import PINCH_FINGERS, hand_size, pinch_activations
 from dexhand.teleop.retarget.config import CHAINS, RetargetConfig, load_retarget_config
+from dexhand.teleop.retarget.curl import CURL_FINGERS, CurlMap
 from dexhand.teleop.retarget.finger import FingerProblem
 from dexhand.teleop.retarget.seeds import Seeder
 from dexhand.teleop.retarget.solver import GroupProblem
@@ -159,10 +160,20 @@ class Retargeter:
         self.robot_size_mm = robot_hand_size_mm(self.kin["middle"])
         self.builder = TermBuilder(self.cfg, self.names)  # the frame's TSV terms
         self.anchors = anchor_places(self.cfg, self.robot_size_mm)  # pinch anchors, mm
+        self.curl = self._curl_map()  # the grasp-depth mapping, or None
         self.seeds = Seeder(self.cfg, self.kin)
         self._problems: dict[tuple[str, ...], GroupProblem] = {}
         self._group_data: dict[tuple[str, ...], tuple[GroupProblem, list[int], Any]] = {}
         self.reset()
+
+    def _curl_map(self) -> CurlMap | None:
+        follow = self.cfg.curl_follow_deg
+        if follow is None:
+            return None
+        lo = {f: self.lower[self.slices[f]] for f in CURL_FINGERS}
+        hi = {f: self.upper[self.slices[f]] for f in CURL_FINGERS}
+        chains = {f: self.lean[f] for f in CURL_FINGERS}
+        return CurlMap(follow, self.cfg.curl_abd_gain, chains, lo, hi)
 
     # -- state --------------------------------------------------------------------------------
     def reset(self, q0: np.ndarray | None = None) -> None:
@@ -283,6 +294,8 @@ class Retargeter:
             act = pinch_activations(kp_mm, self.cfg.pinch_thresholds, scale * self.human_size())
         else:
             act = dict.fromkeys(PINCH_FINGERS, 0.0)
+        if self.curl is not None:
+            kp_mm = self.curl.apply(kp_mm, act)
         if self.anchors:
             gain, floor = self.cfg.pinch_anchor_gain, self.cfg.pinch_min
             kp_mm = anchor_pinches(kp_mm, act, self.anchors, gain, floor)
