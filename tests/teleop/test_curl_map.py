@@ -92,10 +92,14 @@ def test_below_the_ramp_and_in_a_pinch_the_targets_are_the_persons():
     start, full = cfg.curl_follow_deg
     assert curl.weight(np.radians(start)) == 0.0 and curl.weight(np.radians(full)) == 1.0
     assert 0.0 < curl.weight(np.radians(0.5 * (start + full))) < 1.0
-    # an open hand and a pinch-like curl (index 40/40/25: 105 degrees) move no keypoint
-    for pose in ((5.0, 0.0, 5.0, 3.0), (40.0, 3.0, 40.0, 25.0)):
-        kp = (_hand(pose) * 1000).tolist()
-        assert curl.apply(kp, {}) is kp
+    # an open hand (13 degrees of curl) moves no keypoint, and a curl in the ramp moves none
+    # once the fingers pinch
+    kp = (_hand((5.0, 0.0, 5.0, 3.0)) * 1000).tolist()
+    assert curl.apply(kp, {}) is kp
+    third = (start + full) / 6
+    kp = (_hand((third, 3.0, third, third)) * 1000).tolist()
+    assert curl.apply(kp, {}) is not kp
+    assert curl.apply(kp, dict.fromkeys(("index", "middle", "ring"), ANCHOR_FULL)) is kp
     # a deeply curled finger that pinches keeps its own targets (the anchors' job)
     kp = (_hand((75.0, 0.0, 90.0, 70.0)) * 1000).tolist()
     moved = curl.apply(kp, {"ring": ANCHOR_FULL})
