@@ -12,15 +12,15 @@ read from the keypoints) above ``curl_follow_deg[0]`` blends the finger's keypoi
 toward the robot's own points at the person's joint angles (:func:`CurlMap.robot_angles`),
 wholly from ``curl_follow_deg[1]`` on; a pinching finger takes its activation's share off the
 blend (none is left from ``ANCHOR_FULL``: a pinch's targets are the pinch anchors'). Below the
-ramp nothing changes. On the real ASL development photos the straight fingers curl 53-78
-degrees at their 95th percentiles (per handshape and finger), the pinching fingers 92-164
-(5-95 %) and the fingers curled under a resting thumb 125-228. The default ramp, 120-170
-degrees, starts above the straight fingers and above a loose "O" (fingers curved as around a
-ball, 125-135 degrees, the thumb 20-35 mm apart: no pinch, which an earlier ramp turned into
-robot pinches in 15-25 % of the synthetic hands' frames), and follows the person before a grasp closes (a grasp_hold plan's
-pre-shape is 140-200 degrees of a person's curl). The scene operator's grasp_hold held 41 / 42
-/ 43 of 50 episodes with ramps from 165 / 130 / 120 degrees, 45-46 from 90 (its failures
-mostly balls, pushed away on the approach).
+ramp nothing changes. On the real ASL development photos the straight fingers curl 53-78 degrees
+at their 95th percentiles (per handshape and finger), the pinching fingers 92-164 (5-95 %) and
+the fingers curled under a resting thumb 125-228. The default ramp, 120-170 degrees, starts
+above the straight fingers and above a loose "O" (fingers curved as around a ball, 125-135
+degrees, the thumb 20-35 mm apart: no pinch, which an earlier ramp turned into robot pinches in
+15-25 % of the synthetic hands' frames), and follows the person before a grasp closes (a
+grasp_hold plan's pre-shape is 140-200 degrees of a person's curl). The scene operator's
+grasp_hold held 41 / 42 / 43 of 50 episodes with ramps from 165 / 130 / 120 degrees, 45-46 from
+90 (its failures mostly balls, pushed away on the approach).
 
 The map of angles, person -> robot: each flexion joint scaled by the ratio of the robot's
 range to a person's (:data:`~dexhand.people.hand_model.FINGER_ROM_DEG`: a fist is a fist);
