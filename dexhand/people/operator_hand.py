@@ -114,10 +114,10 @@ class OperatorHand:
         return finger_points(self.shape, digit, a)
 
     def _fit_digit(
-        self, digit: str, target: np.ndarray, x0: np.ndarray, pinch: float = 0.0
+        self, digit: str, target: np.ndarray, x0: np.ndarray, spare: float = 0.0
     ) -> np.ndarray:
         """Human angles of one digit whose scaled palm-frame vectors reach ``target`` (mm),
-        through the retargeter's grasp-depth mapping (``pinch``: the digit's activation)."""
+        through the retargeter's grasp-depth mapping (``spare``: its share taken off)."""
         scale = self.alpha * MM
         norm = 1.0 / (scale * self.size)  # residuals in hand sizes
         curl = self.retargeter.curl
@@ -125,7 +125,7 @@ class OperatorHand:
         def residual(a: np.ndarray) -> np.ndarray:
             pts = self._digit_points(digit, a) @ self.axes * scale
             if curl is not None and digit != "thumb":  # the retargeter's grasp-depth mapping
-                moved = curl.finger(digit, pts.tolist(), pinch)
+                moved = curl.finger(digit, pts.tolist(), spare)
                 pts = pts if moved is None else np.asarray(moved)
             tip, dip = pts[3], pts[3] - pts[2]
             return np.r_[(tip - target[0]) * norm, self.w_dip * (dip - target[1]) * norm,
@@ -151,6 +151,12 @@ class OperatorHand:
         (terms.anchor_moves), taken off before the fit; ``act``: the pinch activations."""
         fingers = dict(start.fingers)
         thumb = start.thumb
+        spare: dict[str, float] = {}
+        curl = self.retargeter.curl
+        if curl is not None:  # as the start pose has it (the fit's rounds follow the change)
+            scale = self.alpha * MM
+            kp_mm = (self.keypoints(start) @ self.axes * scale).tolist()
+            spare = curl.spared(kp_mm, act or {}, scale * self.size)
         for d in ROBOT_DIGITS:
             t = targets[d]
             if moves and d in moves:
@@ -158,8 +164,7 @@ class OperatorHand:
             if d == "thumb":
                 thumb = self._fit_digit(d, t, start.thumb)
             else:
-                pinch = (act or {}).get(d, 0.0)
-                fingers[d] = self._fit_digit(d, t, start.fingers[d], pinch)
+                fingers[d] = self._fit_digit(d, t, start.fingers[d], spare.get(d, 0.0))
         fingers["pinky"] = PINKY_FOLLOWS * fingers["ring"] * np.array([1.0, 0.0, 1.0, 1.0])
         return HandAngles(fingers, thumb)
 

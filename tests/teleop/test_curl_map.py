@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from dexhand.people.hand_model import FINGER_ROM, HandAngles, HandShape, finger_points, hand_points
-from dexhand.teleop.keypoints import DIGIT_KEYPOINTS
+from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, TIPS
 from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
 from dexhand.teleop.retarget.curl import finger_angles
@@ -21,6 +21,7 @@ from dexhand.teleop.retarget.retargeter import Retargeter
 from dexhand.teleop.retarget.terms import ANCHOR_FULL
 
 SHAPE = HandShape.sample(np.random.default_rng(3))
+SIZE = 1000 * SHAPE.length  # the hand size in the keypoints' mm (wrist to middle tip, flat)
 
 
 def _hand(curl_deg: tuple[float, float, float, float]) -> np.ndarray:
@@ -95,23 +96,39 @@ def test_below_the_ramp_and_in_a_pinch_the_targets_are_the_persons():
     # an open hand (13 degrees of curl) moves no keypoint, and a curl in the ramp moves none
     # once the fingers pinch
     kp = (_hand((5.0, 0.0, 5.0, 3.0)) * 1000).tolist()
-    assert curl.apply(kp, {}) is kp
+    assert curl.apply(kp, {}, SIZE) is kp
     third = (start + full) / 6
     kp = (_hand((third, 3.0, third, third)) * 1000).tolist()
-    assert curl.apply(kp, {}) is not kp
-    assert curl.apply(kp, dict.fromkeys(("index", "middle", "ring"), ANCHOR_FULL)) is kp
+    assert curl.apply(kp, {}, SIZE) is not kp
+    assert curl.apply(kp, dict.fromkeys(("index", "middle", "ring"), ANCHOR_FULL), SIZE) is kp
     # a deeply curled finger that pinches keeps its own targets (the anchors' job)
     kp = (_hand((75.0, 0.0, 90.0, 70.0)) * 1000).tolist()
-    moved = curl.apply(kp, {"ring": ANCHOR_FULL})
+    moved = curl.apply(kp, {"ring": ANCHOR_FULL}, SIZE)
     ring = DIGIT_KEYPOINTS["ring"]
     assert all(moved[k] == kp[k] for k in ring)
     assert all(moved[k] != kp[k] for k in DIGIT_KEYPOINTS["middle"][1:])
-    half = curl.apply(kp, {"ring": ANCHOR_FULL / 2})
+    half = curl.apply(kp, {"ring": ANCHOR_FULL / 2}, SIZE)
     np.testing.assert_allclose(
         np.subtract([half[k] for k in ring], [kp[k] for k in ring]),
-        0.5 * np.subtract([curl.apply(kp, {})[k] for k in ring], [kp[k] for k in ring]),
+        0.5 * np.subtract([curl.apply(kp, {}, SIZE)[k] for k in ring], [kp[k] for k in ring]),
         atol=1e-9,
     )
+
+
+def test_a_curled_finger_near_the_thumb_tip_is_spared():
+    """A loose "O" or a pinch in the making: the blend would bring the robot's fingertip onto
+    the robot's thumb (a robot pinch the person does not make)."""
+    curl = Retargeter(load_retarget_config()).curl
+    kp = (_hand((75.0, 0.0, 90.0, 70.0)) * 1000).tolist()
+    thumb, index = TIPS["thumb"], TIPS["index"]
+    assert curl.spared(kp, {}, SIZE)["index"] == 0.0  # the thumb is away
+    near = [list(p) for p in kp]
+    near[thumb] = list(np.add(kp[index], [0.0, 0.0, 0.15 * SIZE]))  # 0.15 hand sizes apart
+    spare = curl.spared(near, {}, SIZE)
+    assert spare["index"] == 1.0 and spare["ring"] == 0.0
+    moved = curl.apply(near, {}, SIZE)
+    assert all(moved[k] == near[k] for k in DIGIT_KEYPOINTS["index"])
+    assert all(moved[k] != near[k] for k in DIGIT_KEYPOINTS["ring"][1:])
 
 
 @pytest.mark.parametrize("bad", [[200.0, 150.0], [10.0], [-5.0, 100.0], [100.0, float("nan")]])

@@ -30,11 +30,11 @@ retargeter:
     middle: {robot_mm: [118.0, 66.0, 30.0], human: [0.298, -0.027, 0.574]}
     ring: {robot_mm: [86.0, 70.0, 140.0], human: [0.292, -0.071, 0.517]}
   # A finger curled past the first angle (MCP + PIP + DIP, degrees) blends its targets toward
-  # the robot's points at the person's joint angles, wholly from the second; a pinching finger
-  # is spared by its activation (retarget/curl.py: this robot's fingers curl deeper over its
-  # palm than a scaled human finger can; real people's straight fingers curl 53-78 degrees at
-  # their 95th percentiles)
-  curl_follow_deg: [120.0, 170.0]
+  # the robot's points at the person's joint angles, wholly from the second; a finger pinching
+  # or near the thumb tip is spared (retarget/curl.py: this robot's fingers curl deeper over
+  # its palm than a scaled human finger can; real people's straight fingers curl 53-78
+  # degrees at their 95th percentiles)
+  curl_follow_deg: [90.0, 140.0]
   curl_abd_gain: 2.0
   seed_chains: [index, middle, ring, thumb]   # may restart from a joint-grid seed table
   seed_above: 200.0      # mm^2: ... when the warm-start objective is above this

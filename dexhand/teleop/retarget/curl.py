@@ -10,17 +10,16 @@ who closes their hand around an object got a robot that stops short of it.
 What it does: per finger (index, middle, ring), the human curl ``c`` (MCP flexion + PIP + DIP,
 read from the keypoints) above ``curl_follow_deg[0]`` blends the finger's keypoint targets
 toward the robot's own points at the person's joint angles (:func:`CurlMap.robot_angles`),
-wholly from ``curl_follow_deg[1]`` on; a pinching finger takes its activation's share off the
-blend (none is left from ``ANCHOR_FULL``: a pinch's targets are the pinch anchors'). Below the
-ramp nothing changes. On the real ASL development photos the straight fingers curl 53-78 degrees
-at their 95th percentiles (per handshape and finger), the pinching fingers 92-164 (5-95 %) and
-the fingers curled under a resting thumb 125-228. The default ramp, 120-170 degrees, starts
-above the straight fingers and above a loose "O" (fingers curved as around a ball, 125-135
-degrees, the thumb 20-35 mm apart: no pinch, which an earlier ramp turned into robot pinches in
-15-25 % of the synthetic hands' frames), and follows the person before a grasp closes (a
-grasp_hold plan's pre-shape is 140-200 degrees of a person's curl). The scene operator's
-grasp_hold held 41 / 42 / 43 of 50 episodes with ramps from 165 / 130 / 120 degrees, 45-46 from
-90 (its failures mostly balls, pushed away on the approach).
+wholly from ``curl_follow_deg[1]`` on. A finger near the thumb is spared
+(:meth:`CurlMap.spared`): its pinch activation's share (all of it from ``ANCHOR_FULL``: a
+pinch's targets are the pinch anchors') or, if more, the pinch's distance gate on its tip and
+the thumb tip is taken off the blend, so a pinch in the making, a loose "O" and a thumb resting
+on curled fingers keep their fingertip targets (the blend would bring the robot's fingertip onto
+the robot's thumb). Below the ramp nothing changes. On the real ASL development photos the
+straight fingers curl 53-78 degrees at their 95th percentiles (per handshape and finger), the
+pinching fingers 92-164 (5-95 %) and the fingers curled under a resting thumb 125-228. The
+default ramp, 90-140 degrees, starts above the straight fingers and follows the person wholly
+before a grasp closes (a grasp_hold plan's pre-shape is 140-200 degrees of a person's curl).
 
 The map of angles, person -> robot: each flexion joint scaled by the ratio of the robot's
 range to a person's (:data:`~dexhand.people.hand_model.FINGER_ROM_DEG`: a fist is a fist);
@@ -36,7 +35,7 @@ import math
 import numpy as np
 
 from dexhand.robots.model.kinematics import LeanChain
-from dexhand.teleop.keypoints import DIGIT_KEYPOINTS
+from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, TIPS
 from dexhand.teleop.retarget.terms import ANCHOR_FULL
 
 CURL_FINGERS = ("index", "middle", "ring")
@@ -48,6 +47,11 @@ REST_SPLAY_DEG = {"index": 11.0, "middle": -6.0, "ring": -13.0}
 HUMAN_FLEX_DEG = (90.0, 100.0, 80.0)
 # Robot frames matching a finger's keypoints (mcp, pip, dip, tip): F0, F2, F3, F4.
 ROBOT_FRAMES = (0, 2, 3, 4)
+
+
+def _smoothstep(s: float) -> float:
+    s = min(1.0, max(0.0, s))
+    return s * s * (3.0 - 2.0 * s)
 
 
 def _unit(v: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -100,7 +104,9 @@ class CurlMap:
 
     ``follow_deg``: (start, full) of the blend in human curl degrees; ``abd_gain``: robot
     abduction per radian of human splay; ``chains``: the robot's ``LeanChain`` per finger in
-    mm; ``lower``, ``upper``: their joint limits per finger (rad).
+    mm; ``lower``, ``upper``: their joint limits per finger (rad); ``near``: the pinch's
+    distance gate (thumb tip to fingertip over the hand size: whole below the first, none
+    above the second), which spares a finger near the thumb.
     """
 
     def __init__(
@@ -110,8 +116,10 @@ class CurlMap:
         chains: dict[str, LeanChain],
         lower: dict[str, np.ndarray],
         upper: dict[str, np.ndarray],
+        near: tuple[float, float] = (0.20, 0.27),
     ):
         self.start, self.full = (math.radians(v) for v in follow_deg)
+        self.near_full, self.near_zero = near
         self.abd_gain = float(abd_gain)
         self.chains = chains
         self.lower = {f: [float(v) for v in lower[f]] for f in CURL_FINGERS}
@@ -126,12 +134,21 @@ class CurlMap:
 
     def weight(self, curl: float) -> float:
         """How much of a finger's targets follow the robot's points (0-1, smooth)."""
-        s = (curl - self.start) / (self.full - self.start)
-        if s <= 0.0:
-            return 0.0
-        if s >= 1.0:
-            return 1.0
-        return s * s * (3.0 - 2.0 * s)
+        return _smoothstep((curl - self.start) / (self.full - self.start))
+
+    def spared(self, kp_mm: list, act: dict[str, float], size_mm: float) -> dict[str, float]:
+        """Per finger, the share of the blend taken off (0-1): its pinch activation's (whole
+        from ``ANCHOR_FULL``) or, if more, the pinch's distance gate on its tip and the thumb
+        tip (a finger curled near the thumb is a pinch in the making or a loose "O", whose
+        robot fingertip the blend would bring onto the robot's thumb), ``size_mm`` the hand
+        size in the keypoints' units."""
+        return {f: self._spare(f, kp_mm, act, size_mm) for f in CURL_FINGERS}
+
+    def _spare(self, finger: str, kp_mm: list, act: dict[str, float], size_mm: float) -> float:
+        d = math.dist(kp_mm[TIPS[finger]], kp_mm[TIPS["thumb"]])
+        span = (self.near_zero - self.near_full) * size_mm
+        near = _smoothstep((self.near_zero * size_mm - d) / span)
+        return max(min(1.0, act.get(finger, 0.0) / ANCHOR_FULL), near)
 
     def robot_angles(self, finger: str, angles: tuple[float, float, float, float]) -> list[float]:
         """The robot's (mcp_flex, mcp_abd, pip, dip) for a person's finger angles, in limits."""
@@ -142,15 +159,17 @@ class CurlMap:
         lo, hi = self.lower[finger], self.upper[finger]
         return [min(max(v, a), b) for v, a, b in zip(q, lo, hi, strict=True)]
 
-    def finger(self, finger: str, pts, pinch: float = 0.0) -> list | None:
+    def finger(self, finger: str, pts, spare: float = 0.0) -> list | None:
         """The (mcp, pip, dip, tip) targets (mm) of one finger's scaled keypoints ``pts``, or
         None when the finger is not curled into the blend (its targets stay as they are).
-        ``pinch``: the finger's pinch activation, which takes its share off the blend (a pinch
-        is not a grasp: from ``ANCHOR_FULL`` on, its targets are the pinch anchors' alone)."""
-        u1, u2, u3, flex, pip, dip = _bends(pts)
-        w = self.weight(flex + pip + dip) * max(0.0, 1.0 - pinch / ANCHOR_FULL)
+        ``spare``: the share taken off the blend (:meth:`spared`: a pinch is not a grasp)."""
+        bends = _bends(pts)
+        return self._blend(finger, pts, bends, self.weight(sum(bends[3:])) * (1.0 - spare))
+
+    def _blend(self, finger: str, pts, bends: tuple, w: float) -> list | None:
         if w == 0.0:
             return None
+        u1, u2, u3, flex, pip, dip = bends
         angles = (flex, _splay(u1, u2, u3), pip, dip)
         origins = self.chains[finger].fk(self.robot_angles(finger, angles))[0]
         robot = [origins[k] for k in ROBOT_FRAMES]
@@ -158,14 +177,19 @@ class CurlMap:
             [(1.0 - w) * p[i] + w * r[i] for i in range(3)] for p, r in zip(pts, robot, strict=True)
         ]
 
-    def apply(self, kp_mm: list, act: dict[str, float]) -> list:
+    def apply(self, kp_mm: list, act: dict[str, float], size_mm: float) -> list:
         """The keypoints (mm, nested list, palm frame) with each deeply curled finger's
         targets moved (a new list when any is; ``kp_mm`` itself is left as it is); ``act``:
-        the frame's pinch activations."""
+        the frame's pinch activations, ``size_mm`` the hand size (scaled, mm)."""
         out = None
         for f in CURL_FINGERS:
             ids = DIGIT_KEYPOINTS[f]
-            moved = self.finger(f, [kp_mm[k] for k in ids], act.get(f, 0.0))
+            pts = [kp_mm[k] for k in ids]
+            bends = _bends(pts)
+            w = self.weight(bends[3] + bends[4] + bends[5])
+            if w == 0.0:  # the spare only for a finger in the ramp (most frames have none)
+                continue
+            moved = self._blend(f, pts, bends, w * (1.0 - self._spare(f, kp_mm, act, size_mm)))
             if moved is None:
                 continue
             if out is None:

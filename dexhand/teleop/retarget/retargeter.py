@@ -173,7 +173,8 @@ class Retargeter:
         lo = {f: self.lower[self.slices[f]] for f in CURL_FINGERS}
         hi = {f: self.upper[self.slices[f]] for f in CURL_FINGERS}
         chains = {f: self.lean[f] for f in CURL_FINGERS}
-        return CurlMap(follow, self.cfg.curl_abd_gain, chains, lo, hi)
+        th = self.cfg.pinch_thresholds
+        return CurlMap(follow, self.cfg.curl_abd_gain, chains, lo, hi, (th.close, th.open))
 
     # -- state --------------------------------------------------------------------------------
     def reset(self, q0: np.ndarray | None = None) -> None:
@@ -295,7 +296,7 @@ class Retargeter:
         else:
             act = dict.fromkeys(PINCH_FINGERS, 0.0)
         if self.curl is not None:
-            kp_mm = self.curl.apply(kp_mm, act)
+            kp_mm = self.curl.apply(kp_mm, act, scale * self.human_size())
         if self.anchors:
             gain, floor = self.cfg.pinch_anchor_gain, self.cfg.pinch_min
             kp_mm = anchor_pinches(kp_mm, act, self.anchors, gain, floor)
