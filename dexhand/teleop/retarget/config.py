@@ -72,7 +72,7 @@ class RetargetConfig:
     # the robot's points at the person's joint angles, and from which they follow them wholly
     # (retarget.curl). None: the targets stay where the person's keypoints put them.
     curl_follow_deg: tuple[float, float] | None = None
-    curl_abd_gain: float = 1.5  # robot abduction per unit of a person's finger splay
+    curl_abd_gain: float = 2.0  # robot abduction per unit of a person's finger splay
     size_frames: int = 30  # valid frames averaged (median) for the hand-size estimate
     human_size: float | None = None  # m; fixes the estimate (e.g. from ``calibrate``)
 

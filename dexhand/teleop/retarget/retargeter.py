@@ -22,6 +22,8 @@ DoF). The package's modules, one job each:
 - :mod:`.solver`: one group's NLopt ``LD_SLSQP`` solve (analytic gradient, warm start from the
   previous frame, variables preconditioned by the Gauss-Newton Hessian there);
 - :mod:`.finger`: the one-chain groups unrolled (the one fast path; why: its docstring);
+- :mod:`.curl`: the grasp-depth mapping (a deep curl's targets follow the person's joint
+  angles, where a scaled human finger cannot reach the robot's curl);
 - :mod:`.seeds`: coarse grids of each chain's joint space, a restart when the warm start is
   poor;
 - this module: the facade (hand size and alpha, pinch activations, the groups of a frame);
