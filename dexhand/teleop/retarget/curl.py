@@ -36,6 +36,7 @@ import numpy as np
 
 from dexhand.robots.model.kinematics import LeanChain
 from dexhand.teleop.keypoints import DIGIT_KEYPOINTS, TIPS
+from dexhand.teleop.pinch import _ramp_down
 from dexhand.teleop.retarget.terms import ANCHOR_FULL
 
 CURL_FINGERS = ("index", "middle", "ring")
@@ -145,9 +146,8 @@ class CurlMap:
         return {f: self._spare(f, kp_mm, act, size_mm) for f in CURL_FINGERS}
 
     def _spare(self, finger: str, kp_mm: list, act: dict[str, float], size_mm: float) -> float:
-        d = math.dist(kp_mm[TIPS[finger]], kp_mm[TIPS["thumb"]])
-        span = (self.near_zero - self.near_full) * size_mm
-        near = _smoothstep((self.near_zero * size_mm - d) / span)
+        d = math.dist(kp_mm[TIPS[finger]], kp_mm[TIPS["thumb"]]) / size_mm
+        near = _ramp_down(d, self.near_full, self.near_zero)  # the pinch's own distance gate
         return max(min(1.0, act.get(finger, 0.0) / ANCHOR_FULL), near)
 
     def robot_angles(self, finger: str, angles: tuple[float, float, float, float]) -> list[float]:
