@@ -554,20 +554,21 @@ def test_motors_behind_whose_owed_replies_come_first_need_no_ping(
 
 
 def test_the_late_window_allows_for_the_adapters_latency(emulator_factory, monkeypatch):
-    """An adapter that hands over each reply 3 ms after the servo sent it (a USB adapter's
-    latency timer): a reply 1.5 ms past its 5 ms timeout arrives 4.5 ms past it, after a late
-    window of 2.5 ms. The window starts the latency the prompt replies showed later, so the
-    late reply is taken there instead of the motor being asked again."""
+    """An adapter that hands over each reply 15 ms after the servo sent it (a USB adapter's
+    latency timer): a reply 1 ms past its 20 ms timeout arrives 16 ms past it, after a late
+    window of 10 ms. The window starts the latency the prompt replies showed later, so the
+    late reply is taken there instead of the motor being asked again. (The times leave 8 ms
+    for a loaded host's scheduling: at 3 ms of latency and 2.5 ms windows, a CI run missed.)"""
     from test_bus import checked_bus
 
     emu = emulator_factory("feetech-sts")
-    bus = checked_bus(emu, timeout_margin_ms=5.0)
+    bus = checked_bus(emu, timeout_margin_ms=20.0)
     send = emu._send
-    monkeypatch.setattr(emu, "_send", lambda data: (time.sleep(0.003), send(data)))
-    for motor in bus.motors:  # prompt replies: the line learns its latency
+    monkeypatch.setattr(emu, "_send", lambda data: (time.sleep(0.015), send(data)))
+    for motor in list(bus.motors) * 2:  # prompt replies: the line learns its latency
         bus.read("Present_Position", motor, normalize=False)
-    assert 0.002 < bus.line.reply_lag_s < 0.004
-    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + 5.0 + 1.5
+    assert 0.013 < bus.line.reply_lag_s < 0.025
+    delay_ms = bus.line.wire_ms(8 + bus._status_overhead + 2) + 20.0 + 1.0
     _late_replies_of(emu, 3, [delay_ms], monkeypatch)
     retries = bus.stats.retries
     assert bus.read("Present_Position", "index_pip", normalize=False) == emu.present_ticks(3)
