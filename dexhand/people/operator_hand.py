@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from dexhand.people.hand_model import FINGER_ROM, THUMB_ROM
+from dexhand.people.plan_hand import PlanHand, interpolate, plan_keyframes  # noqa: F401
 from dexhand.people.synthetic_hand import (
     HandAngles,
     HandShape,
@@ -74,6 +74,8 @@ REFINE_FRAMES = 6  # solves per look at the robot while a pinch is adjusted
 REFINE_MM = 2.0  # residual unit of the adjustment: a 2 mm miss weighs as one
 REFINE_EVALS = 30  # looks (iterations of the adjustment)
 REG = 0.02  # pull toward the relaxed pose (residual per radian, vs. mm / hand size)
+AIM_GAP = 0.5  # an aimed pinch closes its tips to this share of the pinch's full-pinch distance
+AIM_REG = 0.002  # ... its pull toward the start pose (a 1 mm miss of the aim weighs as 3 degrees)
 
 
 class OperatorHand:
@@ -303,7 +305,7 @@ class OperatorHand:
         best_poses = poses
 
         def judged(poses: list[HandAngles]) -> PlanHand:
-            frames = _interpolate(poses, keys, n)
+            frames = interpolate(poses, keys, n)
             robot = simulate(frames)
             pairs = zip(judge, keys, strict=True)
             errors = [self.points_error(robot[j], plan_deg[k]) for j, k in pairs]
@@ -330,6 +332,31 @@ class OperatorHand:
             if trial.score < best.score:
                 best = trial
         return best
+
+    def aim_pinch(self, finger: str, offset_mm: np.ndarray, start: HandAngles) -> HandAngles:
+        """A full pinch of ``finger`` held where the retargeter's pinch posture lands
+        ``offset_mm`` from the robot's place (retarget/postures.py): the finger's and the
+        thumb's angles (within a person's range, near ``start``) whose tips meet, closed well
+        inside the pinch's distance gate, at a person's usual pinch midpoint plus the offset
+        over the anchors' gain. A person who knows how this robot pinches aims it so."""
+        r = self.retargeter
+        post = r.postures
+        scale = self.alpha * MM
+        size = scale * self.size
+        want = np.asarray(post.usual[finger]) + np.asarray(offset_mm) / max(post.gain, 1e-9)
+        gap = AIM_GAP * self._settings.pinch_thresholds.close * size
+        x0 = np.r_[start.fingers[finger], start.thumb]
+
+        def residual(x: np.ndarray) -> np.ndarray:
+            tip_f = finger_points(self.shape, finger, x[:4])[3] @ self.axes * scale
+            tip_t = thumb_points(self.shape, x[4:])[3] @ self.axes * scale
+            mid = 0.5 * (tip_f + tip_t)
+            closed = float(np.linalg.norm(tip_f - tip_t)) - gap
+            return np.r_[(mid - want) / size, closed / size, AIM_REG * (x - x0)]
+
+        lo, hi = np.r_[FINGER_LO, THUMB_LO], np.r_[FINGER_HI, THUMB_HI]
+        sol = least_squares(residual, np.clip(x0, lo, hi), bounds=(lo, hi), xtol=1e-8)
+        return HandAngles({**start.fingers, finger: sol.x[:4]}, sol.x[4:])
 
     def refine_pinch(self, angles: HandAngles, q_goal_deg: np.ndarray, finger: str) -> HandAngles:
         """The held pinch adjusted by watching the robot: the finger's and the thumb's angles
@@ -360,36 +387,3 @@ class OperatorHand:
 
 
 MAX_SHIFT_MM = 40.0  # the correction of a target vector stays within this (robot mm)
-
-
-@dataclass
-class PlanHand:
-    """The operator's hand for one plan: a pose per tick and the simulated robot's answer."""
-
-    frames: list[HandAngles]
-    robot_deg: np.ndarray  # (T, 16) the live retargeter's output, noise-free, no filter
-    errors_mm: list[float]  # per keyframe: points_error at its judging tick
-    score: float
-
-
-def _interpolate(poses: list[HandAngles], keys: list[int], n: int) -> list[HandAngles]:
-    """One pose per tick: linear between the keyframes, the first before, the last after."""
-    out = []
-    for t in range(n):
-        i = int(np.searchsorted(keys, t, side="right"))
-        if i == 0:
-            out.append(poses[0])
-        elif i >= len(keys):
-            out.append(poses[-1])
-        else:
-            s = (t - keys[i - 1]) / (keys[i] - keys[i - 1])
-            out.append(poses[i - 1].lerp(poses[i], s))
-    return out
-
-
-def plan_keyframes(plan_deg: np.ndarray, every: int = 5, tol_deg: float = 0.05) -> list[int]:
-    """Keyframe ticks of a plan: every ``every`` ticks up to its last change, and that tick."""
-    moving = np.nonzero(np.abs(np.diff(plan_deg, axis=0)).max(axis=1) > tol_deg)[0]
-    last = int(moving[-1]) + 1 if len(moving) else 0
-    keys = list(range(0, last, every))
-    return [*keys, last] if not keys or keys[-1] != last else keys

@@ -41,7 +41,13 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexhand.people.operator_hand import OperatorHand, PlanHand, deadline_free, plan_keyframes
+from dexhand.people.operator_hand import (
+    OperatorHand,
+    PlanHand,
+    deadline_free,
+    interpolate,
+    plan_keyframes,
+)
 from dexhand.people.synthetic_hand import HandAngles, HandShape, hand_points
 from dexhand.tasks import EPISODE_STEPS, THUMB
 from dexhand.teleop.hand_pose import HandPose, check_hand
@@ -199,10 +205,10 @@ class SceneOperator:
     ) -> tuple[np.ndarray, PlanHand, int]:
         """The plan whose retargeted motion holds the object, as a person finds by trying.
 
-        The hand for the expert's plan is tried first (the retargeted robot, noise-free, in a
-        private copy of the scene: the expert's rehearsal); when the object would drift more
-        than the expert allows, the expert's other plans in turn, up to ``tries``; the least
-        drift wins."""
+        The hands for the robot's own pinch at the cube (:meth:`_robot_pinch`) and for the
+        expert's plan are tried first (the retargeted robot, noise-free, in a private copy of
+        the scene: the expert's rehearsal); when the object would drift more than the expert
+        allows, the expert's other plans in turn, up to ``tries``; the least drift wins."""
         from dexhand.envs.object_experts import Rehearsal
 
         if self._rehearsal is None:
@@ -218,10 +224,16 @@ class SceneOperator:
             others = itertools.chain(self._near_own(q0, obj, first), others)
         plans = itertools.chain([ep.plan_deg], others)
         aimed = (q0 + aim * (p - q0) for p in plans for aim in AIMS)
-        for candidate in itertools.islice(aimed, self.tries):
+        own = self._robot_pinch(solver, ep, q0, obj)
+        for candidate in itertools.islice(itertools.chain(own, aimed), self.tries):
             tries += 1
-            keys = plan_keyframes(candidate)
-            hand = solver.follow(candidate, keys, SETTLE_TICKS, lambda f: self.live_actions(ep, f))
+            if isinstance(candidate, tuple):  # the robot's own pinch, aimed (no correction)
+                candidate, hand = candidate
+            else:
+                keys = plan_keyframes(candidate)
+                hand = solver.follow(
+                    candidate, keys, SETTLE_TICKS, lambda f: self.live_actions(ep, f)
+                )
             ep.hand = hand
             live = hand.robot_deg  # the live replica's answer to the kept hand
             first.append(live[-1])
@@ -233,6 +245,33 @@ class SceneOperator:
                 break
         assert best is not None
         return best[0], best[1], tries
+
+    def _robot_pinch(
+        self, solver: OperatorHand, ep: OperatorEpisode, q0: np.ndarray, obj: Any
+    ) -> Any:
+        """For a pinch, first (plan, hand) of the retargeter's own pinch (its pinch postures)
+        moved onto the cube: a person who has watched this robot pinch knows the shape their
+        pinch takes, pinches and aims it at the object (OperatorHand.aim_pinch); their hand
+        goes there from the relaxed pose as the plan does. Nothing for a grasp or without
+        postures."""
+        post = solver.retargeter.postures
+        if self._expert.kind != "pinch" or post is None or obj.finger not in post.grids:
+            return
+        from dexhand.envs.object_experts import pinch_trajectory
+
+        r = solver.retargeter
+        offset = 1000.0 * np.asarray(obj.pos) - np.asarray(r.anchors[obj.finger][0])
+        pose = post.pose_deg(obj.finger, offset.tolist())
+        goal = np.zeros(len(self.hand_config.joint_names))
+        goal[r.slices[obj.finger]], goal[r.slices[THUMB]] = pose[:4], pose[4:]
+        plan = pinch_trajectory(q0, goal, EPISODE_STEPS)
+        last = plan_keyframes(plan)[-1]
+        start = solver.relaxed()
+        frames = interpolate([start, solver.aim_pinch(obj.finger, offset, start)], [0, last],
+                             len(plan))  # fmt: skip
+        robot = self.live_actions(ep, frames)
+        error = solver.points_error(robot[min(len(plan) - 1, last + SETTLE_TICKS)], goal)
+        yield plan, PlanHand(frames, robot, [error], 2 * error)
 
     def _near_own(self, q0: np.ndarray, obj: Any, first: list[np.ndarray]) -> Any:
         """Pinches of the cube near the robot pose the person's first try ended in: a person

@@ -201,30 +201,38 @@ TIP_TOL_MM = {"grasp_hold": 40.0, "ring": 10.0, "middle": 10.0, "index": 35.0}
 GAP_TOL_MM = 1.0
 
 
-def _operator_hand(task: str, seed: int, steps: int, hand_config):
+def _config(postures: bool = True):
+    """The packaged retarget settings, with or without the pinch postures."""
+    from dexhand.teleop.retarget.config import load_retarget_config
+
+    cfg = load_retarget_config()
+    if not postures:
+        cfg.pinch_postures = None
+    return cfg
+
+
+def _operator_hand(task: str, seed: int, steps: int, hand_config, postures: bool = True):
     """(the operator's solver, its hand following the expert's plan, the plan, the object)."""
     from dexhand.envs.object_experts import ObjectExpert
     from dexhand.people.operator_hand import OperatorHand, plan_keyframes
     from dexhand.people.synthetic_hand import HandShape
     from dexhand.robots.sim.objects import sample_object
-    from dexhand.teleop.retarget.config import load_retarget_config
 
     obj = sample_object("grasp" if task == "grasp_hold" else "pinch", seed)
     plan = ObjectExpert(task, hand_config).plan(np.zeros(16), obj)
     shape = HandShape.sample(np.random.default_rng(seed))
-    solver = OperatorHand(shape, load_retarget_config(), hand_config, steps=steps)
+    solver = OperatorHand(shape, _config(postures), hand_config, steps=steps)
     return solver, solver.follow(plan, plan_keyframes(plan), 10), plan, obj
 
 
-def _retargeted_end(task: str, seed: int, steps: int, hand_config):
+def _retargeted_end(task: str, seed: int, steps: int, hand_config, postures: bool = True):
     """(robot points at the end of the operator's retargeted hand, at the plan's end, object)."""
     from dexhand.people.operator_hand import deadline_free
-    from dexhand.teleop.retarget.config import load_retarget_config
     from dexhand.teleop.retarget.retargeter import Retargeter
 
-    solver, hand, plan, obj = _operator_hand(task, seed, steps, hand_config)
+    solver, hand, plan, obj = _operator_hand(task, seed, steps, hand_config, postures)
     # told nothing but the keypoints; no time limit per frame (a loaded machine cuts it short)
-    retargeter = Retargeter(deadline_free(load_retarget_config()), hand_config)
+    retargeter = Retargeter(deadline_free(_config(postures)), hand_config)
     q = [retargeter.retarget(solver.keypoints(a), "right") for a in hand.frames][-1]
     return retargeter.robot_points(q), retargeter.robot_points(np.radians(plan[-1])), obj
 
@@ -237,7 +245,9 @@ def _links_error(got: dict, want: dict) -> float:
                                             ("grasp_hold", 4), ("pinch_object", 0),
                                             ("pinch_object", 1), ("pinch_object", 5)])  # fmt: skip
 def test_operator_hand_retargeted_reaches_the_experts_plan(task, seed, hand_config):
-    got, want, obj = _retargeted_end(task, seed, 4, hand_config)
+    """The fit of an expert's plan (the operator's later tries). A pinch's through the anchors
+    alone: with the postures a held pinch takes the robot's own (the aimed pinch, below)."""
+    got, want, obj = _retargeted_end(task, seed, 4, hand_config, task == "grasp_hold")
     if task == "pinch_object":  # the person squeezes the cube SQUEEZE_MM more than the plan
         from dexhand.people.operator_hand import SQUEEZE_MM
 
@@ -250,6 +260,43 @@ def test_operator_hand_retargeted_reaches_the_experts_plan(task, seed, hand_conf
     if task == "grasp_hold":
         plain, _, _ = _retargeted_end(task, seed, 0, hand_config)
         assert _links_error(got, want) <= _links_error(plain, want) + 0.1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 5, 9])
+def test_an_aimed_pinch_retargets_to_the_robots_pinch_at_the_cube(seed, hand_config):
+    """The operator's first try at a pinch (OperatorHand.aim_pinch): a person's full pinch,
+    held where the retargeter's pinch posture lands on the cube, in a person's range of
+    motion. Retargeted from the open hand (told nothing but the keypoints), the robot's pinch
+    is the table's posture at the offset the person's pinch gives (within 1 degree on every
+    joint of the finger and the thumb), and that offset is within 5 mm of the cube's (0.1-4.7
+    measured: the ring's aim of seed 0 is at the end of that person's reach)."""
+    from dexhand.people.hand_model import outside_rom
+    from dexhand.people.operator_hand import OperatorHand, deadline_free
+    from dexhand.people.synthetic_hand import HandShape
+    from dexhand.robots.sim.objects import sample_object
+    from dexhand.teleop.keypoints import TIPS
+    from dexhand.teleop.palm_frame import to_palm
+    from dexhand.teleop.retarget.retargeter import Retargeter
+    from dexhand.teleop.retarget.terms import MM
+
+    obj, f = sample_object("pinch", seed), sample_object("pinch", seed).finger
+    solver = OperatorHand(HandShape.sample(np.random.default_rng(seed)), _config(), hand_config)
+    r = solver.retargeter
+    offset = 1000.0 * np.asarray(obj.pos) - np.asarray(r.anchors[f][0])
+    angles = solver.aim_pinch(f, offset, solver.relaxed())
+    assert not outside_rom(angles)
+    rt = Retargeter(deadline_free(solver._settings), hand_config)
+    kp = solver.keypoints(angles)
+    for _ in range(12):
+        q = np.degrees(rt.retarget(kp, "right"))
+    assert rt.info.activations[f] >= 0.5
+    palm = to_palm(kp, "right", rt.alpha() * MM)
+    mid = 0.5 * (palm[TIPS[f]] + palm[TIPS["thumb"]])
+    aimed = rt.postures.gain * (mid - np.asarray(rt.postures.usual[f]))
+    assert np.linalg.norm(aimed - offset) < 5.0, (f, aimed, offset)
+    got = np.r_[q[rt.slices[f]], q[rt.slices["thumb"]]]
+    want = rt.postures.pose_deg(f, aimed.tolist())
+    assert np.abs(got - want).max() < 1.0, (f, got - want)
 
 
 @pytest.mark.parametrize(("task", "seed"), [("grasp_hold", 1), ("pinch_object", 0),

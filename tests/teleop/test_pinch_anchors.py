@@ -69,7 +69,8 @@ def test_a_human_ring_pinch_retargets_to_the_robots_ring_pinch(hand_config):
     from dexhand.teleop.pinch import hand_size
     from dexhand.teleop.retarget.retargeter import Retargeter
 
-    cfg = load_retarget_config()
+    cfg = load_retarget_config()  # the anchors alone (with postures: test_pinch_postures.py)
+    cfg.pinch_postures = None
     place = np.asarray(cfg.pinch_anchors["ring"].robot_mm)
     ring = [c.name for c in hand_config.chains].index("ring")
     for anchored, near in ((True, 20.0), (False, None)):

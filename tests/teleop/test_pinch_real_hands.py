@@ -64,10 +64,14 @@ def test_a_pinch_after_other_peoples_hands_is_not_held_short_by_the_warm_start(h
     if not all(p.is_file() for p in paths):
         pytest.skip(f"ASL photos not found at {asl_photos.ASL_DEV}")
     kp = asl_photos.tracked(paths, cache=None).reshape(-1, 21, 3)
-    rt = Retargeter(_config(), hand_config)
-    rt.calibrate(kp)
-    q = [rt.retarget(k) for k in kp][-1]
-    gaps = thumb_gaps_mm(q[None], rt)
-    assert gaps["ring"][0] < asl_photos.CLOSED_MM, gaps
-    assert min(gaps["index"][0], gaps["middle"][0]) > asl_photos.CLOSED_MM, gaps
-    assert rt.info.restarts >= 1  # it was the second solve that closed it
+    for postures in (None, _config().pinch_postures):  # the restart alone, then as packaged
+        cfg = _config()
+        cfg.pinch_postures = postures
+        rt = Retargeter(cfg, hand_config)
+        rt.calibrate(kp)
+        q = [rt.retarget(k) for k in kp][-1]
+        gaps = thumb_gaps_mm(q[None], rt)
+        assert gaps["ring"][0] < asl_photos.CLOSED_MM, (postures, gaps)
+        assert min(gaps["index"][0], gaps["middle"][0]) > asl_photos.CLOSED_MM, (postures, gaps)
+        if postures is None:
+            assert rt.info.restarts >= 1  # it was the second solve that closed it

@@ -39,7 +39,7 @@ EXPECTED = {
     "near_miss_ring": "ring", "pinch_index_curled": "index", "pinch_middle_curled": "middle",
     "pinch_ring_curled": "ring",
 }  # fmt: skip
-CLOSED_MM = 15.0  # a robot pinch: thumb-tip-to-fingertip gap below this
+CLOSED_MM = 20.0  # a robot pinch: the pinch task's success gap (its pads-facing pinch: 9-17 mm)
 SEEDS = range(100, 112)  # not the seeds the thresholds were looked at with (0-39)
 NOISE_M = 0.002
 

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from dexhand.robots.model.kinematics import ChainKinematics, LeanChain
+from dexhand.tasks import PINCH_THRESHOLD_M
 from dexhand.teleop.palm_frame import to_palm
 from dexhand.teleop.pinch import PinchThresholds, pinch_activations
 from dexhand.teleop.retarget.config import RetargetConfig, load_retarget_config
@@ -22,6 +23,10 @@ from dexhand.teleop.retarget.terms import Term
 
 REPO = Path(__file__).resolve().parents[2]
 LABELS = REPO / "dexhand" / "configs" / "retarget" / "human_hand_video_labels.yaml"
+
+# A robot pinch: the pinch task's success gap (its pads-facing pinch holds its tips 9-17 mm
+# apart: teleop/retarget/postures.py).
+PINCH_MM = 1000.0 * PINCH_THRESHOLD_M
 
 
 def _config(**overrides) -> RetargetConfig:
@@ -325,7 +330,7 @@ def test_synthetic_pinches_close_and_open_hands_stay_open(hand_config, synthetic
     labels = np.array(synthetic.labels)
     for finger in ("index", "middle", "ring"):
         held = np.where(labels == f"pinch_{finger}")[0][3:]  # after the transition settles
-        assert np.mean(gaps[finger][held] < 15.0) >= 0.9, finger
+        assert np.mean(gaps[finger][held] < PINCH_MM) >= 0.9, finger
     open_frames = np.where(labels == "open")[0][3:]
     assert min(gaps[f][open_frames].min() for f in gaps) > 30.0
     fist = np.where(labels == "fist")[0][3:]  # a fist right after a pinch releases it
@@ -350,7 +355,7 @@ def test_real_video_pinches_close(real_solution):
     labels = yaml.safe_load(LABELS.read_text())
     gaps = thumb_gaps_mm(q, rt)
     for finger, (a, b) in labels["pinches"].items():
-        assert np.mean(gaps[finger][a : b + 1] < 15.0) >= 0.9, finger
+        assert np.mean(gaps[finger][a : b + 1] < PINCH_MM) >= 0.9, finger
     open_frames = _ranges(labels["open"])
     assert min(gaps[f][open_frames].min() for f in gaps) > 30.0
     fist = _ranges(labels["fist"])

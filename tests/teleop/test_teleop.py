@@ -15,9 +15,14 @@ from lerobot.teleoperators import make_teleoperator_from_config
 from scipy.spatial.transform import Rotation
 
 from dexhand.people.synthetic_hand import SyntheticHand
+from dexhand.tasks import PINCH_THRESHOLD_M
 from dexhand.teleop.gesture_teleop import DexHandGesture, DexHandGestureConfig, SourceEnded
 
 FPS = 30.0
+
+# A robot pinch: the pinch task's success gap (its pads-facing pinch holds its tips 9-17 mm
+# apart: teleop/retarget/postures.py).
+PINCH_MM = 1000.0 * PINCH_THRESHOLD_M
 
 
 def _teleop(**kw) -> DexHandGesture:
@@ -189,7 +194,7 @@ def test_synthetic_pinches_close_through_the_whole_pipeline():
     for finger in ("index", "middle", "ring"):
         pinch = settled & (labels == f"pinch_{finger}")
         assert pinch.sum() >= 30
-        assert (gaps[finger][pinch] < 15.0).mean() >= 0.9, finger
+        assert (gaps[finger][pinch] < PINCH_MM).mean() >= 0.9, finger
     open_hand = settled & (labels == "open")
     assert open_hand.sum() >= 30
     assert min(gaps[f][open_hand].min() for f in ("index", "middle", "ring")) > 30.0

@@ -29,6 +29,9 @@ retargeter:
     index: {robot_mm: [88.0, 44.0, 124.0], human: [0.318, 0.101, 0.588]}
     middle: {robot_mm: [118.0, 66.0, 30.0], human: [0.298, -0.027, 0.574]}
     ring: {robot_mm: [86.0, 70.0, 140.0], human: [0.292, -0.071, 0.517]}
+  # A held pinch takes the robot's own pinch of that finger (pads facing), moved as the
+  # anchors move it (retarget/postures.py; the table: scripts/fit_pinch_postures.py)
+  pinch_postures: pinch_postures.json
   # A finger curled past the first angle (MCP + PIP + DIP, degrees) blends its targets toward
   # the robot's points at the person's joint angles, wholly from the second; a finger pinching
   # or near the thumb tip is spared (retarget/curl.py: this robot's fingers curl deeper over

@@ -68,6 +68,9 @@ class RetargetConfig:
     # (terms.anchor_pinches). None: the targets stay where the person's keypoints put them.
     pinch_anchors: dict[str, PinchAnchor] | None = None
     pinch_anchor_gain: float = 0.5  # robot mm per (scaled) mm a person moves a held pinch
+    # The robot's own pinches (retarget/postures.py): a table file (a path, or a name in the
+    # packaged presets folder) whose closed pinch a held pinch takes; None: the person's shape.
+    pinch_postures: str | None = None
     # Human finger curl (MCP + PIP + DIP, degrees) from which a finger's targets blend toward
     # the robot's points at the person's joint angles, and from which they follow them wholly
     # (retarget.curl). None: the targets stay where the person's keypoints put them.
@@ -163,6 +166,11 @@ class RetargetConfig:
         bad = [c for c in self.seed_chains if c not in CHAINS]
         need(not bad, f"seed_chains {bad} not among {list(CHAINS)}")
         self.pinch_thresholds.validate(f"{source}: pinch_thresholds")
+        if self.pinch_postures is not None:
+            from dexhand.teleop.retarget.posture_table import load_table
+
+            need(bool(self.pinch_anchors), "pinch_postures needs pinch_anchors (their places)")
+            load_table(self.pinch_postures)  # a missing or bad file is named now, not mid-loop
 
 
 def _anchors(raw: Any, source: str) -> dict[str, PinchAnchor]:

@@ -24,6 +24,8 @@ DoF). The package's modules, one job each:
 - :mod:`.finger`: the one-chain groups unrolled (the one fast path; why: its docstring);
 - :mod:`.curl`: the grasp-depth mapping (a deep curl's targets follow the person's joint
   angles, where a scaled human finger cannot reach the robot's curl);
+- :mod:`.postures`: a held pinch takes the robot's own pinch shape (pads facing);
+- :mod:`.input_checks`: a sequence's detected hand and chirality, before it drives the hand;
 - :mod:`.seeds`: coarse grids of each chain's joint space, a restart when the warm start is
   poor;
 - this module: the facade (hand size and alpha, pinch activations, the groups of a frame);
@@ -51,71 +53,28 @@ from typing import Any
 
 import numpy as np
 
-from dexhand.errors import DexHandUserError
 from dexhand.robots.model.hand_config import HandConfig, load_hand_config
 from dexhand.robots.model.kinematics import ChainKinematics, LeanChain
 from dexhand.teleop.hand_pose import check_hand
-from dexhand.teleop.palm_frame import CURL_POINTS, palm_side, to_palm
+from dexhand.teleop.palm_frame import CURL_POINTS, to_palm
 from dexhand.teleop.pinch import PINCH_FINGERS, hand_size, pinch_activations
 from dexhand.teleop.retarget.config import CHAINS, RetargetConfig, load_retarget_config
 from dexhand.teleop.retarget.curl import CURL_FINGERS, CurlMap
 from dexhand.teleop.retarget.finger import FingerProblem
+from dexhand.teleop.retarget.input_checks import (  # noqa: F401 - the facade's names
+    CHIRALITY_SHARE,
+    CHIRALITY_WINDOW,
+    ChiralityError,
+    HandInputError,
+    check_keypoints,
+)
+from dexhand.teleop.retarget.posture_table import table_fits
+from dexhand.teleop.retarget.postures import PinchPostures
 from dexhand.teleop.retarget.seeds import Seeder
 from dexhand.teleop.retarget.solver import GroupProblem
 from dexhand.teleop.retarget.terms import MM, TermBuilder, anchor_pinches, anchor_places
 
 logger = logging.getLogger(__name__)
-
-# Chirality (palm_frame.palm_side, palm sizes): a real right hand measures +0.38 (median) as a
-# right hand and -0.38 as a left, an open synthetic hand +0.10; a sequence contradicts --hand
-# when its median is below -CHIRALITY_MARGIN and CHIRALITY_SHARE of its frames are negative.
-CHIRALITY_MARGIN = 0.05
-CHIRALITY_SHARE = 0.75
-CHIRALITY_WINDOW = 30  # live: detected frames voted on before the one warning
-
-
-class HandInputError(DexHandUserError, ValueError):
-    """Keypoints that cannot drive the hand as asked: none detected, or the other hand."""
-
-
-class ChiralityError(HandInputError):
-    """The keypoints are of the other hand than the one asked for."""
-
-
-def check_keypoints(keypoints: np.ndarray, hand: str, source: str = "keypoints") -> dict:
-    """Check a (T, 21, 3) sequence before retargeting it; returns the measures.
-
-    Raises :class:`HandInputError` when no frame has a hand (every row NaN: the output would
-    be T rows of the start pose), :class:`ChiralityError` when the hand's chirality contradicts
-    ``hand`` (a left hand read as a right one gives plausible angles that are simply wrong).
-    """
-    check_hand(hand)
-    kp = np.asarray(keypoints, dtype=float).reshape(-1, 21, 3)
-    if len(kp) == 0:
-        raise HandInputError(f"{source}: no frames to retarget")
-    detected = np.isfinite(kp).all(axis=(1, 2))
-    if not detected.any():
-        raise HandInputError(
-            f"{source}: no frame has a detected hand (all {len(kp)} frames are NaN); track the "
-            "video again and check that it shows the hand"
-        )
-    side = np.asarray(palm_side(kp[detected], hand), dtype=float).reshape(-1)
-    side = side[np.isfinite(side)]
-    median = float(np.median(side)) if len(side) else math.nan
-    negative = float(np.mean(side < 0)) if len(side) else math.nan
-    if median < -CHIRALITY_MARGIN and negative >= CHIRALITY_SHARE:
-        other = "left" if hand == "right" else "right"
-        raise ChiralityError(
-            f"{source}: these keypoints are of a {other} hand (the fingers curl behind the palm "
-            f"of a {hand} hand in {negative:.0%} of the detected frames, median "
-            f"{median:+.2f} palm sizes), but the hand is {hand!r}: pass --hand {other}"
-        )
-    return {
-        "frames": len(kp),
-        "detected": int(detected.sum()),
-        "palm_side_median": median,
-        "palm_side_negative": negative,
-    }
 
 
 @dataclass
@@ -163,6 +122,7 @@ class Retargeter:
         self.builder = TermBuilder(self.cfg, self.names)  # the frame's TSV terms
         self.anchors = anchor_places(self.cfg, self.robot_size_mm)  # pinch anchors, mm
         self.curl = self._curl_map()  # the grasp-depth mapping, or None
+        self.postures = self._postures()  # the robot's pinch shapes, or None
         self.seeds = Seeder(self.cfg, self.kin)
         self._problems: dict[tuple[str, ...], GroupProblem] = {}
         self._group_data: dict[tuple[str, ...], tuple[GroupProblem, list[int], Any]] = {}
@@ -177,6 +137,16 @@ class Retargeter:
         chains = {f: self.lean[f] for f in CURL_FINGERS}
         th = self.cfg.pinch_thresholds
         return CurlMap(follow, self.cfg.curl_abd_gain, chains, lo, hi, (th.close, th.open))
+
+    def _postures(self) -> PinchPostures | None:
+        if self.cfg.pinch_postures is None or not self.anchors:
+            return None
+        if not table_fits(self.cfg.pinch_postures, self.lean):
+            logger.info("pinch postures %s are for another hand: not used", self.cfg.pinch_postures)
+            return None
+        usual = {f: usual for f, (_, usual) in self.anchors.items()}
+        gain, floor = self.cfg.pinch_anchor_gain, self.cfg.pinch_min
+        return PinchPostures(self.cfg.pinch_postures, usual, self.lean, gain, floor)
 
     # -- state --------------------------------------------------------------------------------
     def reset(self, q0: np.ndarray | None = None) -> None:
@@ -299,9 +269,14 @@ class Retargeter:
             act = dict.fromkeys(PINCH_FINGERS, 0.0)
         if self.curl is not None:
             kp_mm = self.curl.apply(kp_mm, act, scale * self.human_size())
+        holds: dict[str, float] = {}  # the pinch postures' DIP holds
+        term_act = act  # the pinch terms' activations (a held posture takes over)
         if self.anchors:
             gain, floor = self.cfg.pinch_anchor_gain, self.cfg.pinch_min
+            person = kp_mm
             kp_mm = anchor_pinches(kp_mm, act, self.anchors, gain, floor)
+            if self.postures is not None:
+                kp_mm, holds, term_act = self.postures.apply(person, kp_mm, act)
         deadline = start + self.cfg.max_time_ms / 1e3
         q_old = self.q.tolist()
         q_new = list(q_old)
@@ -316,7 +291,7 @@ class Retargeter:
                 self._problem(group)
                 data = self._group_data[group]
             prob, idx, seed = data
-            prob.terms = self.builder.group_terms(group, pinched, kp_mm, act)
+            prob.terms = self.builder.group_terms(group, pinched, kp_mm, term_act, holds)
             x, evals, ok = prob.solve([q_old[i] for i in idx], deadline, seed)
             if pinched and ok and prob.best_f > self.cfg.restart_above:
                 x, evals, ok = self._restart(prob, idx, q_old, deadline, x, evals)

@@ -44,6 +44,7 @@ class SeedTable:
             feats.append(math.sqrt(w) * (tip - base))
         self.features = np.concatenate(feats, axis=1)
         self.sqrt_w = np.repeat(np.sqrt(weights), 3)
+        self.n_terms = len(weights)
         self._fq = np.ascontiguousarray(np.concatenate([self.features, self.q], axis=1))
         self._f_norm = np.einsum("ij,ij->i", self.features, self.features)
         self._q_norm = np.einsum("ij,ij->i", self.q, self.q)
@@ -95,9 +96,11 @@ class Seeder:
         def seed(x0: list[float]) -> list[float]:
             x = list(x0)
             for i, n in chains:
+                table = self.table(n)
                 own = [t for t in prob.terms if t.slot_a == i and t.slot_b in (-1, i)]
+                own = own[: table.n_terms]  # the chain's own come first (then any holds)
                 targets = np.array([(t.tx, t.ty, t.tz) for t in own]).ravel()
-                q = self.table(n).lookup(targets, np.asarray(x0[4 * i : 4 * i + 4]), self.cfg.beta)
+                q = table.lookup(targets, np.asarray(x0[4 * i : 4 * i + 4]), self.cfg.beta)
                 x[4 * i : 4 * i + 4] = q.tolist()
             return x
 

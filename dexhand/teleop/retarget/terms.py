@@ -106,10 +106,23 @@ class TermBuilder:
         return out
 
     def group_terms(
-        self, group: tuple[str, ...], pinched: list[str], kp_mm: list, act: dict[str, float]
+        self,
+        group: tuple[str, ...],
+        pinched: list[str],
+        kp_mm: list,
+        act: dict[str, float],
+        holds: dict[str, float] | None = None,
     ) -> list[Term]:
+        """The group's terms; ``holds``: per digit, the weight of a DIP-to-palm and a
+        tip-to-palm term (a held pinch posture pins both points: retarget/postures.py)."""
         terms = [t for i, n in enumerate(group) for t in self.chain_terms(n, kp_mm, i)]
         terms += [self.pinch_term(f, act[f], kp_mm, group.index(f)) for f in pinched]
+        for i, n in enumerate(group):
+            if holds and holds.get(n, 0.0) > 0.0:
+                ids = DIGIT_KEYPOINTS[n]
+                for frame, pos in (PHALANX["dip"], (TIP_FRAME, 3)):
+                    x, y, z = kp_mm[ids[pos]]
+                    terms.append(Term(holds[n], x, y, z, i, frame))
         return terms
 
 
