@@ -6,7 +6,6 @@ import argparse
 from pathlib import Path
 
 from dexhand.errors import DexHandUserError
-from dexhand.robots.model.export import build_mjcf, build_urdf
 from dexhand.robots.model.hand_config import load_hand_config
 
 
@@ -23,6 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = load_hand_config(args.config, convention=args.table)
+    from dexhand.robots.model.export import build_mjcf, build_urdf  # mujoco: only when it exports
+
     text = build_urdf(config) if args.format == "urdf" else build_mjcf(config)
     write_output(args.out, text)
     print(f"wrote {args.format.upper()} ({len(config.joint_names)} joints) to {args.out}")

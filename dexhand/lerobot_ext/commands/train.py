@@ -10,7 +10,7 @@ from typing import Any
 
 from dexhand import lerobot_compat as compat
 from dexhand.errors import OptionError, require_at_least
-from dexhand.lerobot_ext import frame_cache, heap
+from dexhand.lerobot_ext import heap
 from dexhand.lerobot_ext.cli import add_command
 from dexhand.lerobot_ext.commands.pipeline_common import (
     OUTPUTS_ROOT,
@@ -162,6 +162,8 @@ def train(
         shutil.rmtree(output)
     if threads is not None and "--policy.type=dexbc" in args:
         args.append(f"--policy.torch_threads={threads}")  # the policy sets its threads (1)
+    from dexhand.lerobot_ext import frame_cache  # torch: imported when a run trains, not for --help
+
     cache = frame_cache.enabled() if frame_cache_on else contextlib.nullcontext()
     heap.keep_freed_blocks()  # a step's large tensors reuse freed memory (lerobot_ext/heap.py)
     with torch_threads(threads), cache, compat.checkpoint_on_interrupt() as state:
