@@ -184,7 +184,8 @@ def real_benchmark(kp: np.ndarray, cfg) -> dict:
     # the pinch anchors move pinching tips to the robot's pinch places and the grasp-depth map
     # moves deeply curled fingers to the robot's curl, both on purpose: the error to the
     # human's own vectors without them, for comparison with other retargeters
-    plain = run_sequence(kp, dataclasses.replace(cfg, pinch_anchors=None, curl_follow_deg=None))
+    no_maps = {"pinch_anchors": None, "pinch_postures": None, "curl_follow_deg": None}
+    plain = run_sequence(kp, dataclasses.replace(cfg, **no_maps))
     out["fingertip_error_mm_without_maps"] = round(float(tip_error(kp, plain).mean()), 3)
     out["jitter"] = jitter(run["q"])
     filters = (("one_euro", OneEuroFilter(**ONE_EURO)), ("lowpass", LowPassFilter(alpha=0.5)))
