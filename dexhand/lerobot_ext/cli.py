@@ -33,12 +33,14 @@ lerobot-backed commands decide once, up front (:func:`choose_video_backend`).
 from __future__ import annotations
 
 import argparse
+import ctypes.util
 import importlib
 import importlib.util
 import logging
 import os
 import sys
 import traceback
+from pathlib import Path
 
 from dexhand.errors import DexHandUserError
 
@@ -127,35 +129,46 @@ class _TorchcodecFallbackFilter(logging.Filter):
         return "torchcodec" not in record.getMessage()
 
 
-def _tell_datasets_torchcodec_is_absent() -> None:
-    """Hugging Face ``datasets`` decides at its import whether torchcodec exists (config
-    ``TORCHCODEC_AVAILABLE``); left True it imports ``torchcodec.decoders`` when saving image
-    and video episodes, which fails once torchcodec is marked absent."""
-    try:
-        import datasets.config
-    except ImportError:
-        return
-    datasets.config.TORCHCODEC_AVAILABLE = False
+def _mark_torchcodec_absent() -> None:
+    """torchcodec marked absent in ``sys.modules`` (``importlib.util.find_spec`` then finds
+    none). Hugging Face ``datasets`` decides at its import whether torchcodec exists (config
+    ``TORCHCODEC_AVAILABLE``); imported already with it True, it would import
+    ``torchcodec.decoders`` when saving image and video episodes, so it is told too."""
+    for name in [m for m in sys.modules if m.split(".")[0] == "torchcodec"]:
+        del sys.modules[name]
+    sys.modules["torchcodec"] = None  # type: ignore[assignment]  # import: absent
+    config = sys.modules.get("datasets.config")
+    if config is not None:
+        config.TORCHCODEC_AVAILABLE = False  # type: ignore[attr-defined]
+
+
+def _ffmpeg_present() -> bool:
+    """Whether FFmpeg's shared libraries are to be found: torchcodec loads them, and without
+    them its import fails only after importing torch (2-3 s of every lerobot command)."""
+    if ctypes.util.find_library("avutil"):
+        return True
+    return any(Path(sys.prefix, "lib").glob("libavutil.so*"))
 
 
 def choose_video_backend() -> str:
     """``"torchcodec"`` if it loads, else ``"pyav"``, decided once and quietly.
 
-    When torchcodec is installed but cannot load, it is marked absent in ``sys.modules``, so
-    lerobot's probe (``importlib.util.find_spec``) sees no torchcodec and picks PyAV without
-    trying the loader again; its one-line "falling back" warning is filtered.
+    When torchcodec is installed but cannot load (no FFmpeg libraries, or its loader fails),
+    it is marked absent (:func:`_mark_torchcodec_absent`), so lerobot's probe
+    (``importlib.util.find_spec``) sees no torchcodec and picks PyAV without trying the
+    loader again; its one-line "falling back" warning is filtered.
     """
     if sys.modules.get("torchcodec", False) is None or not importlib.util.find_spec("torchcodec"):
+        backend = "pyav"
+    elif not _ffmpeg_present():
+        _mark_torchcodec_absent()
         backend = "pyav"
     else:
         try:
             importlib.import_module("torchcodec")
             return "torchcodec"
         except (ImportError, OSError, RuntimeError):
-            for name in [m for m in sys.modules if m.split(".")[0] == "torchcodec"]:
-                del sys.modules[name]
-            sys.modules["torchcodec"] = None  # type: ignore[assignment]  # import: absent
-            _tell_datasets_torchcodec_is_absent()
+            _mark_torchcodec_absent()
             backend = "pyav"
     logger = logging.getLogger("lerobot.utils.import_utils")
     if not any(isinstance(f, _TorchcodecFallbackFilter) for f in logger.filters):

@@ -385,3 +385,23 @@ def test_ctrl_c_in_training_keeps_a_checkpoint_to_resume_from(inputs, tmp_path):
     step = json.loads(state.read_text())["step"]
     assert 5 <= step < 100000
     assert (out / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
+
+
+def test_choosing_the_backend_without_ffmpeg_imports_no_torch(tmp_path):
+    """Without FFmpeg's libraries torchcodec cannot load: the choice is PyAV, made without
+    importing torchcodec (whose failing import costs 2-3 s of torch in every lerobot command),
+    and lerobot's probe then finds no torchcodec."""
+    probe = (
+        "import sys, importlib.util\n"
+        "from dexhand.lerobot_ext import cli\n"
+        "if cli._ffmpeg_present(): print('skip'); sys.exit()\n"
+        "print(cli.choose_video_backend(), 'torch' in sys.modules, "
+        "importlib.util.find_spec('torchcodec'))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], cwd=tmp_path, env=ENV, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    if proc.stdout.strip() == "skip":
+        pytest.skip("FFmpeg's libraries are on this machine")
+    assert proc.stdout.split() == ["pyav", "False", "None"]
