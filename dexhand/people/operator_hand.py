@@ -279,11 +279,15 @@ class OperatorHand:
         keys: list[int],
         settle: int,
         simulate: Callable[[list[HandAngles]], np.ndarray] | None = None,
+        to_the_end: bool = False,
     ) -> PlanHand:
         """Human hand poses for every tick of ``plan_deg`` (T, 16 degrees): a pose per keyframe
         tick in ``keys`` (linear between them, held after the last), corrected ``steps`` times
-        by what the simulated live retargeter made of the whole sequence (the last keyframe is
-        judged ``settle`` ticks after it, once the hand has been still). ``simulate`` maps the
+        by what the simulated live retargeter made of the whole sequence. The last keyframe is
+        judged ``settle`` ticks after it, once the hand has been still, or (``to_the_end``) at
+        the plan's end: a person who watched the robot through the hold, where the retargeter
+        may leave a held pose for a branch that matches the hand better 20-30 ticks into it
+        (on grasp_hold, an open thumb curled 77 degrees onto the ball). ``simulate`` maps the
         poses to the robot's answer (default: :meth:`simulate`, noise-free, from the plan's
         start); the scene operator passes its exact replica of the live teleoperator."""
         if simulate is None:
@@ -300,7 +304,7 @@ class OperatorHand:
         for t, k in zip(targets, keys, strict=True):
             start = self.fit_pinch(t, start, plan_deg[k])
             poses.append(start)
-        judge = [*keys[:-1], min(n - 1, keys[-1] + settle)]
+        judge = [*keys[:-1], n - 1 if to_the_end else min(n - 1, keys[-1] + settle)]
         best: PlanHand | None = None
         best_poses = poses
 

@@ -19,8 +19,9 @@ drew a new object) it
    (:class:`~dexhand.people.operator_hand.OperatorHand`, with the teleoperator's retargeter
    settings), and rehearses exactly what the teleoperator will send for them (its filter and
    retargeter on this episode's tracker noise) in a private copy of the scene; when the object
-   would not hold, it tries the expert's other plans (and each aimed a little short), as a
-   person who watches the robot tries again; for a pinch, first the expert's pinches of the
+   would not hold, it tries again, as a person who watches the robot does: the same plan's
+   hand corrected by what the robot did through the whole hold, then the expert's other
+   plans (and each aimed a little short); for a pinch, first the expert's pinches of the
    cube near the robot pose its own first try ended in (a person keeps their way of pinching
    and moves it onto the cube). Once per episode (cached).
 
@@ -73,7 +74,7 @@ class OperatorEpisode:
     noise: np.ndarray  # (T, 21, 3) the tracker's noise per episode tick (m)
     lost: np.ndarray  # (T,) the ticks whose frame the tracker loses
     plan_s: float  # seconds spent planning and solving
-    tries: int = 1  # plans tried until one held in rehearsal
+    tries: int = 1  # hands rehearsed until one held
     drifts: list[float] | None = None  # the object's drift (m) in each try's rehearsal
 
 
@@ -95,8 +96,9 @@ class SceneOperator:
     ``motion`` scales the wrist wobble (1.0: about 15 deg and 4 cm), ``noise_m`` the tracker's
     Gaussian keypoint noise, ``dropout`` the probability that a frame is reported lost;
     ``steps`` is the number of correction rounds of a plan's hand, ``tries`` the most plans
-    rehearsed per episode, ``lead`` the ticks the hand runs ahead of the robot; ``filter``,
-    ``retarget`` and ``hand_config`` are the teleoperator's (default: the packaged ones).
+    rehearsed per episode (a grasp's each with two hands), ``lead`` the ticks the hand runs
+    ahead of the robot; ``filter``, ``retarget`` and ``hand_config`` are the teleoperator's
+    (default: the packaged ones).
     """
 
     def __init__(
@@ -208,7 +210,8 @@ class SceneOperator:
         The hands for the robot's own pinch at the cube (:meth:`_robot_pinch`) and for the
         expert's plan are tried first (the retargeted robot, noise-free, in a private copy of
         the scene: the expert's rehearsal); when the object would drift more than the expert
-        allows, the expert's other plans in turn, up to ``tries``; the least drift wins."""
+        allows, the same plan's hand watched through the hold (a grasp), then the expert's
+        other plans in turn, up to ``tries`` plans; the least drift wins."""
         from dexhand.envs.object_experts import Rehearsal
 
         if self._rehearsal is None:
@@ -223,16 +226,22 @@ class SceneOperator:
         if pinch is not None:  # pinches near where this person's pinch put the robot, first
             others = itertools.chain(self._near_own(q0, obj, first), others)
         plans = itertools.chain([ep.plan_deg], others)
-        aimed = (q0 + aim * (p - q0) for p in plans for aim in AIMS)
+        # A grasp's hand is watched once settled, then (a second try) through the whole hold:
+        # its failures are the retargeter leaving the held pose late; a pinch's are in the
+        # approach (in rehearsal, a pinch's hold frozen after closing drops as it did).
+        watch = (False,) if pinch is not None else (False, True)
+        aimed = ((q0 + aim * (p - q0), end) for p in plans for aim in AIMS for end in watch)
         own = self._robot_pinch(solver, ep, q0, obj)
-        for candidate in itertools.islice(itertools.chain(own, aimed), self.tries):
+        hands = itertools.chain(own, aimed)
+        for candidate in itertools.islice(hands, self.tries * len(watch)):
             tries += 1
-            if isinstance(candidate, tuple):  # the robot's own pinch, aimed (no correction)
+            if isinstance(candidate[1], PlanHand):  # the robot's own pinch, aimed
                 candidate, hand = candidate
             else:
+                candidate, end = candidate
                 keys = plan_keyframes(candidate)
                 hand = solver.follow(
-                    candidate, keys, SETTLE_TICKS, lambda f: self.live_actions(ep, f)
+                    candidate, keys, SETTLE_TICKS, lambda f: self.live_actions(ep, f), end
                 )
             ep.hand = hand
             live = hand.robot_deg  # the live replica's answer to the kept hand

@@ -262,6 +262,30 @@ def test_operator_hand_retargeted_reaches_the_experts_plan(task, seed, hand_conf
         assert _links_error(got, want) <= _links_error(plain, want) + 0.1
 
 
+def test_the_held_pose_is_judged_at_the_end_of_the_hold_too(hand_config):
+    """A robot that lets go late in the hold (here: the open hand over the last ticks, as a
+    retargeter leaving the held pose for another branch would) shows in the score of a hand
+    watched to the end (the operator's second try of each plan): its last keyframe is judged
+    at the plan's end, not once settled."""
+    from dexhand.envs.object_experts import ObjectExpert
+    from dexhand.people.operator_hand import OperatorHand, plan_keyframes
+    from dexhand.people.synthetic_hand import HandShape
+    from dexhand.robots.sim.objects import sample_object
+
+    plan = ObjectExpert("grasp_hold", hand_config).plan(np.zeros(16), sample_object("grasp", 1))
+    solver = OperatorHand(HandShape.sample(np.random.default_rng(1)), _config(), hand_config, 1)
+    keys = plan_keyframes(plan)
+    assert keys[-1] + 10 < len(plan) - 20  # the settled look comes before the letting go
+
+    def lets_go_late(frames):
+        robot = solver.simulate(frames, plan[0])
+        robot[-20:] = 0.0
+        return robot
+
+    hand = solver.follow(plan, keys, 10, lets_go_late, to_the_end=True)
+    assert hand.errors_mm[-1] >= solver.points_error(np.zeros(16), plan[-1]) - 1e-6 > 20.0
+
+
 @pytest.mark.parametrize("seed", [0, 1, 5, 9])
 def test_an_aimed_pinch_retargets_to_the_robots_pinch_at_the_cube(seed, hand_config):
     """The operator's first try at a pinch (OperatorHand.aim_pinch): a person's full pinch,
