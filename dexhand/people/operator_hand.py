@@ -337,7 +337,9 @@ class OperatorHand:
                 best = trial
         return best
 
-    def aim_pinch(self, finger: str, offset_mm: np.ndarray, start: HandAngles) -> HandAngles:
+    def aim_pinch(
+        self, finger: str, offset_mm: np.ndarray, start: HandAngles, gap_share: float = AIM_GAP
+    ) -> HandAngles:
         """A full pinch of ``finger`` held where the retargeter's pinch posture lands
         ``offset_mm`` from the robot's place (retarget/postures.py): the finger's and the
         thumb's angles (within a person's range, near ``start``) whose tips meet, closed well
@@ -348,7 +350,7 @@ class OperatorHand:
         scale = self.alpha * MM
         size = scale * self.size
         want = np.asarray(post.usual[finger]) + np.asarray(offset_mm) / max(post.gain, 1e-9)
-        gap = AIM_GAP * self._settings.pinch_thresholds.close * size
+        gap = gap_share * self._settings.pinch_thresholds.close * size
         x0 = np.r_[start.fingers[finger], start.thumb]
 
         def residual(x: np.ndarray) -> np.ndarray:

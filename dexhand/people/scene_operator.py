@@ -56,6 +56,10 @@ from dexhand.teleop.hand_pose import HandPose, check_hand
 # How far the operator aims along a plan from the start: as planned, then short of it (measured
 # on grasp_hold: aiming 20 % beyond the plan dropped the object in most rehearsals).
 AIMS = (1.0, 0.85)
+# A person reaching to pinch opens the grip first and closes it on the object (the grip
+# aperture of reach-to-grasp): the aimed pinch's tips this many full-pinch distances apart, at
+# this share of the way (rehearsal: 3 of 12 aimed pinches held, 0 of 12 closing straight on).
+PRESHAPE_GAP, PRESHAPE_AT = 3.0, 0.6
 SETTLE_TICKS = 10  # the last keyframe is judged this long after it, once the hand is still
 _NAN_KP = np.full((21, 3), np.nan)
 SCENE_HELP = "--robot.type=dexhand_sim with --robot.task=grasp_hold|pinch_object"
@@ -261,7 +265,8 @@ class SceneOperator:
         """For a pinch, first (plan, hand) of the retargeter's own pinch (its pinch postures)
         moved onto the cube: a person who has watched this robot pinch knows the shape their
         pinch takes, pinches and aims it at the object (OperatorHand.aim_pinch); their hand
-        goes there from the relaxed pose as the plan does. Nothing for a grasp or without
+        goes there from the relaxed pose as the plan does, through the same pinch opened wide
+        (PRESHAPE_GAP). Nothing for a grasp or without
         postures."""
         post = solver.retargeter.postures
         if self._expert.kind != "pinch" or post is None or obj.finger not in post.grids:
@@ -276,8 +281,10 @@ class SceneOperator:
         plan = pinch_trajectory(q0, goal, EPISODE_STEPS)
         last = plan_keyframes(plan)[-1]
         start = solver.relaxed()
-        frames = interpolate([start, solver.aim_pinch(obj.finger, offset, start)], [0, last],
-                             len(plan))  # fmt: skip
+        opened = solver.aim_pinch(obj.finger, offset, start, PRESHAPE_GAP)
+        closed = solver.aim_pinch(obj.finger, offset, opened)
+        keys = [0, int(PRESHAPE_AT * last), last]
+        frames = interpolate([start, opened, closed], keys, len(plan))
         robot = self.live_actions(ep, frames)
         error = solver.points_error(robot[min(len(plan) - 1, last + SETTLE_TICKS)], goal)
         yield plan, PlanHand(frames, robot, [error], 2 * error)
