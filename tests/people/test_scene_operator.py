@@ -286,6 +286,36 @@ def test_the_held_pose_is_judged_at_the_end_of_the_hold_too(hand_config):
     assert hand.errors_mm[-1] >= solver.points_error(np.zeros(16), plan[-1]) - 1e-6 > 20.0
 
 
+@pytest.mark.parametrize("scene", [0, 1])  # a ring and an index pinch
+def test_the_aimed_pinch_opens_the_grip_before_closing_it(scene):
+    """The operator's first try at a pinch reaches as people do: through the same pinch with
+    its tips PRESHAPE_GAP full-pinch distances apart (the index's wider than at rest), then
+    closed inside the pinch's distance gate."""
+    from dexhand.people.operator_hand import OperatorHand, plan_keyframes
+    from dexhand.people.scene_operator import PRESHAPE_AT, PRESHAPE_GAP, SceneOperator
+    from dexhand.people.synthetic_hand import hand_points
+    from dexhand.robots.sim.sim_robot import DexHandSim, DexHandSimConfig
+    from dexhand.teleop.keypoints import TIPS
+    from dexhand.teleop.pinch import hand_size
+
+    robot = DexHandSim(DexHandSimConfig(task="pinch_object", scene_seed=scene))
+    robot.connect()
+    operator = SceneOperator(seed=0, tries=1)  # the first try only: the aimed pinch
+    operator.bind_robot(robot)
+    ep, finger = operator.current, robot.scene_object.finger
+    relaxed = OperatorHand(ep.shape, operator.retarget, operator.hand_config).relaxed()
+    size = operator.retarget.pinch_thresholds.close * hand_size(hand_points(ep.shape, relaxed))
+
+    def gap(t: int) -> float:  # in full-pinch distances
+        kp = hand_points(ep.shape, ep.hand.frames[t])
+        return float(np.linalg.norm(kp[TIPS[finger]] - kp[TIPS["thumb"]])) / size
+
+    last = plan_keyframes(ep.plan_deg)[-1]
+    assert abs(gap(int(PRESHAPE_AT * last)) - PRESHAPE_GAP) < 0.1
+    assert gap(last) < 1.0 and gap(len(ep.hand.frames) - 1) < 1.0
+    robot.disconnect()
+
+
 @pytest.mark.parametrize("seed", [0, 1, 5, 9])
 def test_an_aimed_pinch_retargets_to_the_robots_pinch_at_the_cube(seed, hand_config):
     """The operator's first try at a pinch (OperatorHand.aim_pinch): a person's full pinch,
