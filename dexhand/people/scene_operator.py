@@ -266,8 +266,7 @@ class SceneOperator:
         moved onto the cube: a person who has watched this robot pinch knows the shape their
         pinch takes, pinches and aims it at the object (OperatorHand.aim_pinch); their hand
         goes there from the relaxed pose as the plan does, through the same pinch opened wide
-        (PRESHAPE_GAP). Nothing for a grasp or without
-        postures."""
+        (PRESHAPE_GAP). Nothing for a grasp or without postures."""
         post = solver.retargeter.postures
         if self._expert.kind != "pinch" or post is None or obj.finger not in post.grids:
             return
