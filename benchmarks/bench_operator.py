@@ -9,7 +9,8 @@ draws the object of ``scene_seed + episode``, the operator the person of ``(seed
 Usage: ``python benchmarks/bench_operator.py [--episodes N] [--tasks grasp_hold pinch_object]
 [--out FILE.json]``. Measured at 32ff472 (2-core CPU, operator seed 0): grasp_hold operator
 0.98 (49 of 50, scene seeds 0-49; a grasp plan's second hand watched through the hold),
-pinch_object operator 0.35 (7 of 20, scene seeds 0-19; the aimed pinch pre-shaped). Earlier,
+pinch_object operator 0.35 (7 of 20, scene seeds 0-19; 0.24, 12 of 50, on 0-49; the aimed
+pinch pre-shaped). Earlier,
 (20 episodes, scene seeds 0-19, operator seed 0):
 grasp_hold operator 0.50 (10/20) since the operator's hand keeps a person's range of motion
 (hand_model.FINGER_ROM_DEG; 0.80 when its fingers curled past it, PIP to 115 deg, DIP to 95),
